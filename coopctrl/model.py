@@ -1,0 +1,361 @@
+"""The two-arm system of section 2: a leader carrying the object, and a follower.
+
+The object is attached rigidly to the leader's tool, so Pinocchio's joint-space inertia
+and nonlinear effects of the leader already contain it: they are H_b* and n_b* of eq 6.
+The follower touches the object at a contact frame through the force sensor of eq 16.
+Nothing of the arms' dynamics is written by hand; every quantity comes from Pinocchio.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import DimensionError, FrameNotFoundError, ModelError, StateError
+from .robots import RobotDescription, load_model, resolve
+from .taskspace import TaskSpace, task_space
+
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+@dataclass
+class Body:
+    """A rigid body (URDF link) of an arm: where it sits and what its inertia is.
+
+    ``placement`` is the body frame in the frame of its parent joint; ``inertia`` is
+    expressed in the body frame. Several bodies can share a joint (fixed links, the object).
+    """
+
+    name: str
+    joint_id: int
+    frame_id: int
+    placement: pin.SE3
+    inertia: pin.Inertia
+
+
+@dataclass
+class Arm:
+    """A Pinocchio model of one arm (the leader's includes the object) and its bodies."""
+
+    name: str
+    model: pin.Model
+    tool_frame_id: int
+    bodies: dict[str, Body]
+    data: pin.Data = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.data = self.model.createData()
+
+    @property
+    def nv(self) -> int:
+        """Number of joints (velocity dimension)."""
+        return self.model.nv
+
+    def frame_id(self, name: str) -> int:
+        """Index of frame ``name``, or :class:`FrameNotFoundError` listing the frames."""
+        return frame_id(self.model, name, self.name)
+
+    def set_inertia(self, body: str, inertia: pin.Inertia) -> None:
+        """Give ``body`` a new inertia and rebuild the inertia of the joint that carries it."""
+        self.bodies[body].inertia = inertia
+        joint = self.bodies[body].joint_id
+        total = pin.Inertia.Zero()
+        for other in self.bodies.values():
+            if other.joint_id == joint:
+                total += other.placement.act(other.inertia)
+        self.model.inertias[joint] = total
+
+    def copy(self) -> Arm:
+        """An independent copy (own model, data and bodies)."""
+        return Arm(
+            self.name,
+            self.model.copy(),
+            self.tool_frame_id,
+            {name: copy.deepcopy(body) for name, body in self.bodies.items()},
+        )
+
+    def check_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Raise :class:`StateError` unless q and v have size nv and are finite."""
+        for label, vector in (("q", q), ("v", v)):
+            if np.shape(vector) != (self.nv,):
+                raise StateError(
+                    f"{self.name}: {label} must have shape ({self.nv},), got {np.shape(vector)}"
+                )
+            if not np.all(np.isfinite(vector)):
+                raise StateError(f"{self.name}: {label} contains NaN or inf: {vector}")
+
+
+def frame_id(model: pin.Model, name: str, model_name: str) -> int:
+    """Index of frame ``name`` in ``model``; :class:`FrameNotFoundError` if it is missing."""
+    if not model.existFrame(name):
+        raise FrameNotFoundError(name, model_name, (frame.name for frame in model.frames))
+    return model.getFrameId(name)
+
+
+def _bodies(model: pin.Model) -> dict[str, Body]:
+    """Split the joint inertias of a freshly parsed model back into its URDF links."""
+    bodies: dict[str, Body] = {}
+    fixed_on_joint: dict[int, list[Body]] = {}
+    for index, frame in enumerate(model.frames):
+        if frame.type != pin.FrameType.BODY:
+            continue
+        previous = model.frames[frame.previousFrame] if frame.previousFrame < index else None
+        own_link = previous is not None and previous.type == pin.FrameType.JOINT
+        body = Body(frame.name, frame.parentJoint, index, frame.placement, frame.inertia)
+        if own_link:
+            bodies[frame.name] = body
+        elif frame.parentJoint > 0:
+            fixed_on_joint.setdefault(frame.parentJoint, []).append(body)
+            bodies[frame.name] = body
+    for name, body in bodies.items():
+        if body.joint_id == 0 or name not in bodies:
+            continue
+        previous = model.frames[model.frames[body.frame_id].previousFrame]
+        if previous.type != pin.FrameType.JOINT:
+            continue
+        inertia = model.inertias[body.joint_id]
+        for fixed in fixed_on_joint.get(body.joint_id, []):
+            inertia = inertia - fixed.placement.act(fixed.inertia)
+        body.inertia = body.placement.actInv(inertia)
+    return {name: body for name, body in bodies.items() if body.joint_id > 0}
+
+
+def _placed(model: pin.Model, base: pin.SE3, name: str) -> pin.Model:
+    """``model`` with its root moved to ``base`` in the world."""
+    placed = pin.appendModel(pin.Model(), model, 0, base)
+    placed.name = name
+    return placed
+
+
+def as_se3(placement: pin.SE3 | np.ndarray | list[float] | None) -> pin.SE3:
+    """An SE3 from an SE3, a 4x4 matrix, a [x, y, z] or a [x, y, z, roll, pitch, yaw] list."""
+    if placement is None:
+        return pin.SE3.Identity()
+    if isinstance(placement, pin.SE3):
+        return placement.copy()
+    array = np.asarray(placement, dtype=float)
+    if array.shape == (4, 4):
+        return pin.SE3(array)
+    if array.shape == (3,):
+        return pin.SE3(np.eye(3), array)
+    if array.shape == (6,):
+        return pin.SE3(pin.rpy.rpyToMatrix(*array[3:]), array[:3])
+    raise DimensionError(
+        f"a placement must be an SE3, a 4x4 matrix, [x, y, z] or [x, y, z, roll, pitch, yaw];"
+        f" got shape {array.shape}"
+    )
+
+
+@dataclass
+class TwoArmSystem:
+    """The leader (arm b, carrying the object) and the follower (arm a) of the paper.
+
+    Build one with :func:`build_system`. ``leader`` is Pinocchio's model of arm b with the
+    object attached (``leader.bodies['object']``); ``follower`` is arm a.
+    """
+
+    leader: Arm
+    follower: Arm
+    task: TaskSpace
+    contact_frame_id: int
+    object_frame_id: int
+    descriptions: dict[str, RobotDescription]
+    base_placements: dict[str, pin.SE3]
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Linear gravity acceleration in the world [m/s^2]."""
+        return self.leader.model.gravity.linear.copy()
+
+    def copy(self) -> TwoArmSystem:
+        """An independent copy, e.g. the plant's true system next to a controller's nominal one."""
+        return TwoArmSystem(
+            self.leader.copy(),
+            self.follower.copy(),
+            self.task,
+            self.contact_frame_id,
+            self.object_frame_id,
+            dict(self.descriptions),
+            {key: value.copy() for key, value in self.base_placements.items()},
+        )
+
+    def arm(self, role: str) -> Arm:
+        """The arm called ``role``: ``leader`` (with the object) or ``follower``."""
+        if role == "leader":
+            return self.leader
+        if role == "follower":
+            return self.follower
+        raise ModelError(f"arm role must be 'leader' or 'follower', got '{role}'")
+
+    def set_gravity(self, gravity: np.ndarray) -> None:
+        """Set the world gravity of both arms [m/s^2]."""
+        for arm in (self.leader, self.follower):
+            arm.model.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+
+    # Per-state quantities. Each call runs the Pinocchio algorithms it needs on the arm's data.
+
+    def leader_dynamics(self, q_b: np.ndarray, v_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H_b* and n_b* of eq 6: inertia and nonlinear effects (with gravity) of arm b + object."""
+        arm = self.leader
+        H = pin.crba(arm.model, arm.data, q_b)
+        n = pin.nonLinearEffects(arm.model, arm.data, q_b, v_b)
+        return H, n.copy()
+
+    def follower_dynamics(self, q_a: np.ndarray, v_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H_a and C_a of eq 1 (C_a with Coriolis, centrifugal and gravity terms)."""
+        arm = self.follower
+        H = pin.crba(arm.model, arm.data, q_a)
+        n = pin.nonLinearEffects(arm.model, arm.data, q_a, v_a)
+        return H, n.copy()
+
+    def frame_kinematics(
+        self, role: str, frame: int, q: np.ndarray, v: np.ndarray
+    ) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """Placement, task Jacobian J and its time derivative Jdot of a frame of one arm."""
+        arm = self.arm(role)
+        pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, v)
+        pin.updateFramePlacement(arm.model, arm.data, frame)
+        J = self.task.jacobian(arm.model, arm.data, frame)
+        Jdot = self.task.jacobian_dot(arm.model, arm.data, frame)
+        return arm.data.oMf[frame].copy(), J, Jdot
+
+    def contact_kinematics(
+        self, q_b: np.ndarray, v_b: np.ndarray
+    ) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """Contact point on the object: placement, J_c (gamma of eq 6 is J_c^T) and Jdot_c."""
+        return self.frame_kinematics("leader", self.contact_frame_id, q_b, v_b)
+
+    def tool_kinematics(
+        self, q_a: np.ndarray, v_a: np.ndarray
+    ) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """Follower's tool: placement, J_a and Jdot_a."""
+        return self.frame_kinematics("follower", self.follower.tool_frame_id, q_a, v_a)
+
+    def object_pose(self, q_b: np.ndarray) -> np.ndarray:
+        """Task coordinates of the object's body frame (its centre of mass for the paper's object)."""
+        arm = self.leader
+        pin.forwardKinematics(arm.model, arm.data, q_b)
+        pin.updateFramePlacement(arm.model, arm.data, self.object_frame_id)
+        return self.task.pose(arm.data.oMf[self.object_frame_id])
+
+    def force_dynamics_terms(
+        self,
+        q_a: np.ndarray,
+        v_a: np.ndarray,
+        xd_c: np.ndarray,
+        xdd_c: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """rho_1, rho_2 and R of eq 17 (see NOTES.md for the corrected reading).
+
+        rho_1 = H_a J_a^-1, rho_2 = H_a d(J_a^-1)/dt = -H_a J_a^-1 Jdot_a J_a^-1,
+        R = H_a (J_a^-1 xdd_c + d(J_a^-1)/dt xd_c), with x_c the contact point on the object.
+        """
+        H, _ = self.follower_dynamics(q_a, v_a)
+        _, J, Jdot = self.tool_kinematics(q_a, v_a)
+        J_inv = invert_jacobian(J, "follower tool")
+        J_inv_dot = -J_inv @ Jdot @ J_inv
+        return H @ J_inv, H @ J_inv_dot, H @ (J_inv @ xdd_c + J_inv_dot @ xd_c)
+
+
+def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.ndarray:
+    """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose."""
+    from .errors import SingularityError
+
+    if J.shape[0] != J.shape[1]:
+        raise DimensionError(f"{what}: Jacobian must be square, got shape {J.shape}")
+    sigma = np.linalg.svd(J, compute_uv=False)
+    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+        raise SingularityError(
+            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+        )
+    return np.linalg.inv(J)
+
+
+def build_system(
+    leader: str | Path = "planar_3dof",
+    follower: str | Path = "planar_3dof",
+    object_: str | Path = "object",
+    *,
+    leader_base: pin.SE3 | np.ndarray | list[float] | None = None,
+    follower_base: pin.SE3 | np.ndarray | list[float] | None = None,
+    leader_tool: str | None = None,
+    follower_tool: str | None = None,
+    grasp_frame: str = "grasp",
+    contact_frame: str = "contact",
+    object_frame: str = "object",
+    task: str | TaskSpace = "planar",
+    gravity: np.ndarray | list[float] = (0.0, -9.81, 0.0),
+) -> TwoArmSystem:
+    """Build the two-arm system from URDFs (paths, shipped names or example-robot-data names).
+
+    The object's ``grasp_frame`` is welded to the leader's tool frame; the follower's tool
+    touches the object's ``contact_frame``. ``gravity`` is in the world frame [m/s^2]; the
+    default makes the paper's arms move in a vertical x-y plane with y up.
+    """
+    space = task_space(task) if isinstance(task, str) else task
+    descriptions = {
+        "leader": resolve(leader),
+        "follower": resolve(follower),
+        "object": resolve(object_),
+    }
+    bases = {"leader": as_se3(leader_base), "follower": as_se3(follower_base)}
+    tools = {"leader": leader_tool, "follower": follower_tool}
+    arms: dict[str, pin.Model] = {}
+    tool_ids: dict[str, int] = {}
+    for role in ("leader", "follower"):
+        raw = load_model(descriptions[role])
+        if raw.nq != raw.nv:
+            raise DimensionError(
+                f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv}; only joints with"
+                " nq == nv (revolute, prismatic) are supported"
+            )
+        if raw.nv != space.dim:
+            raise DimensionError(
+                f"{role} arm '{raw.name}' has {raw.nv} DOF but the {space.name} task space has"
+                f" {space.dim} coordinates; a non-redundant arm with {space.dim} DOF is expected"
+            )
+        tool = tools[role] or descriptions[role].tool_frame or "tool"
+        arms[role] = _placed(raw, bases[role], f"{role}:{raw.name}")
+        tool_ids[role] = frame_id(arms[role], tool, arms[role].name)
+    object_model = load_model(descriptions["object"])
+    grasp_id = frame_id(object_model, grasp_frame, f"object:{object_model.name}")
+    frame_id(object_model, contact_frame, f"object:{object_model.name}")
+    frame_id(object_model, object_frame, f"object:{object_model.name}")
+    tool_to_object = object_model.frames[grasp_id].placement.inverse()
+    clashes = {f.name for f in object_model.frames[1:]} & {f.name for f in arms["leader"].frames}
+    if clashes:
+        raise ModelError(
+            f"object and leader share frame names {sorted(clashes)}; rename them in a URDF"
+        )
+    carried = pin.appendModel(arms["leader"], object_model, tool_ids["leader"], tool_to_object)
+    carried.name = arms["leader"].name
+    gravity_motion = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+    leader_bodies = _bodies(arms["leader"])
+    for name in (object_frame,):
+        index = carried.getFrameId(name)
+        frame = carried.frames[index]
+        leader_bodies[name] = Body(name, frame.parentJoint, index, frame.placement, frame.inertia)
+    for body in leader_bodies.values():
+        body.frame_id = carried.getFrameId(body.name)
+    models = {"leader": carried, "follower": arms["follower"]}
+    bodies = {"leader": leader_bodies, "follower": _bodies(arms["follower"])}
+    built = {}
+    for role, model in models.items():
+        model.gravity = gravity_motion
+        built[role] = Arm(
+            role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
+        )
+    return TwoArmSystem(
+        built["leader"],
+        built["follower"],
+        space,
+        carried.getFrameId(contact_frame),
+        carried.getFrameId(object_frame),
+        descriptions,
+        bases,
+    )

@@ -1,0 +1,247 @@
+"""Inertial parameters by readable name, and the regressors W_b and W_f of eq 11 and 19.
+
+A parameter is named ``role.body.kind`` (``leader.link3.mass``, ``follower.link3.Izz``) or,
+for the carried object, ``object.kind`` (``object.mass``, ``object.Izz``). Kinds:
+
+- ``mass``: the body's mass, its centre of mass and central inertia held fixed;
+- ``Ixx Ixy Iyy Ixz Iyz Izz``: the inertia tensor about the centre of mass, in body axes;
+- ``mx my mz``: first moments m c. If any of them is chosen for a body, that body is
+  described by Pinocchio's standard dynamic parameters instead: mass with the first
+  moments held fixed, and the inertia tensor about the body frame's origin.
+
+In either description the torque is linear in the chosen parameters, so for the selected
+parameters p the inverse dynamics are ``tau(q, v, a) = W(q, v, a) p + (rest)``. Each body's
+part is ``J_body^T Y_body B`` with Pinocchio's body regressor Y (``frameBodyRegressor``)
+and a constant 10 x k matrix B from the chosen description.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ParameterError
+from .model import Arm, TwoArmSystem
+
+#: Kinds of parameter, in Pinocchio's dynamic-parameter order where it applies.
+KINDS = ("mass", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+_INERTIA_INDEX = {"Ixx": 4, "Ixy": 5, "Iyy": 6, "Ixz": 7, "Iyz": 8, "Izz": 9}
+_FIRST_MOMENTS = ("mx", "my", "mz")
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One inertial parameter: which arm model, which body, which kind."""
+
+    name: str
+    role: str
+    body: str
+    kind: str
+
+
+def parse_parameter(name: str, system: TwoArmSystem) -> Parameter:
+    """Split ``role.body.kind`` (or ``object.kind``) and check that the body exists."""
+    parts = name.split(".")
+    if len(parts) == 2 and parts[0] == "object":
+        role, body, kind = (
+            "leader",
+            system.leader.model.frames[system.object_frame_id].name,
+            parts[1],
+        )
+    elif len(parts) == 3 and parts[0] in ("leader", "follower"):
+        role, body, kind = parts
+    else:
+        raise ParameterError(
+            f"parameter '{name}' must read 'object.KIND', 'leader.BODY.KIND' or"
+            f" 'follower.BODY.KIND' with KIND one of {', '.join(KINDS)}"
+        )
+    if kind not in KINDS:
+        raise ParameterError(f"parameter '{name}': kind '{kind}' is not one of {', '.join(KINDS)}")
+    bodies = system.arm(role).bodies
+    if body not in bodies:
+        raise ParameterError(
+            f"parameter '{name}': {role} has no body '{body}'; bodies: {', '.join(bodies)}"
+        )
+    return Parameter(name, role, body, kind)
+
+
+def _uses_first_moments(parameters: Iterable[Parameter], body: str) -> bool:
+    return any(p.body == body and p.kind in _FIRST_MOMENTS for p in parameters)
+
+
+def _column(kind: str, inertia: pin.Inertia, standard: bool) -> np.ndarray:
+    """d(dynamic parameters)/d(parameter) for one kind, at the body's current inertia."""
+    column = np.zeros(10)
+    if kind == "mass":
+        column[0] = 1.0
+        if not standard:
+            c = inertia.lever
+            column[1:4] = c
+            # I_origin = I_c + m S(c), S(c) = (c.c) 1 - c c^T, in Pinocchio's order.
+            column[4:10] = [
+                c[1] ** 2 + c[2] ** 2,
+                -c[0] * c[1],
+                c[0] ** 2 + c[2] ** 2,
+                -c[0] * c[2],
+                -c[1] * c[2],
+                c[0] ** 2 + c[1] ** 2,
+            ]
+    elif kind in _FIRST_MOMENTS:
+        column[1 + _FIRST_MOMENTS.index(kind)] = 1.0
+    else:
+        column[_INERTIA_INDEX[kind]] = 1.0
+    return column
+
+
+def parameter_value(kind: str, inertia: pin.Inertia, standard: bool) -> float:
+    """Value of a parameter of ``kind`` for a body of the given inertia."""
+    if kind == "mass":
+        return float(inertia.mass)
+    if kind in _FIRST_MOMENTS:
+        return float(inertia.mass * inertia.lever[_FIRST_MOMENTS.index(kind)])
+    index = _INERTIA_INDEX[kind]
+    if standard:
+        return float(inertia.toDynamicParameters()[index])
+    return float(_vech(inertia.inertia)[index - 4])
+
+
+def _vech(tensor: np.ndarray) -> np.ndarray:
+    """The six entries of a symmetric 3x3 tensor in Pinocchio's order xx, xy, yy, xz, yz, zz."""
+    return tensor[[0, 0, 1, 0, 1, 2], [0, 1, 1, 2, 2, 2]]
+
+
+def _unvech(entries: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_vech`."""
+    xx, xy, yy, xz, yz, zz = entries
+    return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+
+
+class ParameterSet:
+    """The unknown parameters P_b (leader + object) and P_f (follower) of one study.
+
+    ``names`` fixes the order of the parameter vector. The description (B matrices) is
+    taken from ``system`` at construction: use the controller's nominal system.
+    """
+
+    def __init__(self, system: TwoArmSystem, names: Sequence[str]) -> None:
+        if len(set(names)) != len(names):
+            raise ParameterError(f"parameter names repeat: {list(names)}")
+        self.names = tuple(names)
+        self.parameters = tuple(parse_parameter(name, system) for name in self.names)
+        self.role_indices = {
+            role: np.array([i for i, p in enumerate(self.parameters) if p.role == role], dtype=int)
+            for role in ("leader", "follower")
+        }
+        self._standard = {
+            (p.role, p.body): _uses_first_moments(
+                [o for o in self.parameters if o.role == p.role], p.body
+            )
+            for p in self.parameters
+        }
+        # Per role: list of (frame id, 10 x k matrix B, column indices in the role's block).
+        self._blocks: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = {}
+        for role in ("leader", "follower"):
+            arm = system.arm(role)
+            blocks = []
+            selected = [p for p in self.parameters if p.role == role]
+            for body in dict.fromkeys(p.body for p in selected):
+                columns = [j for j, p in enumerate(selected) if p.body == body]
+                standard = self._standard[(role, body)]
+                B = np.column_stack(
+                    [_column(selected[j].kind, arm.bodies[body].inertia, standard) for j in columns]
+                )
+                blocks.append((arm.bodies[body].frame_id, B, np.array(columns, dtype=int)))
+            self._blocks[role] = blocks
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def size(self, role: str) -> int:
+        """Number of parameters of ``role`` (r for the leader, s for the follower)."""
+        return len(self.role_indices[role])
+
+    def values(self, system: TwoArmSystem) -> np.ndarray:
+        """The parameter vector of ``system`` (true values for a plant, nominal for a model)."""
+        return np.array(
+            [
+                parameter_value(
+                    p.kind,
+                    system.arm(p.role).bodies[p.body].inertia,
+                    self._standard[(p.role, p.body)],
+                )
+                for p in self.parameters
+            ]
+        )
+
+    def apply(self, system: TwoArmSystem, values: np.ndarray) -> None:
+        """Set this set's parameters of ``system`` to the vector ``values``."""
+        set_parameters(system, dict(zip(self.names, np.asarray(values, dtype=float))))
+
+    def regressor(
+        self, role: str, arm: Arm, q: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> np.ndarray:
+        """W with tau = W p + rest, for the parameters of ``role`` at state (q, v, a).
+
+        W_b of eq 11 is ``regressor('leader', ..., a=qdd_db)``; W_f of eq 19 is
+        ``regressor('follower', ..., a=alpha)`` (NOTES.md: an inverse-dynamics regressor).
+        """
+        blocks = self._blocks[role]
+        W = np.zeros((arm.nv, self.size(role)))
+        if not blocks:
+            return W
+        model, data = arm.model, arm.data
+        pin.rnea(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)
+        for frame, B, columns in blocks:
+            Y = pin.frameBodyRegressor(model, data, frame)
+            J = pin.getFrameJacobian(model, data, frame, _LOCAL)
+            W[:, columns] = J.T @ (Y @ B)
+        return W
+
+
+def set_parameters(system: TwoArmSystem, values: dict[str, float]) -> None:
+    """Set inertial parameters of ``system`` by name (see the module docstring).
+
+    A body whose first moments are among ``values`` is set in Pinocchio's standard
+    description; otherwise mass and central inertia are set with the centre of mass fixed.
+    """
+    parsed = [(parse_parameter(name, system), float(value)) for name, value in values.items()]
+    for parameter, value in parsed:
+        if not np.isfinite(value) or (parameter.kind == "mass" and value <= 0.0):
+            raise ParameterError(
+                f"parameter '{parameter.name}' = {value!r}; expected a finite value"
+                + (" > 0" if parameter.kind == "mass" else "")
+            )
+    for parameter, value in parsed:
+        arm = system.arm(parameter.role)
+        standard = _uses_first_moments(
+            [p for p, _ in parsed if p.role == parameter.role], parameter.body
+        )
+        inertia = _with(parameter.kind, arm.bodies[parameter.body].inertia, value, standard)
+        arm.set_inertia(parameter.body, inertia)
+
+
+def _with(kind: str, inertia: pin.Inertia, value: float, standard: bool) -> pin.Inertia:
+    """``inertia`` with one parameter set to ``value`` in the given description."""
+    if standard:
+        params = inertia.toDynamicParameters()
+        index = (
+            0
+            if kind == "mass"
+            else (
+                1 + _FIRST_MOMENTS.index(kind) if kind in _FIRST_MOMENTS else _INERTIA_INDEX[kind]
+            )
+        )
+        params[index] = value
+        return pin.Inertia.FromDynamicParameters(params)
+    if kind == "mass":
+        return pin.Inertia(value, inertia.lever, inertia.inertia)
+    if kind in _FIRST_MOMENTS:
+        raise ParameterError(f"first moment '{kind}' needs the standard description")
+    entries = _vech(inertia.inertia)
+    entries[_INERTIA_INDEX[kind] - 4] = value
+    return pin.Inertia(inertia.mass, inertia.lever, _unvech(entries))

@@ -1,0 +1,108 @@
+"""Where robot descriptions come from: URDF files shipped in ``urdf/`` or example-robot-data.
+
+example-robot-data's PyPI wheel ships its URDFs and meshes under the cmeel prefix
+(``share/example-robot-data/robots``) but no Python loader, so the files are found through
+the installed distribution's metadata.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from dataclasses import dataclass
+from pathlib import Path
+
+import pinocchio as pin
+
+from .errors import RobotNotFoundError, UrdfError
+
+
+def _urdf_dir() -> Path:
+    """``urdf/`` inside an installed wheel, else the checkout's top-level ``urdf/``."""
+    package = Path(__file__).resolve().parent
+    inside = package / "urdf"
+    return inside if inside.is_dir() else package.parent / "urdf"
+
+
+#: Folder of the URDFs shipped with coopctrl (the paper's planar arm and object).
+URDF_DIR = _urdf_dir()
+
+#: example-robot-data models known by a short name: (URDF path below ``robots/``, tool frame).
+EXAMPLE_ROBOTS: dict[str, tuple[str, str]] = {
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp"),
+}
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """A URDF file, the folder its ``package://`` meshes resolve against, and a tool frame."""
+
+    urdf_path: Path
+    package_dirs: tuple[Path, ...]
+    tool_frame: str | None = None
+
+
+def shipped_urdf(name: str) -> Path:
+    """Path of a URDF shipped in coopctrl's ``urdf/`` folder, e.g. ``planar_3dof``."""
+    path = URDF_DIR / f"{name}.urdf"
+    if not path.is_file():
+        known = sorted(p.stem for p in URDF_DIR.glob("*.urdf"))
+        raise UrdfError(f"no shipped URDF named '{name}'; shipped: {', '.join(known)}")
+    return path
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots`` folder of the installed example-robot-data distribution."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as error:
+        raise RobotNotFoundError(
+            "example-robot-data is not installed; `pip install example-robot-data`"
+        ) from error
+    for file in dist.files or ():
+        parts = Path(str(file)).parts
+        if "example-robot-data" in parts and "robots" in parts:
+            index = parts.index("robots")
+            return Path(str(dist.locate_file(Path(*parts[: index + 1]))))
+    raise RobotNotFoundError("example-robot-data is installed but ships no robots folder")
+
+
+def resolve(spec: str | Path) -> RobotDescription:
+    """Turn a user's robot spec into a :class:`RobotDescription`.
+
+    ``spec`` is a path to a URDF file, the name of a shipped URDF (``planar_3dof``,
+    ``object``) or an example-robot-data name (``ur5``, ``panda``).
+    """
+    text = str(spec)
+    path = Path(text).expanduser()
+    if text.endswith(".urdf") or path.is_file():
+        if not path.is_file():
+            raise UrdfError(f"URDF file '{text}' does not exist")
+        return RobotDescription(path.resolve(), (path.resolve().parent,))
+    if (URDF_DIR / f"{text}.urdf").is_file():
+        return RobotDescription(shipped_urdf(text), (URDF_DIR,))
+    if text in EXAMPLE_ROBOTS:
+        relative, tool = EXAMPLE_ROBOTS[text]
+        robots = example_robot_data_dir()
+        urdf = robots / relative
+        if not urdf.is_file():
+            raise RobotNotFoundError(f"example-robot-data has no file {relative} for '{text}'")
+        return RobotDescription(urdf, (robots, robots.parent), tool)
+    shipped = sorted(p.stem for p in URDF_DIR.glob("*.urdf"))
+    raise RobotNotFoundError(
+        f"robot '{text}' is neither a URDF file, a shipped URDF ({', '.join(shipped)}) "
+        f"nor an example-robot-data name ({', '.join(sorted(EXAMPLE_ROBOTS))})"
+    )
+
+
+def load_model(description: RobotDescription) -> pin.Model:
+    """Parse a URDF into a Pinocchio model, re-raising parser errors as :class:`UrdfError`."""
+    try:
+        xml = description.urdf_path.read_text()
+    except OSError as error:
+        raise UrdfError(f"cannot read URDF '{description.urdf_path}': {error}") from error
+    try:
+        return pin.buildModelFromXML(xml)
+    except (RuntimeError, ValueError) as error:
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else "parse error"
+        raise UrdfError(f"URDF '{description.urdf_path}' does not parse: {first_line}") from error
