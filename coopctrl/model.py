@@ -103,7 +103,7 @@ def _bodies(model: pin.Model) -> dict[str, Body]:
     for index, frame in enumerate(model.frames):
         if frame.type != pin.FrameType.BODY:
             continue
-        previous = model.frames[frame.previousFrame] if frame.previousFrame < index else None
+        previous = model.frames[frame.parentFrame] if frame.parentFrame < index else None
         own_link = previous is not None and previous.type == pin.FrameType.JOINT
         body = Body(frame.name, frame.parentJoint, index, frame.placement, frame.inertia)
         if own_link:
@@ -114,7 +114,7 @@ def _bodies(model: pin.Model) -> dict[str, Body]:
     for name, body in bodies.items():
         if body.joint_id == 0 or name not in bodies:
             continue
-        previous = model.frames[model.frames[body.frame_id].previousFrame]
+        previous = model.frames[model.frames[body.frame_id].parentFrame]
         if previous.type != pin.FrameType.JOINT:
             continue
         inertia = model.inertias[body.joint_id]
@@ -236,7 +236,7 @@ class TwoArmSystem:
         return self.frame_kinematics("follower", self.follower.tool_frame_id, q_a, v_a)
 
     def object_pose(self, q_b: np.ndarray) -> np.ndarray:
-        """Task coordinates of the object's body frame (its centre of mass for the paper's object)."""
+        """Task coordinates of the object's body frame (for the paper's object, its CoM)."""
         arm = self.leader
         pin.forwardKinematics(arm.model, arm.data, q_b)
         pin.updateFramePlacement(arm.model, arm.data, self.object_frame_id)

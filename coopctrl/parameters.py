@@ -179,7 +179,7 @@ class ParameterSet:
 
     def apply(self, system: TwoArmSystem, values: np.ndarray) -> None:
         """Set this set's parameters of ``system`` to the vector ``values``."""
-        set_parameters(system, dict(zip(self.names, np.asarray(values, dtype=float))))
+        set_parameters(system, dict(zip(self.names, np.asarray(values, dtype=float), strict=False)))
 
     def regressor(
         self, role: str, arm: Arm, q: np.ndarray, v: np.ndarray, a: np.ndarray

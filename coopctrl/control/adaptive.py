@@ -1,0 +1,44 @@
+"""The adaptive law of eq 29 and the regressor W of eq 24.
+
+    W = blockdiag(Hbar_b*^-1 W_b, K_pp rhobar_1^-1 W_f)                       (eq 24)
+    Phat' = -Gamma^-1 W^T (2Y + CX)                                           (eq 29)
+
+Gamma^-1 is diagonal, one update rate per parameter (the paper's "adaptive gains").
+The controller integrates the law with explicit Euler at its own sample rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import DimensionError, GainError
+
+
+class AdaptiveLaw:
+    """Parameter estimate Phat with update rates ``rates`` (the diagonal of Gamma^-1)."""
+
+    def __init__(self, initial: Sequence[float], rates: Sequence[float]) -> None:
+        self.initial = np.array(initial, dtype=float)
+        self.rates = np.array(rates, dtype=float)
+        if self.rates.shape != self.initial.shape:
+            raise DimensionError(
+                f"adaptive rates have shape {self.rates.shape}, estimates {self.initial.shape}"
+            )
+        if np.any(~np.isfinite(self.rates)) or np.any(self.rates <= 0):
+            raise GainError(f"adaptive rates (Gamma^-1) must all be > 0, got {self.rates.tolist()}")
+        self.estimate = self.initial.copy()
+
+    def reset(self) -> None:
+        """Back to the initial estimate."""
+        self.estimate = self.initial.copy()
+
+    def rate(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """Phat' = -Gamma^-1 W^T mu (eq 29)."""
+        return -self.rates * (W.T @ mu)
+
+    def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
+        """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""
+        self.estimate = self.estimate + dt * self.rate(W, mu)
+        return self.estimate

@@ -1,0 +1,174 @@
+"""The four controllers of the paper's panels, from one composition of eq 7, 18, 29, 31.
+
+- ``inverse-dynamics``: eq 7 and eq 18 with the fixed known estimates (panels a);
+- ``adaptive``: plus the adaptive terms U_b1, U_f1 and the law eq 29;
+- ``robust``: plus the robust terms U_b2, U_f2 of eq 31-33;
+- ``adaptive-robust``: both (panels b).
+
+The adaptive term enters as U_b1 = -Hbar_b*^-1 W_b (Pbar_b - Phat_b) (eq 11-12), i.e. the
+torque gains W_b(q_b, qd_b, qdd_db) (Phat_b - Pbar_b); likewise U_f1 = -K_pp rhobar_1^-1
+W_f (Pbar_f - Phat_f) adds W_f(q_a, qd_a, alpha) (Phat_f - Pbar_f) (eq 19-20).
+A controller sees :class:`~coopctrl.plant.Measurement` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CoopCtrlError, GainError
+from ..model import TwoArmSystem
+from ..parameters import ParameterSet
+from ..plant import Measurement, check_measurement
+from ..reference import LeaderReference, TaskReference
+from .adaptive import AdaptiveLaw
+from .follower import FollowerForceControl
+from .gains import ForceGains, PositionGains, RobustGains
+from .leader import LeaderPositionControl
+from .robust import robust_bound, robust_control
+
+#: Controller names and whether they use (adaptive, robust) terms.
+CONTROLLERS: dict[str, tuple[bool, bool]] = {
+    "inverse-dynamics": (False, False),
+    "adaptive": (True, False),
+    "robust": (False, True),
+    "adaptive-robust": (True, True),
+}
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """Torques for both arms and what the controller computed on the way."""
+
+    tau_leader: np.ndarray
+    tau_follower: np.ndarray
+    q_desired: np.ndarray  # q_db
+    wrench_desired: np.ndarray  # F_da
+    X: np.ndarray  # [E; E_f]
+    Y: np.ndarray  # [Edot; Edot_f]
+    U: np.ndarray  # [U_b2; U_f2]
+    estimate: np.ndarray  # Phat before this period's update
+
+
+class CooperativeController:
+    """Leader eq 7 + follower eq 18, with optional adaptive (eq 29) and robust (eq 31) terms.
+
+    ``nominal`` is the controller's own model, built with the known estimates Pbar; it is
+    never the plant's system. ``rates`` is the diagonal of Gamma^-1, one per parameter.
+    """
+
+    def __init__(
+        self,
+        nominal: TwoArmSystem,
+        parameters: ParameterSet,
+        leader_reference: LeaderReference,
+        force_reference: TaskReference,
+        stiffness: np.ndarray,
+        period: float,
+        *,
+        position_gains: PositionGains | None = None,
+        force_gains: ForceGains | None = None,
+        robust_leader: RobustGains | None = None,
+        robust_follower: RobustGains | None = None,
+        rates: Sequence[float] = (),
+        adaptive: bool = True,
+        robust: bool = True,
+    ) -> None:
+        if not period > 0:
+            raise GainError(f"control period must be > 0 s, got {period!r}")
+        if robust and (robust_leader is None or robust_follower is None):
+            raise CoopCtrlError("the robust terms need RobustGains for the leader and the follower")
+        self.system = nominal
+        self.parameters = parameters
+        self.leader_reference = leader_reference
+        self.force_reference = force_reference
+        self.period = float(period)
+        self.adaptive = adaptive
+        self.robust = robust
+        self.position_gains = position_gains or PositionGains()
+        self.force_gains = force_gains or ForceGains()
+        self.robust_leader = robust_leader
+        self.robust_follower = robust_follower
+        self.leader = LeaderPositionControl(nominal.leader, self.position_gains)
+        self.follower = FollowerForceControl(nominal.follower, nominal.task, stiffness, self.force_gains)
+        self.nominal_values = parameters.values(nominal)
+        self.law = AdaptiveLaw(self.nominal_values, rates) if adaptive and len(parameters) else None
+        self._leader_columns = parameters.role_indices["leader"]
+        self._follower_columns = parameters.role_indices["follower"]
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """Phat (equal to Pbar when the controller does not adapt)."""
+        return self.law.estimate.copy() if self.law is not None else self.nominal_values.copy()
+
+    def reset(self) -> None:
+        """Back to the initial estimate."""
+        if self.law is not None:
+            self.law.reset()
+
+    def step(self, m: Measurement) -> ControlOutput:
+        """Torques for one control period from a measurement (then updates Phat)."""
+        check_measurement(m)
+        q_d, qd_d, qdd_d = self.leader_reference.evaluate(m.t)
+        F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
+        E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
+        E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
+        mu_b = 2 * E_dot + self.position_gains.K_db * E
+        mu_f = 2 * E_f_dot + self.force_gains.K_df * E_f
+        if self.robust:
+            U_b = robust_control(self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot))
+            U_f = robust_control(
+                self.robust_follower, mu_f, robust_bound(self.robust_follower, E_f, E_f_dot)
+            )
+        else:
+            U_b, U_f = np.zeros_like(E), np.zeros_like(E_f)
+        J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
+        tau_b = self.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
+        tau_a = self.follower.torque(
+            m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot, U_f,
+            J, J_inv, J_dot,
+        )
+        estimate = self.estimate
+        if self.law is not None:
+            tau_b, tau_a = self._adapt(m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a)
+        return ControlOutput(
+            tau_b,
+            tau_a,
+            q_d,
+            F_d,
+            np.concatenate([E, E_f]),
+            np.concatenate([E_dot, E_f_dot]),
+            np.concatenate([U_b, U_f]),
+            estimate,
+        )
+
+    def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
+        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
+        delta = self.law.estimate - self.nominal_values
+        nb = self.system.leader.nv
+        W = np.zeros((nb + self.system.follower.nv, len(self.parameters)))
+        if len(self._leader_columns):
+            W_b = self.parameters.regressor("leader", self.system.leader, m.q_leader, m.v_leader, qdd_d)
+            tau_b = tau_b + W_b @ delta[self._leader_columns]
+            W[:nb, self._leader_columns] = np.linalg.solve(self.leader.inertia(m.q_leader), W_b)
+        if len(self._follower_columns):
+            alpha = self.follower.joint_acceleration(J_inv, J_dot, Fdd_d, m.wrench_rate)
+            W_f = self.parameters.regressor(
+                "follower", self.system.follower, m.q_follower, m.v_follower, alpha
+            )
+            tau_a = tau_a + W_f @ delta[self._follower_columns]
+            W[nb:, self._follower_columns] = self.follower.stiffness[:, None] * (
+                J @ np.linalg.solve(self.follower.inertia(m.q_follower), W_f)
+            )
+        self.law.update(W, np.concatenate([mu_b, mu_f]), self.period)
+        return tau_b, tau_a
+
+
+def make_controller(name: str, **kwargs) -> CooperativeController:
+    """The controller called ``name`` (one of :data:`CONTROLLERS`)."""
+    if name not in CONTROLLERS:
+        raise CoopCtrlError(f"unknown controller '{name}'; choose one of {', '.join(CONTROLLERS)}")
+    adaptive, robust = CONTROLLERS[name]
+    return CooperativeController(adaptive=adaptive, robust=robust, **kwargs)

@@ -1,0 +1,75 @@
+"""Inverse-dynamics force control of the follower (arm a), eq 17-18.
+
+With the sensor convention of :mod:`coopctrl.plant` (F_a pushes on the object, so arm a
+feels -J_a^T F_a), the force dynamics of eq 17 read
+
+    rho_1 K_pp^-1 Fdd_a + rho_2 K_pp^-1 Fd_a + R = tau_a - J_a^T F_a - C_a,
+    rho_1 = H_a J_a^-1,   rho_2 = H_a d(J_a^-1)/dt = -H_a J_a^-1 Jdot_a J_a^-1,
+
+and the control law eq 18 is
+
+    tau_a = rhobar_1 K_pp^-1 (M + U_f) + rhobar_2 K_pp^-1 Fd_a + J_a^T F_a + Cbar_a
+    M = Fdd_da - K_df Edot_f - K_pf E_f,  E_f = F_a - F_da.                   (eq 18)
+
+The sign of the J_a^T F_a term follows from the sensor convention, and U_f enters with a
+plus sign (as U_b in eq 7, NOTES.md). Since rhobar_1 x + rhobar_2 y = Hbar_a J_a^-1 (x -
+Jdot_a J_a^-1 y), the first, second and last terms are one RNEA call on the nominal model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..model import Arm, invert_jacobian
+from ..taskspace import TaskSpace
+from .gains import ForceGains
+
+
+class FollowerForceControl:
+    """Eq 18 on a nominal model of arm a, for a sensor of diagonal stiffness K_pp."""
+
+    def __init__(self, nominal: Arm, task: TaskSpace, stiffness: np.ndarray, gains: ForceGains):
+        self.arm = nominal
+        self.task = task
+        self.compliance = 1.0 / np.asarray(stiffness, dtype=float)  # K_pp^-1
+        self.stiffness = np.asarray(stiffness, dtype=float)
+        self.gains = gains
+
+    def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
+        model, data = self.arm.model, self.arm.data
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        frame = self.arm.tool_frame_id
+        J = self.task.jacobian(model, data, frame)
+        J_dot = self.task.jacobian_dot(model, data, frame)
+        return J, invert_jacobian(J, "follower tool"), J_dot
+
+    def joint_acceleration(
+        self, J_inv: np.ndarray, J_dot: np.ndarray, force_acc: np.ndarray, wrench_rate: np.ndarray
+    ) -> np.ndarray:
+        """J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: qdd_a that gives Fdd_a = force_acc."""
+        return J_inv @ (self.compliance * force_acc - J_dot @ (J_inv @ (self.compliance * wrench_rate)))
+
+    def torque(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        wrench: np.ndarray,
+        wrench_rate: np.ndarray,
+        force_acc_d: np.ndarray,
+        E_f: np.ndarray,
+        E_f_dot: np.ndarray,
+        U: np.ndarray,
+        J: np.ndarray,
+        J_inv: np.ndarray,
+        J_dot: np.ndarray,
+    ) -> np.ndarray:
+        """tau_a of eq 18."""
+        M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
+        beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate)
+        return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T @ wrench
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """Hbar_a(q), the known estimate of the inertia of arm a."""
+        return pin.crba(self.arm.model, self.arm.data, q)

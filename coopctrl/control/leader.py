@@ -1,0 +1,49 @@
+"""Inverse-dynamics position control of the leader (arm b), eq 7.
+
+    tau_b = Hbar_b* (qdd_db - K_db Edot - K_pb E + U_b) + nbar_b*              (eq 7)
+
+with E = q_b - q_db. Two sign readings differ from the print (NOTES.md): the nonlinear
+term is compensated with +nbar_b* (the model is written H* qdd + n* = tau), and U_b enters
+with a plus sign, so that the closed loop reads Edd + K_db Edot + K_pb E = U_b + ... as
+in eq 8, 12 and 25. Hbar_b* and nbar_b* come from Pinocchio's RNEA on the controller's
+nominal model of arm b with the object, which is the "known estimate".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..model import Arm
+from .gains import PositionGains
+
+
+class LeaderPositionControl:
+    """Eq 7 on a nominal model of arm b with the object."""
+
+    def __init__(self, nominal: Arm, gains: PositionGains) -> None:
+        self.arm = nominal
+        self.gains = gains
+
+    def errors(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """E = q_b - q_db and its rate."""
+        return q - q_d, v - qd_d
+
+    def torque(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        qdd_d: np.ndarray,
+        E: np.ndarray,
+        E_dot: np.ndarray,
+        U: np.ndarray,
+    ) -> np.ndarray:
+        """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration."""
+        command = qdd_d - self.gains.K_db * E_dot - self.gains.K_pb * E + U
+        return pin.rnea(self.arm.model, self.arm.data, q, v, command).copy()
+
+    def inertia(self, q: np.ndarray) -> np.ndarray:
+        """Hbar_b*(q), the known estimate of the inertia of arm b with the object."""
+        return pin.crba(self.arm.model, self.arm.data, q)

@@ -1,0 +1,315 @@
+"""Scenarios: TOML files that fix every value of a run, and what they build.
+
+A scenario names the arms and object, the sensor, the reference, the true parameters of
+the plant, the controller's initial estimates and gains, disturbances and parameter
+steps. Shipped scenarios live in ``coopctrl/scenarios``; ``--set key=value`` overrides
+any value by its dotted key (``object.mass=35``, ``robust.leader.eps=0.05``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .control import CONTROLLERS, ForceGains, PositionGains, RobustGains, make_controller
+from .control.cooperative import CooperativeController
+from .errors import CoopCtrlError, ScenarioError
+from .kinematics import solve_ik
+from .model import TwoArmSystem, build_system
+from .parameters import ParameterSet, set_parameters
+from .plant import ParameterChange, SimulatedPlant, sensor_stiffness
+from .reference import LeaderReference, Sinusoid, TaskReference, task_reference
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped with coopctrl."""
+    return sorted(path.stem for path in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_config(spec: str | Path) -> dict[str, Any]:
+    """The scenario dict for a shipped name (``fig2``) or a path to a TOML file."""
+    path = Path(spec)
+    if not path.suffix and (SCENARIO_DIR / f"{spec}.toml").is_file():
+        path = SCENARIO_DIR / f"{spec}.toml"
+    if not path.is_file():
+        raise ScenarioError(
+            f"scenario '{spec}' is neither a shipped name ({', '.join(shipped_scenarios())})"
+            " nor an existing TOML file"
+        )
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"scenario file '{path}' is not valid TOML: {error}") from error
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(config: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """A copy of ``config`` with ``key=value`` overrides; a key must already exist."""
+    result = copy.deepcopy(config)
+    for override in overrides:
+        key, sep, text = override.partition("=")
+        if not sep or not key:
+            raise ScenarioError(f"override '{override}' must read key=value")
+        node = result
+        parts = key.strip().split(".")
+        for depth, part in enumerate(parts):
+            if not isinstance(node, dict) or part not in node:
+                where = ".".join(parts[:depth]) or "the scenario"
+                known = ", ".join(sorted(node)) if isinstance(node, dict) else "none"
+                raise ScenarioError(f"unknown scenario key '{key}': {where} has keys {known}")
+            if depth < len(parts) - 1:
+                node = node[part]
+        old = node[parts[-1]]
+        new = _parse_value(text.strip())
+        if isinstance(old, dict) or (isinstance(old, list) != isinstance(new, list)):
+            raise ScenarioError(f"scenario key '{key}' holds {type(old).__name__}; got '{text}'")
+        node[parts[-1]] = new
+    return result
+
+
+def _get(config: dict[str, Any], key: str, default: Any = ...) -> Any:
+    node: Any = config
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            if default is ...:
+                raise ScenarioError(f"scenario key '{key}' is missing")
+            return default
+        node = node[part]
+    return node
+
+
+def _number(config: dict[str, Any], key: str, default: Any = ...) -> float:
+    value = _get(config, key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(f"scenario key '{key}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _vector(config: dict[str, Any], key: str, size: int | None = None, default: Any = ...) -> np.ndarray:
+    value = _get(config, key, default)
+    try:
+        array = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"scenario key '{key}' must be a list of numbers, got {value!r}") from None
+    if size is not None and array.shape != (size,):
+        raise ScenarioError(f"scenario key '{key}' must have {size} numbers, got {len(array)}")
+    if not np.all(np.isfinite(array)):
+        raise ScenarioError(f"scenario key '{key}' must hold finite numbers, got {value!r}")
+    return array
+
+
+def _terms(config: dict[str, Any], key: str) -> tuple[Sinusoid, ...]:
+    raw = _get(config, key, [])
+    terms = []
+    for item in raw:
+        if not (isinstance(item, list) and len(item) == 2):
+            raise ScenarioError(f"scenario key '{key}' must list [amplitude, frequency] pairs")
+        terms.append(Sinusoid(float(item[0]), float(item[1])))
+    return tuple(terms)
+
+
+@dataclass
+class Run:
+    """Everything one run needs: plant (with the truth), controller (with estimates), duration."""
+
+    name: str
+    controller_name: str
+    config: dict[str, Any]
+    plant: SimulatedPlant
+    controller: CooperativeController
+    duration: float
+    object_path: TaskReference
+    disturbance_windows: list[tuple[float, float, str]]
+    change_times: list[float]
+
+
+def _system(config: dict[str, Any]) -> TwoArmSystem:
+    section = _get(config, "system")
+    return build_system(
+        section.get("leader", "planar_3dof"),
+        section.get("follower", "planar_3dof"),
+        section.get("object", "object"),
+        leader_base=section.get("leader_base"),
+        follower_base=section.get("follower_base"),
+        leader_tool=section.get("leader_tool"),
+        follower_tool=section.get("follower_tool"),
+        grasp_frame=section.get("grasp_frame", "grasp"),
+        contact_frame=section.get("contact_frame", "contact"),
+        task=section.get("task", "planar"),
+        gravity=_vector(config, "system.gravity", 3, [0.0, -9.81, 0.0]),
+    )
+
+
+def _object_values(config: dict[str, Any], table: str) -> dict[str, float]:
+    values = {}
+    for kind, value in _get(config, table, {}).items():
+        if isinstance(value, dict):
+            continue
+        if kind == "t":
+            continue
+        values[f"object.{kind}"] = _number(config, f"{table}.{kind}")
+    return values
+
+
+def _disturbance(config: dict[str, Any], nb: int, na: int):
+    pulses = []
+    for index, pulse in enumerate(_get(config, "disturbance", [])):
+        key = f"disturbance[{index}]"
+        arm = pulse.get("arm")
+        if arm not in ("leader", "follower"):
+            raise ScenarioError(f"{key}.arm must be 'leader' or 'follower', got {arm!r}")
+        start, end = float(pulse.get("start", 0.0)), float(pulse.get("end", 0.0))
+        if not end > start:
+            raise ScenarioError(f"{key}: end ({end}) must be after start ({start})")
+        torque = np.asarray(pulse.get("torque", []), dtype=float)
+        size = nb if arm == "leader" else na
+        if torque.shape != (size,):
+            raise ScenarioError(f"{key}.torque must have {size} entries, got {torque.shape}")
+        pulses.append((arm, start, end, torque))
+
+    def disturbance(t: float) -> tuple[np.ndarray, np.ndarray]:
+        d_b, d_a = np.zeros(nb), np.zeros(na)
+        for arm, start, end, torque in pulses:
+            if start <= t < end:
+                shape = math.sin(math.pi * (t - start) / (end - start))
+                if arm == "leader":
+                    d_b = d_b + shape * torque
+                else:
+                    d_a = d_a + shape * torque
+        return d_b, d_a
+
+    windows = [(start, end, arm) for arm, start, end, _ in pulses]
+    return (disturbance if pulses else None), windows
+
+
+def build_run(config: dict[str, Any], controller_name: str = "adaptive-robust") -> Run:
+    """Build plant and controller for ``config``; every bad value is a :class:`ScenarioError`."""
+    if controller_name not in CONTROLLERS:
+        raise CoopCtrlError(
+            f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}"
+        )
+    try:
+        return _build_run(config, controller_name)
+    except CoopCtrlError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError) as error:
+        raise ScenarioError(f"scenario '{config.get('name', '?')}' is malformed: {error}") from error
+
+
+def _build_run(config: dict[str, Any], controller_name: str) -> Run:
+    duration = _number(config, "duration")
+    period = _number(config, "control_period", 1e-3)
+    if not duration > 0 or not period > 0 or period > duration:
+        raise ScenarioError(
+            f"need 0 < control_period <= duration, got control_period={period}, duration={duration}"
+        )
+    substeps = int(_number(config, "plant_substeps", 1))
+    truth = _system(config)
+    nominal = truth.copy()
+    dim = truth.task.dim
+    stiffness = sensor_stiffness(_vector(config, "sensor.stiffness"), dim)
+
+    true_values = _object_values(config, "object")
+    set_parameters(truth, true_values)
+    names = list(_get(config, "estimate.parameters", []))
+    parameters = ParameterSet(nominal, names)
+    initial = _get(config, "estimate.initial", [])
+    if initial == "known":
+        initial = [true_values.get(n, v) for n, v in zip(names, parameters.values(nominal), strict=True)]
+    initial = np.asarray(initial, dtype=float).reshape(-1)
+    if initial.shape != (len(names),):
+        raise ScenarioError(
+            f"estimate.initial must have one value per parameter ({len(names)}), got {initial.shape}"
+        )
+    set_parameters(nominal, dict(zip(names, initial, strict=True)))
+    rates = _vector(config, "estimate.rates", len(names), [])
+    parameters = ParameterSet(nominal, names)
+
+    path = task_reference(
+        _vector(config, "reference.start", dim),
+        _vector(config, "reference.end", dim),
+        duration,
+        [_terms(config, f"reference.{label}") for label in truth.task.pose_labels],
+    )
+    force_path = task_reference(
+        _vector(config, "force_reference.start", dim),
+        _vector(config, "force_reference.end", dim),
+        duration,
+        [_terms(config, f"force_reference.{label}") for label in truth.task.wrench_labels],
+    )
+    leader_guess = _vector(config, "system.leader_guess", truth.leader.nv, pin.neutral(truth.leader.model))
+    follower_guess = _vector(
+        config, "system.follower_guess", truth.follower.nv, pin.neutral(truth.follower.model)
+    )
+    reference = LeaderReference(nominal, path, leader_guess)
+    q_b, qd_b, _ = reference.evaluate(0.0)
+    reference.q_guess = q_b.copy()
+    # The follower starts in contact, its sensor already reading F_da(0).
+    contact, _, _ = truth.contact_kinematics(q_b, qd_b)
+    F_0 = force_path.evaluate(0.0)[0]
+    target = truth.task.pose(contact) + F_0 / stiffness
+    q_a = solve_ik(truth, "follower", truth.follower.tool_frame_id, target, follower_guess, what="follower start")
+
+    step_table = _get(config, "object.step", None)
+    changes = []
+    if step_table is not None:
+        t_step = _number(config, "object.step.t")
+        changes.append(ParameterChange(t_step, _object_values(config, "object.step")))
+    disturbance, windows = _disturbance(config, truth.leader.nv, truth.follower.nv)
+    plant = SimulatedPlant(
+        truth, stiffness, q_b, q_a, qd_b, None, disturbance=disturbance, changes=changes, substeps=substeps
+    )
+    robust_gains = {}
+    for arm in ("leader", "follower"):
+        robust_gains[arm] = RobustGains(
+            _number(config, f"robust.{arm}.eps"),
+            _number(config, f"robust.{arm}.b1"),
+            _number(config, f"robust.{arm}.b2", 0.0),
+            _number(config, f"robust.{arm}.b3", 0.0),
+        )
+    controller = make_controller(
+        controller_name,
+        nominal=nominal,
+        parameters=parameters,
+        leader_reference=reference,
+        force_reference=force_path,
+        stiffness=stiffness,
+        period=period,
+        position_gains=PositionGains(_number(config, "gains.K_db"), _number(config, "gains.K_pb")),
+        force_gains=ForceGains(_number(config, "gains.K_df"), _number(config, "gains.K_pf")),
+        robust_leader=robust_gains["leader"],
+        robust_follower=robust_gains["follower"],
+        rates=rates,
+    )
+    return Run(
+        str(config.get("name", "scenario")),
+        controller_name,
+        config,
+        plant,
+        controller,
+        duration,
+        path,
+        windows,
+        [change.t for change in changes],
+    )

@@ -1,0 +1,138 @@
+"""The closed loop: a controller and a plant, sampled at the controller's rate.
+
+The controller sees measurements only. A :class:`TruthMonitor` may look at the plant's
+true system beside the loop to log what only a simulation can know: the true parameters
+(for P-tilde in eq 26) and condition eq 34. It never feeds anything back.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .control import CooperativeController
+from .errors import DivergenceError, GainError
+from .parameters import ParameterSet
+from .plant import SimulatedPlant
+
+
+@dataclass
+class Trajectory:
+    """Logged signals of a run, one row per control period (arrays after :meth:`freeze`)."""
+
+    columns: dict[str, list] = field(default_factory=dict)
+    diverged: bool = False
+    message: str = ""
+
+    def append(self, **values) -> None:
+        for key, value in values.items():
+            self.columns.setdefault(key, []).append(np.array(value, dtype=float))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every column as a stacked array."""
+        return {key: np.array(value) for key, value in self.columns.items()}
+
+
+class TruthMonitor:
+    """Reads the plant's true system each period for logging (never for control)."""
+
+    def __init__(self, plant: SimulatedPlant, controller: CooperativeController) -> None:
+        self.plant = plant
+        self.controller = controller
+        self.parameters: ParameterSet = controller.parameters
+
+    def true_parameters(self) -> np.ndarray:
+        """P of the plant now, in the controller's parameter description."""
+        return self.parameters.values(self.plant.system)
+
+    def eq34(self) -> tuple[float, float]:
+        """max ||H_b*^-1 Hbar_b* - I|| and ||K_pp (H_a^-1 Hbar_a - I) K_pp^-1|| now (eq 34)."""
+        plant, nominal = self.plant, self.controller.system
+        values = []
+        for true_arm, nominal_arm, q, scale in (
+            (plant.system.leader, nominal.leader, plant.q_leader, None),
+            (plant.system.follower, nominal.follower, plant.q_follower, plant.stiffness),
+        ):
+            H = pin.crba(true_arm.model, true_arm.data, q)
+            H_bar = pin.crba(nominal_arm.model, nominal_arm.data, q)
+            M = np.linalg.solve(H, H_bar) - np.eye(len(q))
+            if scale is not None:
+                # K_pp acts in task space; map through J_a: K J (H^-1 Hbar - I) J^-1 K^-1.
+                pin.computeJointJacobians(true_arm.model, true_arm.data, q)
+                J = plant.system.task.jacobian(true_arm.model, true_arm.data, true_arm.tool_frame_id)
+                M = (scale[:, None] * (J @ M @ np.linalg.inv(J))) / scale[None, :]
+            values.append(float(np.linalg.norm(M, 2)))
+        return values[0], values[1]
+
+
+def simulate(
+    plant: SimulatedPlant,
+    controller: CooperativeController,
+    duration: float,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> Trajectory:
+    """Run the loop for ``duration`` seconds at the controller's period.
+
+    On divergence the run stops; the trajectory holds what was logged before, with
+    ``diverged`` set and ``message`` saying when and why.
+    """
+    if not duration > 0:
+        raise GainError(f"duration must be > 0 s, got {duration!r}")
+    period = controller.period
+    steps = int(round(duration / period))
+    monitor = TruthMonitor(plant, controller)
+    log = Trajectory()
+    system = plant.system
+    for k in range(steps):
+        m = plant.measure()
+        try:
+            out = controller.step(m)
+        except DivergenceError as error:
+            log.diverged, log.message = True, str(error)
+            break
+        log.append(
+            t=m.t,
+            q_leader=m.q_leader,
+            v_leader=m.v_leader,
+            q_follower=m.q_follower,
+            v_follower=m.v_follower,
+            wrench=m.wrench,
+            wrench_rate=m.wrench_rate,
+            object_pose=system.object_pose(m.q_leader),
+            true_parameters=monitor.true_parameters(),
+            eq34=monitor.eq34(),
+            tau_leader=out.tau_leader,
+            tau_follower=out.tau_follower,
+            q_desired=out.q_desired,
+            wrench_desired=out.wrench_desired,
+            X=out.X,
+            Y=out.Y,
+            U=out.U,
+            estimate=out.estimate,
+        )
+        try:
+            plant.step(out.tau_leader, out.tau_follower, period)
+        except DivergenceError as error:
+            log.diverged, log.message = True, str(error)
+            break
+        if progress is not None and k % 500 == 0:
+            progress(m.t)
+    return log
+
+
+def print_progress(label: str) -> Callable[[float], None]:
+    """A progress callback that rewrites one line on stderr."""
+    start = time.perf_counter()
+
+    def report(t: float) -> None:
+        elapsed = time.perf_counter() - start
+        sys.stderr.write(f"\r{label}: t = {t:6.2f} s ({elapsed:5.1f} s wall)")
+        sys.stderr.flush()
+
+    return report
