@@ -147,7 +147,11 @@ class LeaderReference:
         x, xd, xdd = self.object_path.evaluate(t)
         pose, rate, acc = self.object_to_tool(x, xd, xdd)
         tool = self.system.leader.tool_frame_id
-        q = solve_ik(self.system, "leader", tool, pose, self.q_guess, what=f"leader at t = {t:.3f} s")
+        q = solve_ik(
+            self.system, "leader", tool, pose, self.q_guess, what=f"leader at t = {t:.3f} s"
+        )
         self.q_guess = q
-        qd, qdd = joint_rates(self.system, "leader", tool, q, rate, acc, what=f"leader at t = {t:.3f} s")
+        qd, qdd = joint_rates(
+            self.system, "leader", tool, q, rate, acc, what=f"leader at t = {t:.3f} s"
+        )
         return q, qd, qdd

@@ -106,12 +106,16 @@ def _number(config: dict[str, Any], key: str, default: Any = ...) -> float:
     return float(value)
 
 
-def _vector(config: dict[str, Any], key: str, size: int | None = None, default: Any = ...) -> np.ndarray:
+def _vector(
+    config: dict[str, Any], key: str, size: int | None = None, default: Any = ...
+) -> np.ndarray:
     value = _get(config, key, default)
     try:
         array = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise ScenarioError(f"scenario key '{key}' must be a list of numbers, got {value!r}") from None
+        raise ScenarioError(
+            f"scenario key '{key}' must be a list of numbers, got {value!r}"
+        ) from None
     if size is not None and array.shape != (size,):
         raise ScenarioError(f"scenario key '{key}' must have {size} numbers, got {len(array)}")
     if not np.all(np.isfinite(array)):
@@ -144,7 +148,8 @@ class Run:
     change_times: list[float]
 
 
-def _system(config: dict[str, Any]) -> TwoArmSystem:
+def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
+    """The two-arm system named by a scenario's ``[system]`` table (URDF parameters)."""
     section = _get(config, "system")
     return build_system(
         section.get("leader", "planar_3dof"),
@@ -214,7 +219,9 @@ def build_run(config: dict[str, Any], controller_name: str = "adaptive-robust") 
     except CoopCtrlError:
         raise
     except (TypeError, ValueError, KeyError, AttributeError) as error:
-        raise ScenarioError(f"scenario '{config.get('name', '?')}' is malformed: {error}") from error
+        raise ScenarioError(
+            f"scenario '{config.get('name', '?')}' is malformed: {error}"
+        ) from error
 
 
 def _build_run(config: dict[str, Any], controller_name: str) -> Run:
@@ -225,7 +232,7 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
             f"need 0 < control_period <= duration, got control_period={period}, duration={duration}"
         )
     substeps = int(_number(config, "plant_substeps", 1))
-    truth = _system(config)
+    truth = system_from_config(config)
     nominal = truth.copy()
     dim = truth.task.dim
     stiffness = sensor_stiffness(_vector(config, "sensor.stiffness"), dim)
@@ -236,11 +243,13 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
     parameters = ParameterSet(nominal, names)
     initial = _get(config, "estimate.initial", [])
     if initial == "known":
-        initial = [true_values.get(n, v) for n, v in zip(names, parameters.values(nominal), strict=True)]
+        initial = [
+            true_values.get(n, v) for n, v in zip(names, parameters.values(nominal), strict=True)
+        ]
     initial = np.asarray(initial, dtype=float).reshape(-1)
     if initial.shape != (len(names),):
         raise ScenarioError(
-            f"estimate.initial must have one value per parameter ({len(names)}), got {initial.shape}"
+            f"estimate.initial needs one value per parameter ({len(names)}), got {initial.shape}"
         )
     set_parameters(nominal, dict(zip(names, initial, strict=True)))
     rates = _vector(config, "estimate.rates", len(names), [])
@@ -258,7 +267,9 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         duration,
         [_terms(config, f"force_reference.{label}") for label in truth.task.wrench_labels],
     )
-    leader_guess = _vector(config, "system.leader_guess", truth.leader.nv, pin.neutral(truth.leader.model))
+    leader_guess = _vector(
+        config, "system.leader_guess", truth.leader.nv, pin.neutral(truth.leader.model)
+    )
     follower_guess = _vector(
         config, "system.follower_guess", truth.follower.nv, pin.neutral(truth.follower.model)
     )
@@ -269,7 +280,14 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
     contact, _, _ = truth.contact_kinematics(q_b, qd_b)
     F_0 = force_path.evaluate(0.0)[0]
     target = truth.task.pose(contact) + F_0 / stiffness
-    q_a = solve_ik(truth, "follower", truth.follower.tool_frame_id, target, follower_guess, what="follower start")
+    q_a = solve_ik(
+        truth,
+        "follower",
+        truth.follower.tool_frame_id,
+        target,
+        follower_guess,
+        what="follower start",
+    )
 
     step_table = _get(config, "object.step", None)
     changes = []
@@ -278,7 +296,15 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         changes.append(ParameterChange(t_step, _object_values(config, "object.step")))
     disturbance, windows = _disturbance(config, truth.leader.nv, truth.follower.nv)
     plant = SimulatedPlant(
-        truth, stiffness, q_b, q_a, qd_b, None, disturbance=disturbance, changes=changes, substeps=substeps
+        truth,
+        stiffness,
+        q_b,
+        q_a,
+        qd_b,
+        None,
+        disturbance=disturbance,
+        changes=changes,
+        substeps=substeps,
     )
     robust_gains = {}
     for arm in ("leader", "follower"):

@@ -64,7 +64,9 @@ class TruthMonitor:
             if scale is not None:
                 # K_pp acts in task space; map through J_a: K J (H^-1 Hbar - I) J^-1 K^-1.
                 pin.computeJointJacobians(true_arm.model, true_arm.data, q)
-                J = plant.system.task.jacobian(true_arm.model, true_arm.data, true_arm.tool_frame_id)
+                J = plant.system.task.jacobian(
+                    true_arm.model, true_arm.data, true_arm.tool_frame_id
+                )
                 M = (scale[:, None] * (J @ M @ np.linalg.inv(J))) / scale[None, :]
             values.append(float(np.linalg.norm(M, 2)))
         return values[0], values[1]
@@ -85,7 +87,7 @@ def simulate(
     if not duration > 0:
         raise GainError(f"duration must be > 0 s, got {duration!r}")
     period = controller.period
-    steps = int(round(duration / period))
+    steps = round(duration / period)
     monitor = TruthMonitor(plant, controller)
     log = Trajectory()
     system = plant.system

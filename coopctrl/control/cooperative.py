@@ -92,7 +92,9 @@ class CooperativeController:
         self.robust_leader = robust_leader
         self.robust_follower = robust_follower
         self.leader = LeaderPositionControl(nominal.leader, self.position_gains)
-        self.follower = FollowerForceControl(nominal.follower, nominal.task, stiffness, self.force_gains)
+        self.follower = FollowerForceControl(
+            nominal.follower, nominal.task, stiffness, self.force_gains
+        )
         self.nominal_values = parameters.values(nominal)
         self.law = AdaptiveLaw(self.nominal_values, rates) if adaptive and len(parameters) else None
         self._leader_columns = parameters.role_indices["leader"]
@@ -118,7 +120,9 @@ class CooperativeController:
         mu_b = 2 * E_dot + self.position_gains.K_db * E
         mu_f = 2 * E_f_dot + self.force_gains.K_df * E_f
         if self.robust:
-            U_b = robust_control(self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot))
+            U_b = robust_control(
+                self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot)
+            )
             U_f = robust_control(
                 self.robust_follower, mu_f, robust_bound(self.robust_follower, E_f, E_f_dot)
             )
@@ -127,8 +131,17 @@ class CooperativeController:
         J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
         tau_b = self.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
         tau_a = self.follower.torque(
-            m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot, U_f,
-            J, J_inv, J_dot,
+            m.q_follower,
+            m.v_follower,
+            m.wrench,
+            m.wrench_rate,
+            Fdd_d,
+            E_f,
+            E_f_dot,
+            U_f,
+            J,
+            J_inv,
+            J_dot,
         )
         estimate = self.estimate
         if self.law is not None:
@@ -150,7 +163,9 @@ class CooperativeController:
         nb = self.system.leader.nv
         W = np.zeros((nb + self.system.follower.nv, len(self.parameters)))
         if len(self._leader_columns):
-            W_b = self.parameters.regressor("leader", self.system.leader, m.q_leader, m.v_leader, qdd_d)
+            W_b = self.parameters.regressor(
+                "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
+            )
             tau_b = tau_b + W_b @ delta[self._leader_columns]
             W[:nb, self._leader_columns] = np.linalg.solve(self.leader.inertia(m.q_leader), W_b)
         if len(self._follower_columns):

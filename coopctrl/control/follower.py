@@ -48,8 +48,10 @@ class FollowerForceControl:
     def joint_acceleration(
         self, J_inv: np.ndarray, J_dot: np.ndarray, force_acc: np.ndarray, wrench_rate: np.ndarray
     ) -> np.ndarray:
-        """J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: qdd_a that gives Fdd_a = force_acc."""
-        return J_inv @ (self.compliance * force_acc - J_dot @ (J_inv @ (self.compliance * wrench_rate)))
+        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc."""
+        return J_inv @ (
+            self.compliance * force_acc - J_dot @ (J_inv @ (self.compliance * wrench_rate))
+        )
 
     def torque(
         self,

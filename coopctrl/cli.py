@@ -1,0 +1,164 @@
+"""Command line: ``coopctrl run``, ``coopctrl reproduce``, ``coopctrl play``.
+
+Errors that a user can cause are printed on one line (``coopctrl: error: ...``) and the
+command exits with status 2; a run that diverges is reported and exits with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .control import CONTROLLERS
+from .errors import CoopCtrlError
+from .runio import write_json
+
+#: What `coopctrl reproduce` runs: both paper cases, panels (a) and (b).
+REPRODUCE_CASES = ("fig2", "fig3")
+REPRODUCE_CONTROLLERS = ("inverse-dynamics", "adaptive-robust")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="coopctrl", description="Robust and adaptive control of two cooperating arms."
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="simulate one scenario with one controller")
+    run.add_argument("scenario", help="shipped scenario name (fig2, fig3, ...) or a TOML file")
+    run.add_argument("--controller", default="adaptive-robust", choices=list(CONTROLLERS))
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value, e.g. --set object.mass=35 (repeatable)",
+    )
+    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument("--play", action="store_true", help="play the run in meshcat when it ends")
+    run.add_argument("--quiet", action="store_true", help="no progress line")
+    reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
+    reproduce.add_argument("--out", type=Path, required=True, help="output folder")
+    reproduce.add_argument("--quiet", action="store_true", help="no progress line")
+    play = commands.add_parser("play", help="play a run's output folder in meshcat")
+    play.add_argument("folder", type=Path, help="a run's output folder (DIR/<case>/<controller>)")
+    play.add_argument("--html", type=Path, help="write a self-contained HTML file instead")
+    return parser
+
+
+def _run_one(config, controller: str, out: Path, quiet: bool) -> dict:
+    from .experiment import execute
+    from .simulate import print_progress
+
+    label = f"{config.get('name', 'scenario')}/{controller}"
+    progress = None if quiet else print_progress(label)
+    metrics = execute(config, controller, out, progress=progress)
+    if not quiet:
+        sys.stderr.write("\n")
+    return metrics
+
+
+def _summary_line(metrics: dict) -> str:
+    if metrics.get("diverged"):
+        return (
+            f"{metrics['scenario']}/{metrics['controller']}: DIVERGED: {metrics.get('message', '')}"
+        )
+    forces = ", ".join(f"{k} {v:.3g}" for k, v in metrics["rms_force_error"].items())
+    estimates = ", ".join(
+        f"{name} {p['estimate_final']:.4g} (actual {p['actual_final']:.4g})"
+        for name, p in metrics["parameters"].items()
+    )
+    return (
+        f"{metrics['scenario']}/{metrics['controller']}: RMS position error"
+        f" {metrics['rms_position_error_m']:.4g} m; RMS force error {forces}; {estimates}"
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``coopctrl`` command."""
+    args = _parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except CoopCtrlError as error:
+        message = " ".join(str(error).split())
+        print(f"coopctrl: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("coopctrl: interrupted", file=sys.stderr)
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    from .scenario import apply_overrides, load_config
+
+    if args.command == "run":
+        config = apply_overrides(load_config(args.scenario), args.overrides)
+        out = args.out / str(config.get("name", Path(args.scenario).stem)) / args.controller
+        metrics = _run_one(config, args.controller, out, args.quiet)
+        print(_summary_line(metrics))
+        print(f"wrote {out}")
+        if metrics.get("diverged"):
+            print(
+                f"coopctrl: error: the run diverged: {metrics.get('message', '')}", file=sys.stderr
+            )
+            return 3
+        if args.play:
+            return _play(out, None)
+        return 0
+    if args.command == "reproduce":
+        summary = {}
+        diverged = False
+        for case in REPRODUCE_CASES:
+            config = load_config(case)
+            for controller in REPRODUCE_CONTROLLERS:
+                out = args.out / case / controller
+                metrics = _run_one(config, controller, out, args.quiet)
+                summary.setdefault(case, {})[controller] = metrics
+                diverged |= bool(metrics.get("diverged"))
+                print(_summary_line(metrics))
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_json(args.out / "summary.json", summary)
+        print(f"wrote {args.out / 'summary.json'}")
+        print(json.dumps(_ratios(summary), indent=2))
+        return 3 if diverged else 0
+    if args.command == "play":
+        return _play(args.folder, args.html)
+    raise AssertionError(args.command)  # argparse rejects other commands
+
+
+def _ratios(summary: dict) -> dict:
+    """Improvement of adaptive-robust over inverse-dynamics, per case (baseline / new)."""
+    ratios = {}
+    for case, runs in summary.items():
+        base, new = runs.get("inverse-dynamics", {}), runs.get("adaptive-robust", {})
+        if base.get("diverged", True) or new.get("diverged", True):
+            continue
+        ratios[case] = {
+            "rms_position_error": base["rms_position_error_m"] / new["rms_position_error_m"],
+            "rms_force_error": {
+                k: base["rms_force_error"][k] / new["rms_force_error"][k]
+                for k in new["rms_force_error"]
+            },
+        }
+    return {"improvement_inverse_dynamics_over_adaptive_robust": ratios}
+
+
+def _play(folder: Path, html: Path | None) -> int:
+    try:
+        from . import viz
+    except ImportError as error:  # pragma: no cover
+        raise CoopCtrlError(f"playback is not available: {error}") from error
+    result = viz.play(folder, html=html)
+    if html is not None:
+        print(f"wrote {result}")
+        return 0
+    print(f"meshcat viewer: {result} (Ctrl-C to stop)")
+    viz.serve_forever()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""Numbers of a run: tracking and force errors, final estimates, eq 34, divergence."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def _rms(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    return np.sqrt(np.mean(values**2, axis=axis))
+
+
+def compute_metrics(
+    signals: dict[str, np.ndarray],
+    parameter_names: list[str],
+    wrench_labels: tuple[str, ...],
+    diverged: bool,
+) -> dict[str, Any]:
+    """metrics.json of a run (the keys are documented in the README)."""
+    if diverged or len(signals.get("t", ())) == 0:
+        return {"diverged": True, "steps": len(signals.get("t", ()))}
+    position_error = signals["object_pose"][:, :2] - signals["object_pose_desired"][:, :2]
+    distance = np.linalg.norm(position_error, axis=1)
+    force_error = signals["wrench"] - signals["wrench_desired"]
+    orientation_error = signals["object_pose"][:, 2] - signals["object_pose_desired"][:, 2]
+    metrics: dict[str, Any] = {
+        "diverged": False,
+        "duration_s": float(signals["t"][-1] - signals["t"][0]),
+        "rms_position_error_m": float(_rms(distance)),
+        "max_position_error_m": float(distance.max()),
+        "rms_orientation_error_rad": float(_rms(orientation_error)),
+        "rms_force_error": dict(zip(wrench_labels, _rms(force_error).tolist(), strict=True)),
+        "max_force_error": dict(
+            zip(wrench_labels, np.abs(force_error).max(axis=0).tolist(), strict=True)
+        ),
+        "rms_force_error_norm": float(_rms(np.linalg.norm(force_error, axis=1))),
+        "rms_torque_leader": float(_rms(np.linalg.norm(signals["tau_leader"], axis=1))),
+        "rms_torque_follower": float(_rms(np.linalg.norm(signals["tau_follower"], axis=1))),
+        "eq34_max": {
+            "leader": float(signals["eq34"][:, 0].max()),
+            "follower": float(signals["eq34"][:, 1].max()),
+        },
+        "parameters": {},
+    }
+    estimate, truth = signals["estimate"], signals["true_parameters"]
+    for index, name in enumerate(parameter_names):
+        actual, final = float(truth[-1, index]), float(estimate[-1, index])
+        metrics["parameters"][name] = {
+            "actual_final": actual,
+            "estimate_initial": float(estimate[0, index]),
+            "estimate_final": final,
+            "relative_error_final": abs(final - actual) / abs(actual) if actual else abs(final),
+            "time_within_5_percent_s": _settling_time(
+                signals["t"], estimate[:, index], truth[:, index]
+            ),
+        }
+    return metrics
+
+
+def _settling_time(t: np.ndarray, estimate: np.ndarray, actual: np.ndarray) -> float | None:
+    """First time after which the estimate stays within 5 % of the actual value (or None)."""
+    outside = np.abs(estimate - actual) > 0.05 * np.abs(actual)
+    if outside[-1]:
+        return None
+    indices = np.flatnonzero(outside)
+    return float(t[0]) if len(indices) == 0 else float(t[min(indices[-1] + 1, len(t) - 1)])

@@ -1,0 +1,71 @@
+"""Figures laid out like the paper's panels (Fig. 2, Fig. 3).
+
+``forces_errors.png``: the sensor wrench T_z, F_x, F_y above (measured solid, desired
+dashed) and the object's position errors E_x, E_y below; ``estimates.png``: estimated
+against actual parameters (actual dashed), as panels (c).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+_UNITS = {"F_x": "N", "F_y": "N", "F_z": "N", "T_x": "N m", "T_y": "N m", "T_z": "N m"}
+
+
+def _mark_events(axis, info: dict[str, Any]) -> None:
+    for start, end, _ in info.get("disturbance_windows", []):
+        axis.axvspan(start, end, color="tab:red", alpha=0.08, lw=0)
+    for t in info.get("parameter_change_times", []):
+        axis.axvline(t, color="tab:purple", lw=0.8, ls=":")
+
+
+def plot_run(folder: Path, signals: dict[str, np.ndarray], info: dict[str, Any]) -> list[Path]:
+    """Write the run's figures into ``folder``; returns their paths."""
+    t = signals["t"]
+    labels = info["wrench_labels"]
+    title = f"{info['scenario'].get('name', '')}: {info['controller']}"
+    order = [labels.index(name) for name in ("T_z", "F_x", "F_y") if name in labels] or list(
+        range(len(labels))
+    )
+    figure, axes = plt.subplots(len(order) + 2, 1, figsize=(7, 9), sharex=True)
+    for axis, index in zip(axes, order, strict=False):
+        axis.plot(t, signals["wrench"][:, index], lw=1.0, label="measured")
+        axis.plot(t, signals["wrench_desired"][:, index], "k--", lw=0.8, label="desired")
+        axis.set_ylabel(f"{labels[index]} [{_UNITS.get(labels[index], '')}]")
+        _mark_events(axis, info)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(title)
+    error = signals["object_pose"][:, :2] - signals["object_pose_desired"][:, :2]
+    for axis, column, name in zip(axes[len(order) :], (0, 1), ("E_x", "E_y"), strict=True):
+        axis.plot(t, error[:, column], lw=1.0)
+        axis.set_ylabel(f"{name} [m]")
+        _mark_events(axis, info)
+    axes[-1].set_xlabel("t [s]")
+    figure.tight_layout()
+    paths = [folder / "forces_errors.png"]
+    figure.savefig(paths[0], dpi=110)
+    plt.close(figure)
+    names = info.get("parameter_names", [])
+    if names:
+        figure, axes = plt.subplots(len(names), 1, figsize=(7, 2.2 * len(names) + 0.6), sharex=True)
+        axes = np.atleast_1d(axes)
+        for index, (axis, name) in enumerate(zip(axes, names, strict=True)):
+            axis.plot(t, signals["estimate"][:, index], lw=1.2, label="estimate")
+            axis.plot(t, signals["true_parameters"][:, index], "k--", lw=1.0, label="actual")
+            axis.set_ylabel(name)
+            _mark_events(axis, info)
+        axes[0].legend(loc="lower right", fontsize=8)
+        axes[0].set_title(f"{title}: estimated vs actual")
+        axes[-1].set_xlabel("t [s]")
+        figure.tight_layout()
+        paths.append(folder / "estimates.png")
+        figure.savefig(paths[-1], dpi=110)
+        plt.close(figure)
+    return paths
