@@ -201,6 +201,8 @@ class TwoArmSystem:
     def leader_dynamics(self, q_b: np.ndarray, v_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H_b* and n_b* of eq 6: inertia and nonlinear effects (with gravity) of arm b + object."""
         arm = self.leader
+        q_b, v_b = np.asarray(q_b, dtype=float), np.asarray(v_b, dtype=float)
+        arm.check_state(q_b, v_b)
         H = pin.crba(arm.model, arm.data, q_b)
         n = pin.nonLinearEffects(arm.model, arm.data, q_b, v_b)
         return H, n.copy()
@@ -208,6 +210,8 @@ class TwoArmSystem:
     def follower_dynamics(self, q_a: np.ndarray, v_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H_a and C_a of eq 1 (C_a with Coriolis, centrifugal and gravity terms)."""
         arm = self.follower
+        q_a, v_a = np.asarray(q_a, dtype=float), np.asarray(v_a, dtype=float)
+        arm.check_state(q_a, v_a)
         H = pin.crba(arm.model, arm.data, q_a)
         n = pin.nonLinearEffects(arm.model, arm.data, q_a, v_a)
         return H, n.copy()
