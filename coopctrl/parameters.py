@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .errors import ParameterError
+from .errors import DimensionError, ParameterError
 from .model import Arm, TwoArmSystem
 
 #: Kinds of parameter, in Pinocchio's dynamic-parameter order where it applies.
@@ -179,7 +179,12 @@ class ParameterSet:
 
     def apply(self, system: TwoArmSystem, values: np.ndarray) -> None:
         """Set this set's parameters of ``system`` to the vector ``values``."""
-        set_parameters(system, dict(zip(self.names, np.asarray(values, dtype=float), strict=False)))
+        vector = np.asarray(values, dtype=float).reshape(-1)
+        if vector.shape != (len(self.names),):
+            raise DimensionError(
+                f"expected {len(self.names)} values for {list(self.names)}, got {vector.shape[0]}"
+            )
+        set_parameters(system, dict(zip(self.names, vector, strict=True)))
 
     def regressor(
         self, role: str, arm: Arm, q: np.ndarray, v: np.ndarray, a: np.ndarray
