@@ -46,6 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     play = commands.add_parser("play", help="play a run's output folder in meshcat")
     play.add_argument("folder", type=Path, help="a run's output folder (DIR/<case>/<controller>)")
     play.add_argument("--html", type=Path, help="write a self-contained HTML file instead")
+    play.add_argument("--no-browser", action="store_true", help="do not open a web browser")
     return parser
 
 
@@ -106,7 +107,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             )
             return 3
         if args.play:
-            return _play(out, None)
+            return _play(out, None, open_browser=True)
         return 0
     if args.command == "reproduce":
         summary = {}
@@ -125,7 +126,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(json.dumps(_ratios(summary), indent=2))
         return 3 if diverged else 0
     if args.command == "play":
-        return _play(args.folder, args.html)
+        return _play(args.folder, args.html, open_browser=not args.no_browser)
     raise AssertionError(args.command)  # argparse rejects other commands
 
 
@@ -146,16 +147,14 @@ def _ratios(summary: dict) -> dict:
     return {"improvement_inverse_dynamics_over_adaptive_robust": ratios}
 
 
-def _play(folder: Path, html: Path | None) -> int:
-    try:
-        from . import viz
-    except ImportError as error:  # pragma: no cover
-        raise CoopCtrlError(f"playback is not available: {error}") from error
-    result = viz.play(folder, html=html)
+def _play(folder: Path, html: Path | None, *, open_browser: bool) -> int:
+    from . import viz
+
+    result = viz.play(folder, html=html, open_server=open_browser)
     if html is not None:
         print(f"wrote {result}")
         return 0
-    print(f"meshcat viewer: {result} (Ctrl-C to stop)")
+    print("Ctrl-C to stop")
     viz.serve_forever()
     return 0
 

@@ -87,7 +87,7 @@ def resolve(spec: str | Path) -> RobotDescription:
         urdf = robots / relative
         if not urdf.is_file():
             raise RobotNotFoundError(f"example-robot-data has no file {relative} for '{text}'")
-        return RobotDescription(urdf, (robots, robots.parent), tool)
+        return RobotDescription(urdf, (robots, robots.parent, robots.parent.parent), tool)
     shipped = sorted(p.stem for p in URDF_DIR.glob("*.urdf"))
     raise RobotNotFoundError(
         f"robot '{text}' is neither a URDF file, a shipped URDF ({', '.join(shipped)}) "

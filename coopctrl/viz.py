@@ -1,0 +1,515 @@
+"""Meshcat playback of a run: both arms, the object, the sensor force and the object's paths.
+
+:func:`play` rebuilds the two-arm system of a run folder, draws every URDF from its visual
+geometry and turns the recorded trajectory into a meshcat animation on the simulation's
+clock (one second in the viewer is one second of the run), served live or saved as one
+offline HTML file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html as html_text
+import io
+import signal
+import threading
+import time
+import webbrowser
+from pathlib import Path
+from typing import NamedTuple
+
+import meshcat
+import meshcat.geometry as mg
+import meshcat.transformations as mtf
+import numpy as np
+import pinocchio as pin
+from meshcat.animation import Animation, AnimationFrameVisualizer
+from pinocchio.visualize import MeshcatVisualizer
+
+from .errors import UrdfError
+from .model import TwoArmSystem
+from .robots import RobotDescription, load_model
+from .runio import RunFolderError, RunRecord, load_run
+from .scenario import system_from_config
+
+FRAME_RATE = 30.0  # [frames/s] of the animation keys; three.js interpolates between them
+STEP_MARKER_HOLD = 1.0  # [s] a parameter step is instantaneous; its marker stays this long
+ARROW_FRACTION = 0.2  # the largest force is drawn this long, as a fraction of the scene size
+MAX_PATH_POINTS = 2000  # the object's paths are drawn through at most this many samples
+
+ROOT = "coopctrl"  # meshcat node holding the scene, in the world frame of the run
+_VISUAL = pin.GeometryType.VISUAL
+_AXES = {"x": 0, "y": 1, "z": 2}
+_SIGNALS = ("t", "q_leader", "q_follower", "wrench", "object_pose", "object_pose_desired")
+_CAMERA_FOV = 75.0  # [deg] vertical field of view of meshcat's default camera
+_CAMERA_ASPECT = 4.0 / 3.0  # the narrowest window the camera distance is chosen for
+_CAMERA_ELEVATION = np.radians(15.0)  # the camera looks slightly down on the scene
+_CAMERA_MARGIN = 1.15  # the scene's box fills at most 1 / 1.15 of the view
+
+_ARROW_SHAFT_RADIUS = 0.03  # [m] thicker than the paper's links, so it shows around them
+_ARROW_HEAD = (0.1, 0.06)  # [m] length and radius of the arrow's cone
+_MARKER_LIFT = 0.2  # [m] the parameter-step marker floats this far above the object
+_DISTURBANCE_RADIUS = 0.15  # [m] red sphere around the base of a disturbed arm
+_STEP_RADIUS = 0.06  # [m]
+
+_FORCE_COLOR = 0x20B040  # green
+_DESIRED_COLOR = 0x404040  # dark grey
+_ACTUAL_COLOR = 0x1F5FD0  # blue, like the object
+_DISTURBANCE_COLOR = 0xE0201B  # red, like the disturbance windows of the figures
+_STEP_COLOR = 0x9B30FF  # purple, like the parameter steps of the figures
+
+#: Viewers served by :func:`play`, kept alive until :func:`serve_forever` or :func:`close`.
+_LIVE: list[meshcat.Visualizer] = []
+
+
+class Playback(NamedTuple):
+    """A run drawn in a meshcat viewer and its animation."""
+
+    animation: Animation
+    frame_rate: float  # [frames/s]
+    duration: float  # [s] time of the last frame, in the run's and the viewer's clock
+    force_scale: float  # [N/m] the force arrow is |F| / force_scale long
+
+
+class UrdfVisual:
+    """One URDF's visual geometry, drawn by Pinocchio's MeshcatVisualizer under ``node``.
+
+    The URDF is parsed on its own (fixed root), so its geometry is placed in the frame of
+    ``node``; the caller places ``node`` in the world (an arm's base, the carried object).
+    Meshes resolve against the description's ``package_dirs``.
+    """
+
+    def __init__(self, vis: meshcat.Visualizer, description: RobotDescription, node: str) -> None:
+        model = load_model(description)
+        try:
+            geometry = pin.buildGeomFromUrdf(
+                model,
+                str(description.urdf_path),
+                _VISUAL,
+                package_dirs=[str(folder) for folder in description.package_dirs],
+            )
+        except (RuntimeError, ValueError) as error:
+            first_line = (str(error).strip().splitlines() or ["no message"])[0]
+            raise UrdfError(
+                f"visual geometry of URDF '{description.urdf_path}' does not load: {first_line}"
+            ) from error
+        self.viewer = MeshcatVisualizer(model, None, geometry)
+        self.viewer.initViewer(viewer=vis)
+        self.viewer.loadViewerModel(rootNodeName=node)
+        self.viewer.display(pin.neutral(model))
+        self._moving = [
+            (index, self.viewer.getViewerNodeName(item, _VISUAL))
+            for index, item in enumerate(geometry.geometryObjects)
+            if item.parentJoint > 0
+        ]
+
+    def keyframe(self, frame: AnimationFrameVisualizer, q: np.ndarray) -> None:
+        """Key the placement of every geometry that moves with the joints at ``q``."""
+        viewer = self.viewer
+        pin.forwardKinematics(viewer.model, viewer.data, q)
+        pin.updateGeometryPlacements(
+            viewer.model, viewer.data, viewer.visual_model, viewer.visual_data
+        )
+        for index, name in self._moving:
+            # Only position and orientation are keyed; a mesh's scale stays as displayed.
+            frame[name].set_transform(viewer.visual_data.oMg[index].homogeneous)
+
+
+def play(
+    run_folder: str | Path,
+    *,
+    html: str | Path | None = None,
+    open_server: bool = True,
+    realtime: bool = True,
+    force_scale: float | None = None,
+) -> str | Path:
+    """Play a run folder in meshcat; return the HTML file written, or the viewer's URL.
+
+    With ``html``, one self-contained file holding the whole animation is written (it opens
+    offline, without a server) and its path returned. Without, a meshcat server is started
+    on localhost, its URL printed and returned; it lives until :func:`serve_forever` sees
+    Ctrl-C (or :func:`close`), and ``open_server`` opens it in the default web browser.
+    ``realtime`` starts the animation at 1x speed when the page loads; with ``False`` it
+    waits for the play button of the viewer's Animations panel (which also pauses, resets
+    and scrubs; meshcat's time slider acts once the animation has been played).
+    ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run if ``None``.
+
+    A folder that is not a run, or holds a diverged run, raises :class:`RunFolderError`.
+    """
+    record = load_run(run_folder)
+    _signals(record)  # refuse a partial run before starting a server
+    system = system_from_config(record.config)
+    vis = _start_viewer()
+    try:
+        playback = draw_run(vis, record, system, force_scale=force_scale)
+        vis.set_animation(playback.animation, play=realtime, repetitions=1)
+        if html is None:
+            _LIVE.append(vis)
+            url = vis.url()
+            print(
+                f"meshcat viewer of '{record.folder}' at {url} (force arrow:"
+                f" {playback.force_scale:g} N per m); Ctrl-C stops it",
+                flush=True,
+            )
+            if open_server:
+                webbrowser.open(url, new=2)
+            return url
+        path = Path(html)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(_offline_page(vis.static_html(), record, playback))
+        return path
+    finally:
+        if vis not in _LIVE:
+            _stop(vis)
+
+
+def serve_forever() -> None:
+    """Keep the viewers started by :func:`play` served until Ctrl-C, then stop them.
+
+    SIGTERM stops them too: meshcat's servers run in their own session and would
+    otherwise outlive a terminated process.
+    """
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if in_main_thread else None
+    try:
+        while _LIVE and all(vis.window.server_proc.poll() is None for vis in _LIVE):
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        close()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def close() -> None:
+    """Stop every meshcat server started by :func:`play`."""
+    while _LIVE:
+        _stop(_LIVE.pop())
+
+
+def draw_run(
+    vis: meshcat.Visualizer,
+    record: RunRecord,
+    system: TwoArmSystem,
+    *,
+    force_scale: float | None = None,
+    frame_rate: float = FRAME_RATE,
+) -> Playback:
+    """Draw ``record`` (a run of ``system``) into ``vis`` and build its animation.
+
+    Drawn: both arms and the object from their URDFs; the sensor force F_a that the
+    follower applies to the object, as an arrow ending at the follower's tool and
+    |F| / ``force_scale`` long; the desired (grey) and actual (blue) path of the object's
+    centre; a red sphere around the base of an arm while a disturbance acts on it and a
+    purple sphere above the object for :data:`STEP_MARKER_HOLD` after a parameter step.
+    """
+    signals = _signals(record)
+    t = signals["t"]
+    # Keys every 1 / frame_rate from t = 0 and one at the last sample, each showing the last
+    # control period that started at or before its time: the viewer's clock is the run's.
+    frame_times = np.append(np.arange(np.ceil(t[-1] * frame_rate - 1e-9)) / frame_rate, t[-1])
+    rows = np.clip(np.searchsorted(t, frame_times + 1e-9, side="right") - 1, 0, len(t) - 1)
+    animation = Animation(default_framerate=frame_rate)
+    # meshcat's keys count frames; three.js divides them by the clip's rate into seconds.
+    frames = [animation.at_frame(vis, float(time * frame_rate)) for time in frame_times]
+
+    leader, follower = system.leader, system.follower
+    arms = {
+        role: UrdfVisual(vis, system.descriptions[role], f"{ROOT}/{role}")
+        for role in ("leader", "follower")
+    }
+    for role, placement in system.base_placements.items():
+        vis[f"{ROOT}/{role}"].set_transform(placement.homogeneous)
+    carried = UrdfVisual(vis, system.descriptions["object"], f"{ROOT}/object")
+    object_name = leader.model.frames[system.object_frame_id].name
+    object_model = carried.viewer.model
+    root_in_object = object_model.frames[object_model.getFrameId(object_name)].placement.inverse()
+
+    objects, tools, joints = [], [], []
+    for frame, row in zip(frames, rows, strict=True):
+        q_b, q_a = signals["q_leader"][row], signals["q_follower"][row]
+        arms["leader"].keyframe(frame, q_b)
+        arms["follower"].keyframe(frame, q_a)
+        pin.forwardKinematics(leader.model, leader.data, q_b)
+        pin.forwardKinematics(follower.model, follower.data, q_a)
+        objects.append(
+            pin.updateFramePlacement(leader.model, leader.data, system.object_frame_id).copy()
+        )
+        tools.append(
+            pin.updateFramePlacement(
+                follower.model, follower.data, follower.tool_frame_id
+            ).translation.copy()
+        )
+        for arm in (leader, follower):
+            joints.extend(arm.data.oMi[j].translation.copy() for j in range(1, arm.model.njoints))
+        frame[f"{ROOT}/object"].set_transform((objects[-1] * root_in_object).homogeneous)
+
+    centres = np.array([placement.translation for placement in objects])
+    bases = np.array([placement.translation for placement in system.base_placements.values()])
+    scene_points = np.vstack([np.array(joints), centres, np.array(tools), bases])
+    forces = _forces(signals["wrench"][rows], system)
+    if force_scale is None:
+        force_scale = _force_scale(forces, scene_points)
+    up = _up(system.gravity)
+    _draw_paths(vis, system, signals)
+    _draw_force(vis, frames, np.array(tools), forces, force_scale)
+    _draw_markers(vis, frames, frame_times, record, system, centres + _MARKER_LIFT * up)
+    _place_scene(vis, scene_points, up)
+    return Playback(animation, frame_rate, float(frame_times[-1]), float(force_scale))
+
+
+def _signals(record: RunRecord) -> dict[str, np.ndarray]:
+    missing = [name for name in _SIGNALS if name not in record.signals]
+    if missing:
+        raise RunFolderError(
+            f"the run in '{record.folder}' has no signal {', '.join(missing)} to play"
+            " (expected a trajectory.npz written by `coopctrl run`)"
+        )
+    if len(record.signals["t"]) == 0:
+        raise RunFolderError(f"the run in '{record.folder}' holds no samples; nothing to play")
+    return record.signals
+
+
+def _start_viewer() -> meshcat.Visualizer:
+    """A meshcat server on localhost and its client (meshcat's own URL banner is muted)."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        vis = meshcat.Visualizer()
+    vis.delete()
+    return vis
+
+
+def _stop(vis: meshcat.Visualizer) -> None:
+    vis.window.zmq_socket.close(linger=0)
+    process = vis.window.server_proc
+    if process is not None and process.poll() is None:
+        process.kill()
+        process.wait()
+
+
+def _up(gravity: np.ndarray) -> np.ndarray:
+    """Unit vector against gravity (world z without gravity): drawn up in the viewer."""
+    norm = np.linalg.norm(gravity)
+    return -gravity / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
+
+
+def _task_points(pose: np.ndarray, centres: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
+    """Points whose coordinates named in ``labels`` (x, y, z) come from ``pose``.
+
+    The others come from ``centres`` (for the planar task, z stays the object's).
+    """
+    points = centres.copy()
+    for index, label in enumerate(labels):
+        if label in _AXES:
+            points[:, _AXES[label]] = pose[:, index]
+    return points
+
+
+def _forces(wrench: np.ndarray, system: TwoArmSystem) -> np.ndarray:
+    """The force part of sensor wrenches (world axes [N]), by the task's wrench labels."""
+    forces = np.zeros((len(wrench), 3))
+    for index, label in enumerate(system.task.wrench_labels):
+        if label.startswith("F_") and label[2:] in _AXES:
+            forces[:, _AXES[label[2:]]] = wrench[:, index]
+    return forces
+
+
+def _force_scale(forces: np.ndarray, points: np.ndarray) -> float:
+    """A round scale [N/m] (1, 2 or 5 times a power of ten) for the force arrow.
+
+    The largest force then spans at most :data:`ARROW_FRACTION` of the scene's size.
+    """
+    largest = float(np.max(np.linalg.norm(forces, axis=1)))
+    size = float(np.max(np.ptp(points, axis=0)))
+    if not largest > 0 or not size > 0:
+        return 1.0
+    wanted = largest / (ARROW_FRACTION * size)
+    decade = 10.0 ** np.floor(np.log10(wanted))
+    return float(next(step * decade for step in (1, 2, 5, 10) if step * decade >= wanted))
+
+
+def _draw_paths(
+    vis: meshcat.Visualizer, system: TwoArmSystem, signals: dict[str, np.ndarray]
+) -> None:
+    """The desired and actual path of the object's centre, as lines in the world."""
+    stride = max(1, int(np.ceil(len(signals["t"]) / MAX_PATH_POINTS)))
+    rows = np.unique(np.append(np.arange(0, len(signals["t"]), stride), len(signals["t"]) - 1))
+    leader = system.leader
+    centres = []
+    for row in rows:
+        pin.forwardKinematics(leader.model, leader.data, signals["q_leader"][row])
+        centres.append(
+            pin.updateFramePlacement(
+                leader.model, leader.data, system.object_frame_id
+            ).translation.copy()
+        )
+    centres = np.array(centres)
+    labels = system.task.pose_labels
+    for name, pose, color in (
+        ("desired", "object_pose_desired", _DESIRED_COLOR),
+        ("actual", "object_pose", _ACTUAL_COLOR),
+    ):
+        points = _task_points(signals[pose][rows], centres, labels)
+        vis[f"{ROOT}/paths/{name}"].set_object(
+            mg.Line(
+                mg.PointsGeometry(points.T.astype(np.float32)),
+                mg.LineBasicMaterial(color=color, linewidth=2.0),
+            )
+        )
+
+
+def _draw_force(
+    vis: meshcat.Visualizer,
+    frames: list[AnimationFrameVisualizer],
+    tips: np.ndarray,
+    forces: np.ndarray,
+    force_scale: float,
+) -> None:
+    """An arrow along each force, ending at its point of application (the follower's tool).
+
+    The arrow node's y axis (three.js' cylinder axis) points along F; the shaft is a unit
+    cylinder scaled to length, the cone keeps its size unless the arrow is shorter.
+    """
+    head_length, head_radius = _ARROW_HEAD
+    material = mg.MeshPhongMaterial(color=_FORCE_COLOR, opacity=0.9)
+    node = f"{ROOT}/wrench"
+    vis[f"{node}/shaft/body"].set_object(mg.Cylinder(1.0, _ARROW_SHAFT_RADIUS), material)
+    vis[f"{node}/shaft/body"].set_transform(mtf.translation_matrix([0.0, 0.5, 0.0]))
+    vis[f"{node}/head/body"].set_object(
+        mg.Cylinder(head_length, radiusTop=0.0, radiusBottom=head_radius), material
+    )
+    vis[f"{node}/head/body"].set_transform(mtf.translation_matrix([0.0, -head_length / 2, 0.0]))
+    for frame, tip, force in zip(frames, tips, forces, strict=True):
+        length = float(np.linalg.norm(force)) / force_scale  # [m]
+        visible = length > 1e-6
+        frame[node].set_property("visible", "boolean", visible)
+        if not visible:
+            continue
+        direction = force / np.linalg.norm(force)
+        rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), direction)
+        frame[node].set_transform(pin.SE3(rotation.matrix(), tip - length * direction).homogeneous)
+        head = min(1.0, length / head_length)
+        frame[f"{node}/head"].set_property("position", "vector3", [0.0, length, 0.0])
+        frame[f"{node}/head"].set_property("scale", "vector3", [head, head, head])
+        shaft = max(length - head * head_length, 1e-6)
+        frame[f"{node}/shaft"].set_property("scale", "vector3", [1.0, shaft, 1.0])
+
+
+def _draw_markers(
+    vis: meshcat.Visualizer,
+    frames: list[AnimationFrameVisualizer],
+    frame_times: np.ndarray,
+    record: RunRecord,
+    system: TwoArmSystem,
+    above_object: np.ndarray,
+) -> None:
+    """Spheres shown only while a disturbance acts on an arm or a parameter step is new."""
+    windows = record.info.get("disturbance_windows", [])
+    for role in ("leader", "follower"):
+        spans = [(start, end) for start, end, arm in windows if arm == role]
+        if not spans:
+            continue
+        node = f"{ROOT}/markers/disturbance_{role}"
+        vis[node].set_object(
+            mg.Sphere(_DISTURBANCE_RADIUS),
+            mg.MeshPhongMaterial(color=_DISTURBANCE_COLOR, opacity=0.6),
+        )
+        vis[node].set_transform(system.base_placements[role].homogeneous)
+        _key_visibility(vis, frames, node, _active(frame_times, spans))
+    steps = record.info.get("parameter_change_times", [])
+    if steps:
+        node = f"{ROOT}/markers/parameter_step"
+        vis[node].set_object(mg.Sphere(_STEP_RADIUS), mg.MeshPhongMaterial(color=_STEP_COLOR))
+        spans = [(t, t + STEP_MARKER_HOLD) for t in steps]
+        _key_visibility(vis, frames, node, _active(frame_times, spans))
+        for frame, point in zip(frames, above_object, strict=True):
+            frame[node].set_property("position", "vector3", [float(x) for x in point])
+
+
+def _active(times: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
+    return np.array([any(start <= t < end for start, end in spans) for t in times])
+
+
+def _key_visibility(
+    vis: meshcat.Visualizer,
+    frames: list[AnimationFrameVisualizer],
+    node: str,
+    visible: np.ndarray,
+) -> None:
+    vis[node].set_property("visible", bool(visible[0]))
+    for frame, shown in zip(frames, visible, strict=True):
+        frame[node].set_property("visible", "boolean", bool(shown))
+
+
+def _place_scene(vis: meshcat.Visualizer, points: np.ndarray, up: np.ndarray) -> None:
+    """Turn the world so that ``up`` is the viewer's z, centre it, and aim the camera.
+
+    The camera orbits meshcat's origin, so the scene's bounding box is centred there; the
+    camera looks across the box's thinner horizontal axis, from far enough to see it all.
+    """
+    rotation = pin.Quaternion.FromTwoVectors(up, np.array([0.0, 0.0, 1.0])).matrix()
+    turned = points @ rotation.T
+    low, high = turned.min(axis=0), turned.max(axis=0)
+    centre = (low + high) / 2
+    vis[ROOT].set_transform(pin.SE3(rotation, -centre).homogeneous)
+    vis["/Grid"].set_transform(mtf.translation_matrix([0.0, 0.0, low[2] - centre[2]]))
+    vis["/Axes"].set_property("visible", False)
+    # A light background, so that the grey and blue paths and the blue object stand out.
+    vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+    vis["/Background"].set_property("bottom_color", [0.78, 0.8, 0.84])
+    half = np.maximum((high - low) / 2, 0.25)  # [m] a point-like scene still gets a view
+    depth_axis = 0 if half[0] < half[1] else 1
+    towards_camera = np.zeros(3)
+    towards_camera[depth_axis] = -np.cos(_CAMERA_ELEVATION)
+    towards_camera[2] = np.sin(_CAMERA_ELEVATION)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    offset = _camera_distance(corners * half, towards_camera) * towards_camera
+    # The camera sits in meshcat's y-up "rotated" frame: (x, y, z) there is (x, -z, y).
+    camera = [float(offset[0]), float(offset[2]), float(-offset[1])]
+    vis["/Cameras/default/rotated/<object>"].set_property("position", camera)
+
+
+def _camera_distance(corners: np.ndarray, towards_camera: np.ndarray) -> float:
+    """Distance [m] along ``towards_camera`` from which the camera sees every corner.
+
+    The camera is a pinhole looking at the origin, with meshcat's field of view, an aspect
+    of at least :data:`_CAMERA_ASPECT` and :data:`_CAMERA_MARGIN` to spare.
+    """
+    forward = -towards_camera
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    upward = np.cross(right, forward)
+    half_view = np.tan(np.radians(_CAMERA_FOV) / 2)
+    distance = float(np.max(np.linalg.norm(corners, axis=1)))
+    while True:
+        relative = corners - distance * towards_camera
+        depth = relative @ forward
+        if np.all(depth > 0):
+            across = np.abs(relative @ right) / (depth * half_view * _CAMERA_ASPECT)
+            along = np.abs(relative @ upward) / (depth * half_view)
+            if max(across.max(), along.max()) * _CAMERA_MARGIN <= 1.0:
+                return distance
+        distance *= 1.05
+
+
+def _offline_page(page: str, record: RunRecord, playback: Playback) -> str:
+    """meshcat's static page, titled after the run and with a legend of what is drawn."""
+    name = html_text.escape(
+        f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
+    )
+    legend = (
+        '<div id="coopctrl-legend" style="position:absolute;left:8px;bottom:8px;'
+        "font:12px sans-serif;background:rgba(255,255,255,0.8);padding:4px 8px;"
+        'border-radius:4px">'
+        f"<b>{name}</b> &middot; {playback.duration:.2f} s<br>"
+        f"green arrow: sensor force on the object, {playback.force_scale:g} N per m"
+        " &middot; grey line: desired path &middot; blue line: actual path of the object"
+        " &middot; red sphere: disturbance &middot; purple sphere: parameter step"
+        "</div>"
+    )
+    page = page.replace("<title>MeshCat</title>", f"<title>coopctrl: {name}</title>", 1)
+    return page.replace("</body>", legend + "</body>", 1)

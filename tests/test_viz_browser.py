@@ -1,0 +1,249 @@
+"""The meshcat playback in a real browser: headless Chromium draws the arms and they move.
+
+Chromium is driven through its DevTools protocol (over tornado's websocket client, which
+meshcat already needs), so the test installs nothing; ``.ci/install-browser`` installs
+Chromium and the test skips, saying so, when it is missing. Screenshots are kept in
+``tests/artifacts/`` for a human to look at.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pinocchio as pin
+import pytest
+import tornado.websocket
+
+from coopctrl import viz
+from coopctrl.experiment import execute
+from coopctrl.robots import load_model
+from coopctrl.runio import load_run
+from coopctrl.scenario import apply_overrides, load_config, system_from_config
+
+ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--window-size=1024,768",
+    "--remote-debugging-port=0",
+)
+TIMEOUT = 20.0  # [s] for Chromium to start and for a page to load its animation
+MIN_ARM_PIXELS = 0.005  # fraction of the picture
+MIN_MOTION_PIXELS = 0.003  # fraction of the picture that must change between two times
+MIN_MARKER_PIXELS = 0.001  # fraction of the picture
+DISTURBANCE = (0.05, 0.1)  # [s] window of the leader disturbance in the test run
+
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None, reason="chromium is not installed (CI installs it with .ci/install-browser)"
+)
+
+
+class DevTools:
+    """A minimal Chrome DevTools protocol client for one page."""
+
+    def __init__(self, socket: tornado.websocket.WebSocketClientConnection) -> None:
+        self._socket = socket
+        self._last_id = 0
+
+    async def call(self, method: str, **params) -> dict:
+        self._last_id += 1
+        await self._socket.write_message(
+            json.dumps({"id": self._last_id, "method": method, "params": params})
+        )
+        while True:
+            text = await self._socket.read_message()
+            if text is None:
+                raise RuntimeError(f"Chromium closed the connection during {method}")
+            message = json.loads(text)
+            if message.get("id") == self._last_id:
+                if "error" in message:
+                    raise RuntimeError(f"{method}: {message['error']}")
+                return message["result"]
+
+    async def evaluate(self, expression: str):
+        result = await self.call(
+            "Runtime.evaluate", expression=expression, awaitPromise=True, returnByValue=True
+        )
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"{expression!r} raised {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    async def wait_for(self, expression: str) -> None:
+        deadline = time.monotonic() + TIMEOUT
+        while not await self.evaluate(expression):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{expression!r} still false after {TIMEOUT} s")
+            await asyncio.sleep(0.1)
+
+    async def screenshot(self) -> bytes:
+        # Two animation frames, so that meshcat has rendered what was just set.
+        await self.evaluate(
+            "new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
+        )
+        return base64.b64decode((await self.call("Page.captureScreenshot", format="png"))["data"])
+
+
+@pytest.fixture(scope="module")
+def chromium(tmp_path_factory) -> Iterator[str]:
+    """A headless Chromium with a fresh profile; yields its page's DevTools websocket URL."""
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    process = subprocess.Popen(
+        [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        port_file = profile / "DevToolsActivePort"
+        deadline = time.monotonic() + TIMEOUT
+        while not (port_file.is_file() and port_file.read_text().strip()):
+            if process.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"Chromium did not start (exit code {process.poll()})")
+            time.sleep(0.1)
+        port = int(port_file.read_text().split()[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=TIMEOUT) as reply:
+            pages = [target for target in json.load(reply) if target["type"] == "page"]
+        yield pages[0]["webSocketDebuggerUrl"]
+    finally:
+        os.killpg(process.pid, signal.SIGTERM)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory) -> Path:
+    """A short fig2 run with a leader disturbance in it."""
+    config = apply_overrides(load_config("fig2"), ["duration=0.2"])
+    config["disturbance"] = [
+        {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1], "torque": [5.0, 2.0, 0.5]}
+    ]
+    folder = tmp_path_factory.mktemp("run")
+    execute(config, "inverse-dynamics", folder, figures=False)
+    return folder
+
+
+def urdf_visuals(run_folder: Path) -> int:
+    """Number of visual geometries in the URDFs of a run (both arms and the object)."""
+    system = system_from_config(load_run(run_folder).config)
+    return sum(
+        len(
+            pin.buildGeomFromUrdf(
+                load_model(description), str(description.urdf_path), pin.GeometryType.VISUAL
+            ).geometryObjects
+        )
+        for description in system.descriptions.values()
+    )
+
+
+def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[str, float]):
+    """Load ``page_url``, then for each named time scrub the animation there and screenshot.
+
+    The page is ready when its animation and at least ``meshes`` three.js meshes have
+    arrived. Returns the animation's duration as the page sees it and the PNGs by name.
+    """
+
+    async def session() -> tuple[float, dict[str, bytes]]:
+        socket = await tornado.websocket.websocket_connect(
+            websocket_url, max_message_size=64 * 2**20
+        )
+        try:
+            page = DevTools(socket)
+            await page.call("Page.enable")
+            await page.call("Page.navigate", url=page_url)
+            await page.wait_for(
+                "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0 && (() => {"
+                " let meshes = 0; viewer.scene.traverse(o => { meshes += o.isMesh ? 1 : 0; });"
+                f" return meshes >= {meshes}; }})()"
+            )
+            duration = await page.evaluate("viewer.animator.duration")
+            shots = {}
+            for name, t in times.items():
+                # What a user does: pause, then drag the Animations panel's time slider.
+                await page.evaluate(
+                    f"viewer.animator.pause(); viewer.animator.time_scrubber.setValue({t}); true"
+                )
+                shots[name] = await page.screenshot()
+            return duration, shots
+        finally:
+            socket.close()
+
+    return asyncio.run(session())
+
+
+def keep(name: str, png: bytes) -> np.ndarray:
+    """Save a screenshot under tests/artifacts and return its RGB pixels in [0, 1]."""
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / name).write_bytes(png)
+    return matplotlib.image.imread(io.BytesIO(png), format="png")[..., :3]
+
+
+def arm_pixels(image: np.ndarray) -> np.ndarray:
+    """The links' URDF colour, rgba(0.93, 0.55, 0.14): red above green above blue."""
+    red, green, blue = image[..., 0], image[..., 1], image[..., 2]
+    return (red > 0.45) & (red > green + 0.15) & (green > blue + 0.15)
+
+
+def marker_pixels(image: np.ndarray) -> np.ndarray:
+    """The disturbance marker's red: green and blue alike, both well below red."""
+    red, green, blue = image[..., 0], image[..., 1], image[..., 2]
+    return (red > green + 0.3) & (np.abs(green - blue) < 0.1)
+
+
+def check_drawn_and_moving(first: np.ndarray, last: np.ndarray) -> None:
+    for image in (first, last):
+        assert image.std() > 0.05, "the picture is uniform: nothing is drawn"
+        assert arm_pixels(image).mean() > MIN_ARM_PIXELS, "no arm is drawn"
+    moved = arm_pixels(first) ^ arm_pixels(last)
+    assert moved.mean() > MIN_MOTION_PIXELS, "the arms do not move between the two times"
+
+
+def test_offline_html_draws_moving_arms(chromium, run_folder, tmp_path):
+    page = viz.play(run_folder, html=tmp_path / "run.html")
+    end = float(load_run(run_folder).signals["t"][-1])  # [s]
+    duration, shots = shots_at_times(
+        chromium,
+        page.as_uri(),
+        urdf_visuals(run_folder),
+        {"start": 0.0, "disturbed": sum(DISTURBANCE) / 2, "end": end},
+    )
+    assert duration == pytest.approx(end)  # the page's clock is the run's
+    images = {name: keep(f"viz_offline_{name}.png", png) for name, png in shots.items()}
+    check_drawn_and_moving(images["start"], images["end"])
+    assert marker_pixels(images["disturbed"]).mean() > MIN_MARKER_PIXELS
+    assert not marker_pixels(images["start"]).any()
+    assert not marker_pixels(images["end"]).any()
+
+
+def test_live_viewer_draws_moving_arms(chromium, run_folder):
+    url = viz.play(run_folder, open_server=False)
+    try:
+        assert url.startswith("http://127.0.0.1:")
+        end = float(load_run(run_folder).signals["t"][-1])  # [s]
+        duration, shots = shots_at_times(
+            chromium, url, urdf_visuals(run_folder), {"start": 0.0, "end": end}
+        )
+    finally:
+        viz.close()
+    assert duration == pytest.approx(end)
+    images = {name: keep(f"viz_live_{name}.png", png) for name, png in shots.items()}
+    check_drawn_and_moving(images["start"], images["end"])
