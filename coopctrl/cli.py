@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -43,6 +44,20 @@ def _parser() -> argparse.ArgumentParser:
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
     reproduce.add_argument("--quiet", action="store_true", help="no progress line")
+    bounds = commands.add_parser(
+        "bounds", help="estimate b1..b3 of eq 33 and check eq 34 along a scenario's motion"
+    )
+    bounds.add_argument("scenario", help="shipped scenario name or a TOML file")
+    bounds.add_argument(
+        "--range",
+        dest="ranges",
+        action="append",
+        default=[],
+        metavar="NAME=LOW:HIGH",
+        help="range of a true parameter, e.g. --range object.mass=15:25 (repeatable)",
+    )
+    bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
     play = commands.add_parser("play", help="play a run's output folder in meshcat")
     play.add_argument("folder", type=Path, help="a run's output folder (DIR/<case>/<controller>)")
     play.add_argument("--html", type=Path, help="write a self-contained HTML file instead")
@@ -78,9 +93,14 @@ def _summary_line(metrics: dict) -> str:
     )
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"coopctrl: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``coopctrl`` command."""
     args = _parser().parse_args(argv)
+    warnings.formatwarning = _one_line_warning
     try:
         return _dispatch(args)
     except CoopCtrlError as error:
@@ -125,6 +145,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(f"wrote {args.out / 'summary.json'}")
         print(json.dumps(_ratios(summary), indent=2))
         return 3 if diverged else 0
+    if args.command == "bounds":
+        return _bounds(apply_overrides(load_config(args.scenario), args.overrides), args)
     if args.command == "play":
         return _play(args.folder, args.html, open_browser=not args.no_browser)
     raise AssertionError(args.command)  # argparse rejects other commands
@@ -145,6 +167,34 @@ def _ratios(summary: dict) -> dict:
             },
         }
     return {"improvement_inverse_dynamics_over_adaptive_robust": ratios}
+
+
+def _bounds(config: dict, args: argparse.Namespace) -> int:
+    from .control.bounds import estimate_bounds
+
+    ranges = {}
+    for text in args.ranges:
+        name, sep, span = text.partition("=")
+        low, colon, high = span.partition(":")
+        try:
+            ranges[name] = (float(low), float(high))
+        except ValueError:
+            raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH") from None
+        if not (sep and colon):
+            raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH")
+    if args.samples < 2:
+        raise CoopCtrlError(f"--samples must be >= 2, got {args.samples}")
+    result = estimate_bounds(config, ranges, samples=args.samples)
+    period = float(config.get("control_period", 1e-3))
+    for arm, bounds in result.items():
+        eps = float(config["robust"][arm]["eps"])
+        print(
+            f"{arm}: b1 = {bounds.b1:.4g}, b2 = {bounds.b2:.4g}, b3 = {bounds.b3:.4g};"
+            f" max |Omega_2| (eq 34) = {bounds.eq34_max:.3f}"
+            + ("  (eq 34 FAILS: no finite rho)" if bounds.eq34_max >= 1 else "")
+            + f"; b1/eps = {bounds.b1 / eps:.3g} 1/s vs 1/period = {1 / period:.3g} 1/s"
+        )
+    return 0
 
 
 def _play(folder: Path, html: Path | None, *, open_browser: bool) -> int:

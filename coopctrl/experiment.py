@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from .control.lyapunov import ellipsoid, lyapunov
 from .metrics import compute_metrics
 from .runio import METRICS, save_run, write_json
-from .scenario import build_run
+from .scenario import Run, build_run
 from .simulate import simulate
 
 
@@ -35,9 +36,13 @@ def execute(
             [any(start <= t < end for start, end, _ in windows) for t in signals["t"]]
         )
     task = run.plant.system.task
+    lyapunov_summary = _lyapunov(run, signals)
     metrics = compute_metrics(
         signals, list(run.controller.parameters.names), task.wrench_labels, log.diverged
     )
+    metrics.update(lyapunov_summary)
+    if log.eq34_warning:
+        metrics["eq34_warning"] = log.eq34_warning
     metrics["scenario"] = run.name
     metrics["controller"] = controller_name
     if log.diverged:
@@ -63,3 +68,43 @@ def execute(
 
             plot_run(out, signals, info)
     return metrics
+
+
+def _lyapunov(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
+    """V(t) of eq 26 into ``signals``; the ellipsoid of eq 37 and time spent inside it."""
+    controller = run.controller
+    if not len(signals.get("t", ())):
+        return {}
+    nb = controller.system.leader.nv
+    na = controller.system.follower.nv
+    position, force = controller.position_gains, controller.force_gains
+    damping = np.r_[np.full(nb, position.K_db), np.full(na, force.K_df)]
+    stiffness = np.r_[np.full(nb, position.K_pb), np.full(na, force.K_pf)]
+    rates = np.asarray(run.rates, dtype=float)
+    error = signals["estimate"] - signals["true_parameters"]
+    gamma = 1.0 / rates if rates.size == error.shape[1] else np.zeros(error.shape[1])
+    signals["lyapunov"] = lyapunov(signals["X"], signals["Y"], damping, stiffness, error, gamma)
+    summary: dict[str, Any] = {
+        "lyapunov": {
+            "initial": float(signals["lyapunov"][0]),
+            "final": float(signals["lyapunov"][-1]),
+            "max": float(signals["lyapunov"].max()),
+        }
+    }
+    if controller.robust:
+        regions = {}
+        for arm, rows, gains, K_d, K_p in (
+            ("leader", slice(0, nb), controller.robust_leader, position.K_db, position.K_pb),
+            ("follower", slice(nb, nb + na), controller.robust_follower, force.K_df, force.K_pf),
+        ):
+            region = ellipsoid(gains, K_d, K_p)
+            inside = (np.linalg.norm(signals["X"][:, rows], axis=1) <= region.eta_x) & (
+                np.linalg.norm(signals["Y"][:, rows], axis=1) <= region.eta_y
+            )
+            regions[arm] = {
+                "eta_x": region.eta_x,
+                "eta_y": region.eta_y,
+                "fraction_of_time_inside": float(inside.mean()),
+            }
+        summary["ellipsoid_eq37"] = regions
+    return summary

@@ -146,6 +146,7 @@ class Run:
     object_path: TaskReference
     disturbance_windows: list[tuple[float, float, str]]
     change_times: list[float]
+    rates: np.ndarray
 
 
 def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
@@ -338,4 +339,5 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         path,
         windows,
         [change.t for change in changes],
+        rates,
     )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -16,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from .control import CooperativeController
-from .errors import DivergenceError, GainError
+from .errors import DivergenceError, GainError, SingularityError
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
 
@@ -28,6 +29,7 @@ class Trajectory:
     columns: dict[str, list] = field(default_factory=dict)
     diverged: bool = False
     message: str = ""
+    eq34_warning: str = ""
 
     def append(self, **values) -> None:
         for key, value in values.items():
@@ -95,9 +97,18 @@ def simulate(
         m = plant.measure()
         try:
             out = controller.step(m)
-        except DivergenceError as error:
-            log.diverged, log.message = True, str(error)
+        except (DivergenceError, SingularityError) as error:
+            # A singular pose reached mid-run means the loop has already left its region.
+            log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
             break
+        eq34 = monitor.eq34()
+        if not log.eq34_warning and max(eq34) >= 1.0:
+            log.eq34_warning = (
+                f"t = {m.t:.3f} s: condition eq 34 fails (leader {eq34[0]:.3f},"
+                f" follower {eq34[1]:.3f}; each must stay < 1); the robust bound rho of eq 32"
+                " no longer exists"
+            )
+            warnings.warn(log.eq34_warning, RuntimeWarning, stacklevel=2)
         log.append(
             t=m.t,
             q_leader=m.q_leader,
@@ -108,7 +119,7 @@ def simulate(
             wrench_rate=m.wrench_rate,
             object_pose=system.object_pose(m.q_leader),
             true_parameters=monitor.true_parameters(),
-            eq34=monitor.eq34(),
+            eq34=eq34,
             tau_leader=out.tau_leader,
             tau_follower=out.tau_follower,
             q_desired=out.q_desired,

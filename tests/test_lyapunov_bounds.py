@@ -1,0 +1,71 @@
+"""Eq 26 (Lyapunov function), eq 32-34 (robust bounds) and eq 37 (ellipsoid)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopctrl.control import RobustGains
+from coopctrl.control.bounds import estimate_bounds
+from coopctrl.control.lyapunov import ellipsoid, lyapunov
+from coopctrl.experiment import execute
+from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.simulate import simulate
+
+
+def test_lyapunov_matches_eq_26_written_out():
+    rng = np.random.default_rng(7)
+    X, Y = rng.normal(size=(4, 6)), rng.normal(size=(4, 6))
+    P_err = rng.normal(size=(4, 2))
+    C = np.r_[np.full(3, 6.0), np.full(3, 0.6)]
+    G = np.r_[np.full(3, 10.0), np.full(3, 10.0)]
+    Gamma = np.array([1 / 14.5, 1 / 3.0])
+    for row in range(4):
+        x, y, p = X[row], Y[row], P_err[row]
+        expected = 0.5 * ((y + C * x) @ (y + C * x) + y @ y + 2 * x @ (G * x) + p @ (Gamma * p))
+        got = lyapunov(X[row : row + 1], Y[row : row + 1], C, G, P_err[row : row + 1], Gamma)
+        np.testing.assert_allclose(got[0], expected, rtol=1e-12)
+    assert np.all(lyapunov(X, Y, C, G, P_err, Gamma) > 0)
+
+
+def test_ellipsoid_shrinks_with_eps():
+    radii = [ellipsoid(RobustGains(eps, 5.0, 2.0, 1.0), 6.0, 10.0) for eps in (0.1, 0.03, 1e-6)]
+    assert radii[0].eta_x > radii[1].eta_x > radii[2].eta_x
+    assert radii[0].eta_y > radii[1].eta_y > radii[2].eta_y
+    assert radii[2].eta_x < 1e-3 and radii[2].eta_y < 1e-2
+
+
+def test_bounds_vanish_with_exact_estimates_and_grow_with_uncertainty():
+    config = apply_overrides(load_config("fig2"), ["estimate.initial=[20.0,3.0]"])
+    exact = estimate_bounds(
+        config, {"object.mass": (20.0, 20.0), "object.Izz": (3.0, 3.0)}, samples=8
+    )
+    assert exact["leader"].eq34_max < 1e-9
+    assert exact["leader"].b2 < 1e-8 and exact["leader"].b3 < 1e-8
+    wide = estimate_bounds(
+        config, {"object.mass": (16.0, 24.0), "object.Izz": (2.5, 3.5)}, samples=8
+    )
+    assert 0 < wide["leader"].eq34_max < 1
+    assert wide["leader"].b1 > exact["leader"].b1
+    # A box that puts H*-bar beyond twice H* breaks eq 34: no finite rho exists.
+    broken = estimate_bounds(config, {"object.mass": (2.0, 20.0)}, samples=8)
+    assert broken["leader"].eq34_max > 1 and np.isinf(broken["leader"].b1)
+
+
+def test_eq34_violation_warns():
+    config = apply_overrides(load_config("fig2"), ["estimate.initial=[80.0,12.0]"])
+    run = build_run(config, "inverse-dynamics")
+    with pytest.warns(RuntimeWarning, match="eq 34"):
+        log = simulate(run.plant, run.controller, 0.01)
+    assert "eq 34" in log.eq34_warning
+
+
+def test_run_metrics_hold_lyapunov_and_ellipsoid(tmp_path):
+    config = apply_overrides(load_config("fig2"), ["duration=0.3"])
+    metrics = execute(config, "adaptive-robust", tmp_path, figures=False)
+    assert metrics["lyapunov"]["initial"] > 0
+    for arm in ("leader", "follower"):
+        region = metrics["ellipsoid_eq37"][arm]
+        assert region["eta_x"] > 0 and 0 <= region["fraction_of_time_inside"] <= 1
+    signals = np.load(tmp_path / "trajectory.npz")
+    assert signals["lyapunov"].shape == signals["t"].shape

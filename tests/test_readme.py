@@ -1,0 +1,31 @@
+"""The README stays true: its Python example runs, and its set-up commands are the two CI uses."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def _section(title: str) -> str:
+    text = README.read_text()
+    start = text.index(f"## {title}")
+    end = text.find("\n## ", start + 1)
+    return text[start : end if end > 0 else None]
+
+
+def test_python_api_example_runs(capsys):
+    block = re.findall(r"(?:^    .*\n|^\n)+", _section("Python API"), flags=re.M)
+    code = max(block, key=len)
+    source = "\n".join(line[4:] for line in code.splitlines())
+    exec(compile(source, "README.md", "exec"), {})
+    assert capsys.readouterr().out.strip()
+
+
+def test_setup_has_exactly_two_commands_and_ci_runs_the_test_one():
+    commands = re.findall(r"```bash\n(.*?)\n```", _section("Set up"), flags=re.S)
+    assert len(commands) == 2
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert commands[1].strip() in ci
+    assert "reproduce" in commands[0]
