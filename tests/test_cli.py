@@ -1,0 +1,66 @@
+"""The command line: one-line errors with a non-zero status, runs that write their folder."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from coopctrl.cli import main
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "fig9", "--out", "OUT"], "fig9"),
+        (["run", "fig2", "--set", "object.nope=3", "--out", "OUT"], "object.nope"),
+        (["run", "fig2", "--set", "object.mass=-3", "--out", "OUT"], "object.mass"),
+        (["run", "fig2", "--set", "gains.K_pb=-1", "--out", "OUT"], "K_pb"),
+        (["run", "fig2", "--set", "robust.leader.eps=0", "--out", "OUT"], "eps"),
+        (["run", "fig2", "--set", "sensor.stiffness=[1.0,0.0,1.0]", "--out", "OUT"], "K_pp"),
+        (["run", "fig2", "--set", "duration=-1", "--out", "OUT"], "duration"),
+        (["run", "fig2", "--set", "objectmass", "--out", "OUT"], "key=value"),
+        (["play", "OUT"], "not"),
+        (["bounds", "fig2", "--range", "object.mass=3"], "LOW:HIGH"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path, capsys):
+    argv = [str(tmp_path) if a == "OUT" else a for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("coopctrl: error:") and "\n" not in err
+    assert needle in err
+    assert "Traceback" not in err
+
+
+def test_run_writes_the_folder(tmp_path, capsys):
+    status = main(["run", "fig2", "--set", "duration=0.2", "--out", str(tmp_path), "--quiet"])
+    assert status == 0
+    folder = tmp_path / "fig2" / "adaptive-robust"
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["diverged"] is False
+    for name in ("trajectory.npz", "run.json", "forces_errors.png", "estimates.png"):
+        assert (folder / name).is_file()
+    assert "RMS position error" in capsys.readouterr().out
+
+
+def test_diverged_run_exits_3_and_says_so(tmp_path, capsys):
+    argv = [
+        "run",
+        "fig2",
+        "--controller",
+        "inverse-dynamics",
+        "--set",
+        "duration=2.0",
+        "--set",
+        "gains.K_pb=1e7",
+        "--set",
+        "gains.K_db=1.0",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+    ]
+    assert main(argv) == 3
+    assert "diverged" in capsys.readouterr().err
+    metrics = json.loads((tmp_path / "fig2" / "inverse-dynamics" / "metrics.json").read_text())
+    assert metrics["diverged"] is True
