@@ -26,10 +26,15 @@ def _urdf_dir() -> Path:
 #: Folder of the URDFs shipped with coopctrl (the paper's planar arm and object).
 URDF_DIR = _urdf_dir()
 
-#: example-robot-data models known by a short name: (URDF path below ``robots/``, tool frame).
-EXAMPLE_ROBOTS: dict[str, tuple[str, str]] = {
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
-    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp"),
+#: example-robot-data models known by a short name: (URDF path below ``robots/``, tool
+#: frame, joints locked at their neutral position: a gripper's fingers carry no task).
+EXAMPLE_ROBOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", ()),
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        "panda_hand_tcp",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+    ),
 }
 
 
@@ -40,6 +45,7 @@ class RobotDescription:
     urdf_path: Path
     package_dirs: tuple[Path, ...]
     tool_frame: str | None = None
+    locked_joints: tuple[str, ...] = ()
 
 
 def shipped_urdf(name: str) -> Path:
@@ -82,12 +88,12 @@ def resolve(spec: str | Path) -> RobotDescription:
     if (URDF_DIR / f"{text}.urdf").is_file():
         return RobotDescription(shipped_urdf(text), (URDF_DIR,))
     if text in EXAMPLE_ROBOTS:
-        relative, tool = EXAMPLE_ROBOTS[text]
+        relative, tool, locked = EXAMPLE_ROBOTS[text]
         robots = example_robot_data_dir()
         urdf = robots / relative
         if not urdf.is_file():
             raise RobotNotFoundError(f"example-robot-data has no file {relative} for '{text}'")
-        return RobotDescription(urdf, (robots, robots.parent, robots.parent.parent), tool)
+        return RobotDescription(urdf, (robots, robots.parent, robots.parent.parent), tool, locked)
     shipped = sorted(p.stem for p in URDF_DIR.glob("*.urdf"))
     raise RobotNotFoundError(
         f"robot '{text}' is neither a URDF file, a shipped URDF ({', '.join(shipped)}) "
@@ -102,7 +108,16 @@ def load_model(description: RobotDescription) -> pin.Model:
     except OSError as error:
         raise UrdfError(f"cannot read URDF '{description.urdf_path}': {error}") from error
     try:
-        return pin.buildModelFromXML(xml)
+        model = pin.buildModelFromXML(xml)
     except (RuntimeError, ValueError) as error:
         first_line = str(error).strip().splitlines()[0] if str(error).strip() else "parse error"
         raise UrdfError(f"URDF '{description.urdf_path}' does not parse: {first_line}") from error
+    if not description.locked_joints:
+        return model
+    missing = [name for name in description.locked_joints if not model.existJointName(name)]
+    if missing:
+        raise UrdfError(f"URDF '{description.urdf_path}' has no joints {missing} to lock")
+    locked = [model.getJointId(name) for name in description.locked_joints]
+    reduced = pin.buildReducedModel(model, locked, pin.neutral(model))
+    reduced.name = model.name
+    return reduced
