@@ -7,18 +7,25 @@ mapped exactly through the task Jacobian: qd = J^-1 xd, qdd = J^-1 (xdd - Jdot q
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
 import numpy as np
 import pinocchio as pin
 
+from . import _linalg
 from .errors import ReachabilityError
-from .model import TwoArmSystem, invert_jacobian
+from .model import Arm, TwoArmSystem, invert_jacobian
+from .taskspace import TaskSpace
 
 
-def _pose_error(system: TwoArmSystem, placement: pin.SE3, target: np.ndarray) -> np.ndarray:
-    error = system.task.pose(placement) - target
-    # The last task coordinate of the planar space is an angle: wrap it.
-    error[-1] = (error[-1] + np.pi) % (2 * np.pi) - np.pi
-    return error
+class FrameState(NamedTuple):
+    """A frame's task pose and task Jacobian at joint positions ``q``."""
+
+    q: np.ndarray
+    pose: np.ndarray
+    jacobian: np.ndarray
 
 
 def solve_ik(
@@ -37,19 +44,61 @@ def solve_ik(
     Damped Newton iterations from ``q0``; raises :class:`ReachabilityError` if they fail.
     """
     arm = system.arm(role)
-    q = np.array(q0, dtype=float)
+    return newton_ik(
+        arm,
+        system.task,
+        frame,
+        target,
+        np.array(q0, dtype=float),
+        tolerance=tolerance,
+        max_iterations=max_iterations,
+        what=lambda: what or role,
+    ).q
+
+
+def newton_ik(
+    arm: Arm,
+    task: TaskSpace,
+    frame: int,
+    target: np.ndarray,
+    q: np.ndarray,
+    *,
+    start: FrameState | None = None,
+    jacobian: bool = False,
+    tolerance: float = 1e-12,
+    max_iterations: int = 100,
+    what: Callable[[], str],
+) -> FrameState:
+    """The iterations of :func:`solve_ik` from ``q``, returning the pose found.
+
+    ``start``, the frame state at ``q`` if the caller knows it (the previous solution of a
+    path), saves the first kinematics pass. With ``jacobian`` the returned state carries
+    the Jacobian at the solution (for :func:`frame_rates`), else ``None``.
+    """
+    model, data = arm.model, arm.data
+    identity = _linalg.identity(arm.nv)
+    goal = np.asarray(target, dtype=float).tolist()
+    pose, J = (start.pose, start.jacobian) if start is not None else (None, None)
     for _ in range(max_iterations):
-        pin.computeJointJacobians(arm.model, arm.data, q)
-        pin.updateFramePlacement(arm.model, arm.data, frame)
-        error = _pose_error(system, arm.data.oMf[frame], target)
-        if np.linalg.norm(error) < tolerance:
-            return q
-        J = system.task.jacobian(arm.model, arm.data, frame)
-        damping = 1e-10 + 1e-3 * min(1.0, float(error @ error))
-        step = np.linalg.solve(J.T @ J + damping * np.eye(arm.nv), J.T @ error)
-        q = q - step
+        if pose is None:
+            pin.computeJointJacobians(model, data, q)
+            pose, J = task.pose(pin.updateFramePlacement(model, data, frame)), None
+        offsets = [value - aim for value, aim in zip(pose.tolist(), goal, strict=True)]
+        # The last task coordinate of the planar space is an angle: wrap it.
+        offsets[-1] = (offsets[-1] + np.pi) % (2 * np.pi) - np.pi
+        error = np.array(offsets)
+        squared = error.dot(error)
+        if math.sqrt(squared) < tolerance:
+            if jacobian and J is None:
+                J = task.jacobian(model, data, frame)
+            return FrameState(q, pose, J)
+        if J is None:
+            J = task.jacobian(model, data, frame)
+        damping = 1e-10 + 1e-3 * min(1.0, float(squared))
+        q = q - _linalg.solve(J.T.dot(J) + damping * identity, J.T.dot(error))
+        pose = None
     raise ReachabilityError(
-        f"{what or role}: inverse kinematics did not reach pose {np.round(target, 6).tolist()}"
+        f"{what()}: inverse kinematics did not reach pose {np.round(target, 6).tolist()}"
         f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
     )
 
@@ -67,8 +116,22 @@ def joint_rates(
     arm = system.arm(role)
     pin.computeJointJacobians(arm.model, arm.data, q)
     J = system.task.jacobian(arm.model, arm.data, frame)
-    J_inv = invert_jacobian(J, what or role)
-    qd = J_inv @ xd
-    _, _, Jdot = system.frame_kinematics(role, frame, q, qd)
-    qdd = J_inv @ (xdd - Jdot @ qd)
-    return qd, qdd
+    return frame_rates(arm, system.task, frame, q, J, xd, xdd, what or role)
+
+
+def frame_rates(
+    arm: Arm,
+    task: TaskSpace,
+    frame: int,
+    q: np.ndarray,
+    J: np.ndarray,
+    xd: np.ndarray,
+    xdd: np.ndarray,
+    what: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``."""
+    J_inv = invert_jacobian(J, what)
+    qd = J_inv.dot(xd)
+    pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
+    J_dot = task.jacobian_dot(arm.model, arm.data, frame)
+    return qd, J_inv.dot(xdd - J_dot.dot(qd))

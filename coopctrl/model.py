@@ -11,11 +11,13 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, FrameNotFoundError, ModelError, StateError
+from . import _linalg
+from .errors import DimensionError, FrameNotFoundError, ModelError, SingularityError, StateError
 from .robots import RobotDescription, load_model, resolve
 from .taskspace import TaskSpace, task_space
 
@@ -46,6 +48,9 @@ class Arm:
     tool_frame_id: int
     bodies: dict[str, Body]
     data: pin.Data = field(init=False)
+    #: Bumped by every change of the model's inertias or gravity, so that copies of them
+    #: (the plant's :class:`CombinedArms`) know when to refresh.
+    revision: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
@@ -68,6 +73,7 @@ class Arm:
             if other.joint_id == joint:
                 total += other.placement.act(other.inertia)
         self.model.inertias[joint] = total
+        self.revision += 1
 
     def copy(self) -> Arm:
         """An independent copy (own model, data and bodies)."""
@@ -77,6 +83,11 @@ class Arm:
             self.tool_frame_id,
             {name: copy.deepcopy(body) for name, body in self.bodies.items()},
         )
+
+    def mass_matrices(self, q: np.ndarray) -> np.ndarray:
+        """The joint-space inertia H(q) at each row of ``q`` (N x nv), as N x nv x nv."""
+        rows = np.asarray(q, dtype=float).reshape(-1, self.nv)
+        return np.array([pin.crba(self.model, self.data, row) for row in rows])
 
     def check_state(self, q: np.ndarray, v: np.ndarray) -> None:
         """Raise :class:`StateError` unless q and v have size nv and are finite."""
@@ -150,6 +161,20 @@ def as_se3(placement: pin.SE3 | np.ndarray | list[float] | None) -> pin.SE3:
     )
 
 
+class CombinedArms(NamedTuple):
+    """Both arms in one Pinocchio model, leader joints first: q = [q_b, q_a], v = [v_b, v_a].
+
+    The two kinematic chains share nothing, so one call of an algorithm (ABA, Jacobians)
+    does the work of one call per arm. The follower's joints and frames are renamed
+    ``follower:NAME``; ``leader_nv`` splits the vectors.
+    """
+
+    model: pin.Model
+    leader_nv: int
+    contact_frame_id: int
+    tool_frame_id: int
+
+
 @dataclass
 class TwoArmSystem:
     """The leader (arm b, carrying the object) and the follower (arm a) of the paper.
@@ -195,6 +220,48 @@ class TwoArmSystem:
         """Set the world gravity of both arms [m/s^2]."""
         for arm in (self.leader, self.follower):
             arm.model.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+            arm.revision += 1
+
+    @property
+    def revision(self) -> tuple[int, int]:
+        """Revisions of the two arms' models (see :attr:`Arm.revision`)."""
+        return self.leader.revision, self.follower.revision
+
+    def combined(self) -> CombinedArms:
+        """Both arms in one model (:class:`CombinedArms`), with the current inertias."""
+        follower = self.follower.model.copy()
+        for index in range(1, follower.njoints):
+            follower.names[index] = f"follower:{follower.names[index]}"
+        for index in range(1, len(follower.frames)):
+            frame = follower.frames[index]
+            frame.name = f"follower:{frame.name}"
+            follower.frames[index] = frame
+        model = pin.appendModel(self.leader.model, follower, 0, pin.SE3.Identity())
+        model.name = "leader+follower"
+        combined = CombinedArms(
+            model,
+            self.leader.nv,
+            model.getFrameId(self.leader.model.frames[self.contact_frame_id].name),
+            model.getFrameId(follower.frames[self.follower.tool_frame_id].name),
+        )
+        self.update_combined(combined)
+        return combined
+
+    def update_combined(self, combined: CombinedArms) -> None:
+        """Copy the arms' current joint inertias and gravity into ``combined``."""
+        gravity = self.leader.model.gravity
+        if not np.array_equal(gravity.vector, self.follower.model.gravity.vector):
+            raise ModelError(
+                f"leader and follower have different gravity ({gravity.linear.tolist()} and"
+                f" {self.follower.model.gravity.linear.tolist()}); set it with set_gravity"
+            )
+        model = combined.model
+        model.gravity = gravity
+        offset = self.leader.model.njoints - 1
+        for index in range(1, self.leader.model.njoints):
+            model.inertias[index] = self.leader.model.inertias[index]
+        for index in range(1, self.follower.model.njoints):
+            model.inertias[offset + index] = self.follower.model.inertias[index]
 
     # Per-state quantities. Each call runs the Pinocchio algorithms it needs on the arm's data.
 
@@ -246,6 +313,26 @@ class TwoArmSystem:
         pin.updateFramePlacement(arm.model, arm.data, self.object_frame_id)
         return self.task.pose(arm.data.oMf[self.object_frame_id])
 
+    def object_poses(self, q_leader: np.ndarray) -> np.ndarray:
+        """:meth:`object_pose` at each row of ``q_leader`` (N x nv), as N x dim, after a run."""
+        arm, frame = self.leader, self.object_frame_id
+        rows = np.asarray(q_leader, dtype=float).reshape(-1, arm.nv)
+        poses = np.empty((len(rows), self.task.dim))
+        for index, q in enumerate(rows):
+            pin.forwardKinematics(arm.model, arm.data, q)
+            poses[index] = self.task.pose(pin.updateFramePlacement(arm.model, arm.data, frame))
+        return poses
+
+    def tool_jacobians(self, q_follower: np.ndarray) -> np.ndarray:
+        """Task Jacobian J_a of the follower's tool at each row of ``q_follower``: N x dim x nv."""
+        arm = self.follower
+        rows = np.asarray(q_follower, dtype=float).reshape(-1, arm.nv)
+        jacobians = np.empty((len(rows), self.task.dim, arm.nv))
+        for index, q in enumerate(rows):
+            pin.computeJointJacobians(arm.model, arm.data, q)
+            jacobians[index] = self.task.jacobian(arm.model, arm.data, arm.tool_frame_id)
+        return jacobians
+
     def force_dynamics_terms(
         self,
         q_a: np.ndarray,
@@ -266,18 +353,21 @@ class TwoArmSystem:
 
 
 def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.ndarray:
-    """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose."""
-    from .errors import SingularityError
+    """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose.
 
+    Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
+    skipped when a cheap bound already proves the pose regular (:mod:`coopctrl._linalg`).
+    """
     if J.shape[0] != J.shape[1]:
         raise DimensionError(f"{what}: Jacobian must be square, got shape {J.shape}")
-    sigma = np.linalg.svd(J, compute_uv=False)
-    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
-        raise SingularityError(
-            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
-            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
-        )
-    return np.linalg.inv(J)
+    if not _linalg.surely_regular(J, min_sigma):
+        sigma = np.linalg.svd(J, compute_uv=False)
+        if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+            raise SingularityError(
+                f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+                f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+            )
+    return _linalg.inv(J)
 
 
 def build_system(

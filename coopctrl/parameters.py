@@ -156,6 +156,11 @@ class ParameterSet:
                 )
                 blocks.append((arm.bodies[body].frame_id, B, np.array(columns, dtype=int)))
             self._blocks[role] = blocks
+        # Roles whose parameters all sit on one body, in order: W is that body's block.
+        self._one_block = {
+            role: len(blocks) == 1 and blocks[0][2].tolist() == list(range(self.size(role)))
+            for role, blocks in self._blocks.items()
+        }
 
     def __len__(self) -> int:
         return len(self.names)
@@ -195,16 +200,20 @@ class ParameterSet:
         ``regressor('follower', ..., a=alpha)`` (NOTES.md: an inverse-dynamics regressor).
         """
         blocks = self._blocks[role]
-        W = np.zeros((arm.nv, self.size(role)))
         if not blocks:
-            return W
+            return np.zeros((arm.nv, 0))
         model, data = arm.model, arm.data
         pin.rnea(model, data, q, v, a)
         pin.computeJointJacobians(model, data, q)
+        if self._one_block[role]:
+            frame, B, _ = blocks[0]
+            Y = pin.frameBodyRegressor(model, data, frame)
+            return pin.getFrameJacobian(model, data, frame, _LOCAL).T.dot(Y.dot(B))
+        W = np.zeros((arm.nv, self.size(role)))
         for frame, B, columns in blocks:
             Y = pin.frameBodyRegressor(model, data, frame)
             J = pin.getFrameJacobian(model, data, frame, _LOCAL)
-            W[:, columns] = J.T @ (Y @ B)
+            W[:, columns] = J.T.dot(Y.dot(B))
         return W
 
 

@@ -20,18 +20,29 @@ another simulator or a real robot could stand behind.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import DimensionError, DivergenceError, GainError, StateError
-from .model import TwoArmSystem
+from .model import CombinedArms, TwoArmSystem
 from .parameters import set_parameters
 
 Disturbance = Callable[[float], tuple[np.ndarray, np.ndarray]]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_MEASURED = ("q_leader", "v_leader", "q_follower", "v_follower", "wrench", "wrench_rate")
+
+
+class _Sensor(NamedTuple):
+    """What the plant knows of the sensor at one state (see :meth:`SimulatedPlant._sense`)."""
+
+    wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
+    relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]
+    blocks: np.ndarray  # (2, n, dim): -J_c^T and J_a^T
 
 
 @dataclass(frozen=True)
@@ -88,6 +99,12 @@ class SimulatedPlant:
     ``system`` carries the true parameters (the plant owns it; controllers never get it).
     Each :meth:`step` holds the torques and takes ``substeps`` RK4 steps. ``changes`` are
     applied when the time reaches them, so align them with the control grid.
+
+    Both arms are integrated as one Pinocchio model (:meth:`TwoArmSystem.combined`, kept
+    in step with ``system`` through :attr:`TwoArmSystem.revision`), so an RK4 evaluation
+    is one Jacobian pass, two frame Jacobians and one ABA. The sensor kinematics of the
+    current state are kept: they serve :meth:`measure` and the next step's first RK4 stage.
+    ``disturbance`` must be a function of time alone, since its values are reused.
     """
 
     system: TwoArmSystem
@@ -103,6 +120,11 @@ class SimulatedPlant:
     max_deflection: float = 1.0  # [m or rad] sensor deflection beyond which it diverged
     time: float = 0.0
     _pending: list[ParameterChange] = field(init=False)
+    _both: CombinedArms = field(init=False, repr=False)
+    _data: pin.Data = field(init=False, repr=False)
+    _revision: tuple[int, int] = field(init=False, repr=False)
+    _sensed: tuple[bytes, _Sensor] | None = field(init=False, repr=False, default=None)
+    _disturbed: dict[float, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         dim = self.system.task.dim
@@ -118,6 +140,9 @@ class SimulatedPlant:
         self.system.follower.check_state(self.q_follower, self.v_follower)
         if self.substeps < 1:
             raise GainError(f"substeps must be >= 1, got {self.substeps}")
+        self._both = self.system.combined()
+        self._data = self._both.model.createData()
+        self._revision = self.system.revision
         self._pending = sorted(self.changes, key=lambda change: change.t)
         self._apply_changes()
 
@@ -135,71 +160,115 @@ class SimulatedPlant:
             state[2 * nb + na :],
         )
 
+    def _sense(self, state: np.ndarray) -> _Sensor:
+        """F_a and the task rows of J_a - J_c at ``state`` (one kinematics pass).
+
+        The state (and stiffness) of the last call is remembered, so asking again for it
+        costs nothing.
+        """
+        key = state.tobytes() + self.stiffness.tobytes()
+        if self._sensed is not None and self._sensed[0] == key:
+            return self._sensed[1]
+        both, data, task = self._both, self._data, self.system.task
+        model = both.model
+        pin.computeJointJacobians(model, data, state[: model.nq])
+        deflection = task.deflection(
+            pin.updateFramePlacement(model, data, both.tool_frame_id),
+            pin.updateFramePlacement(model, data, both.contact_frame_id),
+        )
+        # J_a - J_c on [q_b, q_a]: its leader block is -J_c, its follower block J_a.
+        relative = (
+            pin.getFrameJacobian(model, data, both.tool_frame_id, _LWA)
+            - pin.getFrameJacobian(model, data, both.contact_frame_id, _LWA)
+        ).take(task.row_index, 0)
+        # Each block transposed, (arm, joint, task row), for both arms' J^T F_a in one call.
+        blocks = relative.T.reshape(2, -1, task.dim)
+        sensed = _Sensor(self.stiffness * deflection, relative, blocks)
+        self._sensed = (key, sensed)
+        return sensed
+
+    def _rate(self, sensed: _Sensor, state: np.ndarray) -> np.ndarray:
+        """dF_a/dt = K_pp (J_a qd_a - J_c qd_b), with -J_c the leader block of J_a - J_c."""
+        both = self._both
+        v = state[both.model.nq :]
+        nb = both.leader_nv
+        relative = sensed.relative
+        return self.stiffness * (relative[:, nb:].dot(v[nb:]) + relative[:, :nb].dot(v[:nb]))
+
     def sensor(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """F_a, dF_a/dt and the Jacobians J_c (leader) and J_a (follower) at ``state``."""
-        q_b, q_a, v_b, v_a = self._split(state)
-        system = self.system
-        leader, follower = system.leader, system.follower
-        pin.computeJointJacobians(leader.model, leader.data, q_b)
-        pin.updateFramePlacement(leader.model, leader.data, system.contact_frame_id)
-        pin.computeJointJacobians(follower.model, follower.data, q_a)
-        pin.updateFramePlacement(follower.model, follower.data, follower.tool_frame_id)
-        J_c = system.task.jacobian(leader.model, leader.data, system.contact_frame_id)
-        J_a = system.task.jacobian(follower.model, follower.data, follower.tool_frame_id)
-        deflection = system.task.deflection(
-            follower.data.oMf[follower.tool_frame_id], leader.data.oMf[system.contact_frame_id]
-        )
-        wrench = self.stiffness * deflection
-        wrench_rate = self.stiffness * (J_a @ v_a - J_c @ v_b)
-        return wrench, wrench_rate, J_c, J_a
+        sensed = self._sense(state)
+        nb = self._both.leader_nv
+        J_c, J_a = -sensed.relative[:, :nb], sensed.relative[:, nb:].copy()
+        return sensed.wrench.copy(), self._rate(sensed, state), J_c, J_a
+
+    def _disturbance_at(self, t: float) -> np.ndarray | None:
+        """[D_b(t), D_a(t)], remembered for the few latest times an RK4 step asks for."""
+        if self.disturbance is None:
+            return None
+        value = self._disturbed.get(t)
+        if value is None:
+            if len(self._disturbed) > 4:
+                self._disturbed.clear()
+            d_b, d_a = self.disturbance(t)
+            value = self._disturbed[t] = np.concatenate([d_b, d_a])
+        return value
+
+    def _evaluate(self, t: float, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """d(state)/dt for the held torques ``tau`` = [tau_b, tau_a] (eq 1, 6 and 16).
+
+        The combined model must be fresh (:meth:`_refresh`).
+        """
+        sensed = self._sense(state)
+        # The leader's block of the product is -J_c^T F_a, the follower's J_a^T F_a.
+        torque = tau - np.matmul(sensed.blocks, sensed.wrench).ravel()
+        disturbance = self._disturbance_at(t)
+        if disturbance is not None:
+            torque = torque + disturbance
+        n = self._both.model.nq
+        v = state[n:]
+        return np.concatenate([v, pin.aba(self._both.model, self._data, state[:n], v, torque)])
 
     def derivative(
         self, t: float, state: np.ndarray, tau_leader: np.ndarray, tau_follower: np.ndarray
     ) -> np.ndarray:
         """d(state)/dt of the closed system (eq 1, 6 and 16) for held torques."""
-        q_b, q_a, v_b, v_a = self._split(state)
-        wrench, _, J_c, J_a = self.sensor(state)
-        tau_b = tau_leader + J_c.T @ wrench
-        tau_a = tau_follower - J_a.T @ wrench
-        if self.disturbance is not None:
-            d_b, d_a = self.disturbance(t)
-            tau_b = tau_b + d_b
-            tau_a = tau_a + d_a
-        leader, follower = self.system.leader, self.system.follower
-        a_b = pin.aba(leader.model, leader.data, q_b, v_b, tau_b)
-        a_a = pin.aba(follower.model, follower.data, q_a, v_a, tau_a)
-        return np.concatenate([v_b, v_a, a_b, a_a])
+        self._refresh()
+        return self._evaluate(t, state, np.concatenate([tau_leader, tau_follower]))
 
     def measure(self) -> Measurement:
         """Joint states, sensor wrench F_a and its rate at the current time."""
-        wrench, wrench_rate, _, _ = self.sensor(self.state)
+        state = self.state
+        sensed = self._sense(state)
         return Measurement(
             self.time,
             self.q_leader.copy(),
             self.v_leader.copy(),
             self.q_follower.copy(),
             self.v_follower.copy(),
-            wrench,
-            wrench_rate,
+            sensed.wrench.copy(),
+            self._rate(sensed, state),
         )
 
     def step(self, tau_leader: np.ndarray, tau_follower: np.ndarray, duration: float) -> None:
         """Hold the torques for ``duration`` [s], integrating with ``substeps`` RK4 steps."""
         tau_leader = np.asarray(tau_leader, dtype=float)
         tau_follower = np.asarray(tau_follower, dtype=float)
-        if not (np.all(np.isfinite(tau_leader)) and np.all(np.isfinite(tau_follower))):
+        tau = np.concatenate([tau_leader, tau_follower])
+        if not math.isfinite(tau.dot(tau)) and not np.all(np.isfinite(tau)):
             raise DivergenceError(
                 f"t = {self.time:.4f} s: controller returned non-finite torques"
                 f" (leader {tau_leader}, follower {tau_follower})"
             )
+        self._refresh()
         h = duration / self.substeps
         state, t = self.state, self.time
-        f = self.derivative
+        f = self._evaluate
         for _ in range(self.substeps):
-            k1 = f(t, state, tau_leader, tau_follower)
-            k2 = f(t + h / 2, state + h / 2 * k1, tau_leader, tau_follower)
-            k3 = f(t + h / 2, state + h / 2 * k2, tau_leader, tau_follower)
-            k4 = f(t + h, state + h * k3, tau_leader, tau_follower)
+            k1 = f(t, state, tau)
+            k2 = f(t + h / 2, state + h / 2 * k1, tau)
+            k3 = f(t + h / 2, state + h / 2 * k2, tau)
+            k4 = f(t + h, state + h * k3, tau)
             state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             t += h
         self._set_state(state, t)
@@ -207,9 +276,10 @@ class SimulatedPlant:
 
     def _set_state(self, state: np.ndarray, t: float) -> None:
         q_b, q_a, v_b, v_a = self._split(state)
-        if not np.all(np.isfinite(state)):
+        # The dot product is finite only if every entry is; else look closer.
+        if not math.isfinite(state.dot(state)) and not np.all(np.isfinite(state)):
             raise DivergenceError(f"t = {t:.4f} s: the plant state became NaN or infinite")
-        speed = max(np.abs(v_b).max(), np.abs(v_a).max())
+        speed = max(map(abs, state[q_b.size + q_a.size :].tolist()))
         if speed > self.max_speed:
             raise DivergenceError(
                 f"t = {t:.4f} s: a joint speed reached {speed:.3g} rad/s"
@@ -218,7 +288,7 @@ class SimulatedPlant:
         self.q_leader, self.q_follower = q_b.copy(), q_a.copy()
         self.v_leader, self.v_follower = v_b.copy(), v_a.copy()
         self.time = t
-        deflection = np.abs(self.measure().wrench / self.stiffness).max()
+        deflection = max(map(abs, (self._sense(state).wrench / self.stiffness).tolist()))
         if deflection > self.max_deflection:
             raise DivergenceError(
                 f"t = {t:.4f} s: the sensor deflection reached {deflection:.3g}"
@@ -228,6 +298,12 @@ class SimulatedPlant:
     def _apply_changes(self) -> None:
         while self._pending and self._pending[0].t <= self.time + 1e-12:
             set_parameters(self.system, self._pending.pop(0).values)
+
+    def _refresh(self) -> None:
+        """Copy new inertias or gravity of ``system`` into the combined model."""
+        if self.system.revision != self._revision:
+            self.system.update_combined(self._both)
+            self._revision = self.system.revision
 
     def energy(self) -> float:
         """Kinetic + gravity potential energy of both arms and object + sensor spring [J]."""
@@ -245,7 +321,14 @@ class SimulatedPlant:
 
 def check_measurement(measurement: Measurement) -> None:
     """Raise :class:`StateError` if any measured quantity is NaN or infinite."""
-    for name in ("q_leader", "v_leader", "q_follower", "v_follower", "wrench", "wrench_rate"):
+    m = measurement
+    values = np.concatenate(
+        (m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench, m.wrench_rate)
+    )
+    # The dot product is finite only if every entry is; else look at each field.
+    if math.isfinite(values.dot(values)):
+        return
+    for name in _MEASURED:
         value = getattr(measurement, name)
         if not np.all(np.isfinite(value)):
             raise StateError(

@@ -13,6 +13,7 @@ consistent to machine precision.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -20,8 +21,10 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import GainError, ScenarioError
-from .kinematics import joint_rates, solve_ik
+from .kinematics import FrameState, frame_rates, newton_ik
 from .model import TwoArmSystem
+
+_TWO_PI = 2 * np.pi
 
 
 @dataclass(frozen=True)
@@ -41,26 +44,43 @@ class CompositeSinusoid:
     duration: float  # [s]
     terms: tuple[Sinusoid, ...] = ()
 
+    #: Loop invariants, grouped as the products are evaluated: (delta, w, delta w) with
+    #: delta = end - start and w = 2 pi / duration, and per term (w_k, A_k, A_k w_k, A_k w_k^2).
+    _transfer: tuple[float, float, float] = field(init=False, repr=False, compare=False)
+    _terms: tuple[tuple[float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False
+    )
+
     def __post_init__(self) -> None:
         if not self.duration > 0:
             raise GainError(f"reference duration must be > 0 s, got {self.duration!r}")
+        delta, w = self.end - self.start, 2 * np.pi / self.duration
+        object.__setattr__(self, "_transfer", (delta, w, delta * w))
+        constants = []
+        for term in self.terms:
+            wk = 2 * np.pi * term.frequency
+            constants.append((wk, term.amplitude, term.amplitude * wk, term.amplitude * wk**2))
+        object.__setattr__(self, "_terms", tuple(constants))
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """Value, first and second time derivative at time ``t`` [s] (held after the end)."""
         T = self.duration
         tau = min(max(t, 0.0), T)
-        w = 2 * np.pi / T
-        delta = self.end - self.start
-        value = self.start + delta * (tau / T - np.sin(w * tau) / (2 * np.pi))
-        rate = delta * (1 - np.cos(w * tau)) / T
-        acceleration = delta * w * np.sin(w * tau) / T
+        delta, w, delta_w = self._transfer
+        # math's sin and cos round exactly as numpy's do for float64.
+        sine = math.sin(w * tau)
+        value = self.start + delta * (tau / T - sine / _TWO_PI)
         if t > T:
             rate = acceleration = 0.0
-        for term in self.terms:
-            wk = 2 * np.pi * term.frequency
-            value += term.amplitude * (1 - np.cos(wk * t))
-            rate += term.amplitude * wk * np.sin(wk * t)
-            acceleration += term.amplitude * wk**2 * np.cos(wk * t)
+        else:
+            rate = delta * (1 - math.cos(w * tau)) / T
+            acceleration = delta_w * sine / T
+        for wk, amplitude, amplitude_wk, amplitude_wk2 in self._terms:
+            angle = wk * t
+            cosine = math.cos(angle)
+            value += amplitude * (1 - cosine)
+            rate += amplitude_wk * math.sin(angle)
+            acceleration += amplitude_wk2 * cosine
         return value, rate, acceleration
 
 
@@ -72,8 +92,8 @@ class TaskReference:
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x(t), xd(t), xdd(t)."""
-        values = np.array([c.evaluate(t) for c in self.coordinates])
-        return values[:, 0].copy(), values[:, 1].copy(), values[:, 2].copy()
+        x, xd, xdd = zip(*[c.evaluate(t) for c in self.coordinates], strict=True)
+        return np.array(x), np.array(xd), np.array(xdd)
 
 
 def task_reference(
@@ -101,13 +121,17 @@ class LeaderReference:
     """q_db(t), qd_db(t), qdd_db(t) for the leader from the object's desired pose.
 
     The object's frame follows ``object_path``; the leader's tool (welded to the grasp) is
-    placed accordingly. IK is warm-started from the previous call.
+    placed accordingly. IK is warm-started from the previous call, and reuses that call's
+    kinematics at the solution while ``q_guess`` is still that solution.
     """
 
     system: TwoArmSystem
     object_path: TaskReference
     q_guess: np.ndarray
     _tool_in_object: pin.SE3 = field(init=False)
+    _offset: tuple[float, float] = field(init=False, repr=False)
+    _angle: float = field(init=False, repr=False)
+    _solution: tuple[bytes, FrameState] | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         leader = self.system.leader
@@ -117,6 +141,10 @@ class LeaderReference:
         world_tool = leader.data.oMf[leader.tool_frame_id]
         self._tool_in_object = world_object.actInv(world_tool)
         self.q_guess = np.array(self.q_guess, dtype=float)
+        offset = self._tool_in_object.translation[:2].tolist()
+        self._offset = (offset[0], offset[1])
+        rotation = self._tool_in_object.rotation
+        self._angle = float(np.arctan2(rotation[1, 0], rotation[0, 0]))
 
     def object_to_tool(
         self, x: np.ndarray, xd: np.ndarray, xdd: np.ndarray
@@ -126,32 +154,42 @@ class LeaderReference:
         Planar rigid-body kinematics: p_t = p_o + R(phi) r, so
         pd_t = pd_o + phid S r_w and pdd_t = pdd_o + phidd S r_w - phid^2 r_w, S = rot(90 deg).
         """
-        offset = self._tool_in_object.translation[:2]
-        angle = np.arctan2(self._tool_in_object.rotation[1, 0], self._tool_in_object.rotation[0, 0])
-        c, s = np.cos(x[2]), np.sin(x[2])
-        r = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
-        perp = np.array([-r[1], r[0]])
-        pose = np.array([x[0] + r[0], x[1] + r[1], x[2] + angle])
-        rate = np.array([xd[0] + xd[2] * perp[0], xd[1] + xd[2] * perp[1], xd[2]])
-        acc = np.array(
-            [
-                xdd[0] + xdd[2] * perp[0] - xd[2] ** 2 * r[0],
-                xdd[1] + xdd[2] * perp[1] - xd[2] ** 2 * r[1],
-                xdd[2],
-            ]
-        )
+        o0, o1 = self._offset
+        (x0, x1, x2), (xd0, xd1, xd2), (xdd0, xdd1, xdd2) = x.tolist(), xd.tolist(), xdd.tolist()
+        c, s = math.cos(x2), math.sin(x2)
+        r0, r1 = c * o0 - s * o1, s * o0 + c * o1  # r_w; S r_w = (-r1, r0)
+        spin = xd2**2
+        pose = np.array([x0 + r0, x1 + r1, x2 + self._angle])
+        rate = np.array([xd0 + xd2 * -r1, xd1 + xd2 * r0, xd2])
+        acc = np.array([xdd0 + xdd2 * -r1 - spin * r0, xdd1 + xdd2 * r0 - spin * r1, xdd2])
         return pose, rate, acc
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_db, qd_db, qdd_db at time ``t``."""
         x, xd, xdd = self.object_path.evaluate(t)
         pose, rate, acc = self.object_to_tool(x, xd, xdd)
-        tool = self.system.leader.tool_frame_id
-        q = solve_ik(
-            self.system, "leader", tool, pose, self.q_guess, what=f"leader at t = {t:.3f} s"
+        leader = self.system.leader
+        known = self._solution
+        solution = newton_ik(
+            leader,
+            self.system.task,
+            leader.tool_frame_id,
+            pose,
+            self.q_guess,
+            start=known[1] if known is not None and known[0] == self.q_guess.tobytes() else None,
+            jacobian=True,
+            what=lambda: f"leader at t = {t:.3f} s",
         )
-        self.q_guess = q
-        qd, qdd = joint_rates(
-            self.system, "leader", tool, q, rate, acc, what=f"leader at t = {t:.3f} s"
+        q = self.q_guess = solution.q
+        self._solution = (q.tobytes(), solution)
+        qd, qdd = frame_rates(
+            leader,
+            self.system.task,
+            leader.tool_frame_id,
+            q,
+            solution.jacobian,
+            rate,
+            acc,
+            f"leader at t = {t:.3f} s",
         )
         return q, qd, qdd

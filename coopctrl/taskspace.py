@@ -26,6 +26,12 @@ class TaskSpace(ABC):
     wrench_labels: tuple[str, ...]
     #: Labels of the pose coordinates.
     pose_labels: tuple[str, ...]
+    #: :attr:`rows` as an index array (``take`` is the fastest way to pick rows).
+    row_index: np.ndarray
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.row_index = np.array(cls.rows, dtype=np.intp)
 
     @property
     def dim(self) -> int:
@@ -34,11 +40,13 @@ class TaskSpace(ABC):
 
     def jacobian(self, model: pin.Model, data: pin.Data, frame_id: int) -> np.ndarray:
         """Task Jacobian of a frame; needs ``computeJointJacobians`` on ``data``."""
-        return pin.getFrameJacobian(model, data, frame_id, _LWA)[self.rows, :]
+        return pin.getFrameJacobian(model, data, frame_id, _LWA).take(self.row_index, 0)
 
     def jacobian_dot(self, model: pin.Model, data: pin.Data, frame_id: int) -> np.ndarray:
         """Time derivative of :meth:`jacobian`; needs ``computeJointJacobiansTimeVariation``."""
-        return pin.getFrameJacobianTimeVariation(model, data, frame_id, _LWA)[self.rows, :]
+        return pin.getFrameJacobianTimeVariation(model, data, frame_id, _LWA).take(
+            self.row_index, 0
+        )
 
     @abstractmethod
     def pose(self, placement: pin.SE3) -> np.ndarray:
@@ -60,20 +68,18 @@ class PlanarTaskSpace(TaskSpace):
     wrench_labels = ("F_x", "F_y", "T_z")
     pose_labels = ("x", "y", "phi")
 
+    # Both read each 4x4 placement matrix once. numpy's arctan2 and the matrix product
+    # stay: math.atan2 or a hand-written product round differently in the last bit.
+
     def pose(self, placement: pin.SE3) -> np.ndarray:
-        rotation = placement.rotation
-        return np.array(
-            [
-                placement.translation[0],
-                placement.translation[1],
-                np.arctan2(rotation[1, 0], rotation[0, 0]),
-            ]
-        )
+        (r00, _, _, x), (r10, _, _, y) = placement.homogeneous.tolist()[:2]
+        return np.array([x, y, np.arctan2(r10, r00)])
 
     def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
-        difference = tool.translation - contact.translation
-        rotation = contact.rotation.T @ tool.rotation
-        return np.array([difference[0], difference[1], np.arctan2(rotation[1, 0], rotation[0, 0])])
+        t, c = tool.homogeneous, contact.homogeneous
+        rotation = c[:3, :3].T.dot(t[:3, :3])
+        (t0, t1), (c0, c1) = t[:2, 3].tolist(), c[:2, 3].tolist()
+        return np.array([t0 - c0, t1 - c1, np.arctan2(rotation[1, 0], rotation[0, 0])])
 
 
 TASK_SPACES: dict[str, type[TaskSpace]] = {"planar": PlanarTaskSpace}

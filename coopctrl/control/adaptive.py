@@ -36,7 +36,7 @@ class AdaptiveLaw:
 
     def rate(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """Phat' = -Gamma^-1 W^T mu (eq 29)."""
-        return -self.rates * (W.T @ mu)
+        return -self.rates * W.T.dot(mu)
 
     def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
         """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""

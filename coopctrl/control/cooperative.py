@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _linalg
 from ..errors import CoopCtrlError, GainError
 from ..model import TwoArmSystem
 from ..parameters import ParameterSet
@@ -97,8 +98,8 @@ class CooperativeController:
         )
         self.nominal_values = parameters.values(nominal)
         self.law = AdaptiveLaw(self.nominal_values, rates) if adaptive and len(parameters) else None
-        self._leader_columns = parameters.role_indices["leader"]
-        self._follower_columns = parameters.role_indices["follower"]
+        self._leader_columns = _index(parameters.role_indices["leader"])
+        self._follower_columns = _index(parameters.role_indices["follower"])
 
     @property
     def estimate(self) -> np.ndarray:
@@ -162,23 +163,30 @@ class CooperativeController:
         delta = self.law.estimate - self.nominal_values
         nb = self.system.leader.nv
         W = np.zeros((nb + self.system.follower.nv, len(self.parameters)))
-        if len(self._leader_columns):
+        if self.parameters.size("leader"):
             W_b = self.parameters.regressor(
                 "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
             )
-            tau_b = tau_b + W_b @ delta[self._leader_columns]
-            W[:nb, self._leader_columns] = np.linalg.solve(self.leader.inertia(m.q_leader), W_b)
-        if len(self._follower_columns):
+            tau_b = tau_b + W_b.dot(delta[self._leader_columns])
+            W[:nb, self._leader_columns] = _linalg.solve(self.leader.inertia(m.q_leader), W_b)
+        if self.parameters.size("follower"):
             alpha = self.follower.joint_acceleration(J_inv, J_dot, Fdd_d, m.wrench_rate)
             W_f = self.parameters.regressor(
                 "follower", self.system.follower, m.q_follower, m.v_follower, alpha
             )
-            tau_a = tau_a + W_f @ delta[self._follower_columns]
-            W[nb:, self._follower_columns] = self.follower.stiffness[:, None] * (
-                J @ np.linalg.solve(self.follower.inertia(m.q_follower), W_f)
+            tau_a = tau_a + W_f.dot(delta[self._follower_columns])
+            W[nb:, self._follower_columns] = self.follower.stiffness[:, None] * J.dot(
+                _linalg.solve(self.follower.inertia(m.q_follower), W_f)
             )
         self.law.update(W, np.concatenate([mu_b, mu_f]), self.period)
         return tau_b, tau_a
+
+
+def _index(columns: np.ndarray) -> slice | np.ndarray:
+    """``columns`` as a slice when they are consecutive, so that indexing makes a view."""
+    if len(columns) and np.array_equal(columns, np.arange(columns[0], columns[0] + len(columns))):
+        return slice(int(columns[0]), int(columns[0]) + len(columns))
+    return columns
 
 
 def make_controller(name: str, **kwargs) -> CooperativeController:

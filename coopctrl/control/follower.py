@@ -49,8 +49,8 @@ class FollowerForceControl:
         self, J_inv: np.ndarray, J_dot: np.ndarray, force_acc: np.ndarray, wrench_rate: np.ndarray
     ) -> np.ndarray:
         """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc."""
-        return J_inv @ (
-            self.compliance * force_acc - J_dot @ (J_inv @ (self.compliance * wrench_rate))
+        return J_inv.dot(
+            self.compliance * force_acc - J_dot.dot(J_inv.dot(self.compliance * wrench_rate))
         )
 
     def torque(
@@ -70,7 +70,7 @@ class FollowerForceControl:
         """tau_a of eq 18."""
         M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
         beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate)
-        return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T @ wrench
+        return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T.dot(wrench)
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_a(q), the known estimate of the inertia of arm a."""

@@ -1,0 +1,300 @@
+"""Speed of the closed loop on the paper's fig2 case (adaptive-robust), against its floor.
+
+Run from the repository root:
+
+    .venv/bin/python benchmarks/speed.py [--save PATH] [--compare OLD.json] [--quick]
+
+In one run it measures the median and p95 of one controller step, one plant step (RK4,
+one control period) and one full step (measure + controller + plant); the "floor", the
+bare Pinocchio calls one full step needs on preallocated arrays, timed in the same loop
+right after each step; the wall time of the whole case through
+``coopctrl.simulate.simulate``; the logging calls that ``simulate`` makes beside the loop;
+and the peak memory. Ratios (step / floor, simulated / wall time) come from the same run,
+since the machine is shared and noisy.
+``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
+``--quick`` (few iterations, a 0.2 s case) only checks that the script runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import coopctrl.simulate as simulate_module
+from coopctrl.scenario import apply_overrides, build_run, load_config
+
+CASE = "fig2"
+CONTROLLER = "adaptive-robust"
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
+    """Median and p95 of per-call times, in nanoseconds."""
+    samples = np.asarray(samples_ns, dtype=float)
+    return {
+        "median_ns": float(np.median(samples)),
+        "p95_ns": float(np.percentile(samples, 95)),
+        "mean_ns": float(np.mean(samples)),
+        "n": int(samples.size),
+    }
+
+
+def _config(quick: bool) -> dict:
+    config = load_config(CASE)
+    return apply_overrides(config, ["duration=0.2"]) if quick else config
+
+
+def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
+    """Per-call times of measure, controller step, plant step and the floor, interleaved.
+
+    Each period runs the closed loop once and then the floor once, so that both see the
+    same machine state (it is shared: its speed drifts by tens of percent within minutes).
+    """
+    run = build_run(config, CONTROLLER)
+    plant, controller, period = run.plant, run.controller, run.controller.period
+    floor = floor_calls(build_run(config, CONTROLLER))
+    clock = time.perf_counter_ns
+    measure, control, step, bare = [], [], [], []
+    for k in range(warmup + iterations):
+        t0 = clock()
+        m = plant.measure()
+        t1 = clock()
+        out = controller.step(m)
+        t2 = clock()
+        plant.step(out.tau_leader, out.tau_follower, period)
+        t3 = clock()
+        floor()
+        t4 = clock()
+        if k >= warmup:
+            measure.append(t1 - t0)
+            control.append(t2 - t1)
+            step.append(t3 - t2)
+            bare.append(t4 - t3)
+    full = np.add(np.add(measure, control), step)
+    return {
+        "measure": _stats(measure),
+        "controller_step": _stats(control),
+        "plant_step": _stats(step),
+        "full_step": _stats(full),
+        "floor": _stats(bare),
+    }
+
+
+def floor_calls(run) -> Callable[[], None]:
+    """One period of the Pinocchio calls a full step needs, and nothing else.
+
+    Controller (on its nominal models): the leader's IK (two Newton steps from the last
+    solution, whose kinematics are known: two Jacobians of the tool) and joint rates (one
+    Jacobian time variation), the follower's J_a and Jdot_a, RNEA for eq 7 and eq 18, the
+    regressor W_b (RNEA at qdd_db, the object's body regressor and Jacobian) and Hbar_b*^-1.
+    Plant: four RK4 evaluations, each the two sensor frames' placements and Jacobians and
+    ABA, on one model holding both arms; the last evaluation's kinematics double as the
+    next measurement. Arrays are preallocated; the state does not move.
+    """
+    nominal, truth = run.controller.system, run.plant.system
+    lm, ld = nominal.leader.model, nominal.leader.data
+    fm, fd = nominal.follower.model, nominal.follower.data
+    leader_tool, follower_tool = nominal.leader.tool_frame_id, nominal.follower.tool_frame_id
+    object_frame = nominal.object_frame_id
+    both = truth.combined()
+    cm, cd = both.model, both.model.createData()
+    q_b, v_b = run.plant.q_leader.copy(), run.plant.v_leader.copy()
+    q_a, v_a = run.plant.q_follower.copy(), run.plant.v_follower.copy()
+    a_b, a_a = np.zeros(lm.nv), np.zeros(fm.nv)
+    q, v, tau = np.concatenate([q_b, q_a]), np.concatenate([v_b, v_a]), np.zeros(cm.nv)
+
+    def period() -> None:
+        for _ in range(2):
+            pin.computeJointJacobians(lm, ld, q_b)
+            pin.getFrameJacobian(lm, ld, leader_tool, _LWA)
+        pin.computeJointJacobiansTimeVariation(lm, ld, q_b, v_b)
+        pin.getFrameJacobianTimeVariation(lm, ld, leader_tool, _LWA)
+        pin.computeJointJacobiansTimeVariation(fm, fd, q_a, v_a)
+        pin.getFrameJacobian(fm, fd, follower_tool, _LWA)
+        pin.getFrameJacobianTimeVariation(fm, fd, follower_tool, _LWA)
+        pin.rnea(lm, ld, q_b, v_b, a_b)
+        pin.rnea(fm, fd, q_a, v_a, a_a)
+        pin.rnea(lm, ld, q_b, v_b, a_b)
+        pin.frameBodyRegressor(lm, ld, object_frame)
+        pin.computeFrameJacobian(lm, ld, q_b, object_frame, _LOCAL)
+        pin.computeMinverse(lm, ld, q_b)
+        for _ in range(4):
+            pin.computeJointJacobians(cm, cd, q)
+            pin.getFrameJacobian(cm, cd, both.contact_frame_id, _LWA)
+            pin.getFrameJacobian(cm, cd, both.tool_frame_id, _LWA)
+            pin.aba(cm, cd, q, v, tau)
+
+    return period
+
+
+def time_logging(config: dict, calls: int) -> dict[str, dict[str, float]]:
+    """Per-call times of what ``simulate`` computes beside the loop for its log."""
+    run = build_run(config, CONTROLLER)
+    plant = run.plant
+    for _ in range(20):
+        out = run.controller.step(plant.measure())
+        plant.step(out.tau_leader, out.tau_follower, run.controller.period)
+    functions = {"object_pose": lambda: plant.system.object_pose(plant.q_leader)}
+    monitor_class = getattr(simulate_module, "TruthMonitor", None)
+    if monitor_class is not None:
+        monitor = monitor_class(plant, run.controller)
+        for name in ("true_parameters", "eq34"):
+            if hasattr(monitor, name):
+                functions[name] = getattr(monitor, name)
+    clock = time.perf_counter_ns
+    results = {}
+    for name, function in functions.items():
+        samples = []
+        for k in range(calls + calls // 10):
+            t0 = clock()
+            function()
+            t1 = clock()
+            if k >= calls // 10:
+                samples.append(t1 - t0)
+        results[name] = _stats(samples)
+    return results
+
+
+def time_case(config: dict, repeats: int) -> dict[str, float]:
+    """Wall time of the whole case: build_run, then simulate (median over ``repeats``)."""
+    builds, walls = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        run = build_run(config, CONTROLLER)
+        t1 = time.perf_counter_ns()
+        log = simulate_module.simulate(run.plant, run.controller, run.duration)
+        t2 = time.perf_counter_ns()
+        if log.diverged:
+            raise RuntimeError(f"the {CASE} case diverged: {log.message}")
+        builds.append(t1 - t0)
+        walls.append(t2 - t1)
+    duration = float(run.duration)
+    wall = float(np.median(walls)) * 1e-9
+    steps = round(duration / run.controller.period)
+    return {
+        "sim_time_s": duration,
+        "steps": steps,
+        "wall_time_s": wall,
+        "wall_times_s": [w * 1e-9 for w in walls],
+        "build_time_s": float(np.median(builds)) * 1e-9,
+        "per_period_ns": wall * 1e9 / steps,
+        "sim_over_wall": duration / wall,
+    }
+
+
+def peak_memory(config: dict) -> dict[str, float]:
+    """Peak Python allocations of one run (tracemalloc) and the process's peak RSS."""
+    tracemalloc.start()
+    run = build_run(config, CONTROLLER)
+    simulate_module.simulate(run.plant, run.controller, run.duration)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    maxrss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # [KiB] on Linux
+    return {"tracemalloc_peak_mib": peak / 2**20, "maxrss_mib": maxrss_kib / 2**10}
+
+
+def measure_all(quick: bool) -> dict:
+    """Every measurement of one run, as a JSON-ready dict."""
+    config = _config(quick)
+    warmup, iterations = (20, 100) if quick else (300, 3000)
+    loop = time_loop(config, warmup, iterations)
+    logging = time_logging(config, 50 if quick else 2000)
+    case = time_case(config, 1 if quick else 3)
+    memory = peak_memory(config)
+    full = loop["full_step"]["median_ns"]
+    return {
+        "meta": {
+            "case": CASE,
+            "controller": CONTROLLER,
+            "quick": quick,
+            "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "python": platform.python_version(),
+            "pinocchio": pin.__version__,
+            "numpy": np.__version__,
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+        },
+        "timings": loop,
+        "logging": logging,
+        "case": case,
+        "ratios": {
+            "step_over_floor": full / loop["floor"]["median_ns"],
+            "sim_over_wall": case["sim_over_wall"],
+            # Mean, not median: the case's time per period is a mean too.
+            "loop_overhead_ns": case["per_period_ns"] - loop["full_step"]["mean_ns"],
+        },
+        "memory": memory,
+    }
+
+
+def _us(ns: float) -> str:
+    return f"{ns / 1e3:9.1f} us"
+
+
+def print_table(results: dict) -> None:
+    """The results as a short table."""
+    print(f"{results['meta']['case']} / {results['meta']['controller']}")
+    print(f"{'per call':34s} {'median':>12s} {'p95':>12s}")
+    for name, value in {**results["timings"], **results["logging"]}.items():
+        print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
+    case, ratios, memory = results["case"], results["ratios"], results["memory"]
+    print(
+        f"case: {case['sim_time_s']:g} s simulated in {case['wall_time_s']:.3f} s wall"
+        f" (build {case['build_time_s']:.3f} s), {_us(case['per_period_ns']).strip()} per period"
+    )
+    print(f"sim / wall    {ratios['sim_over_wall']:8.2f}")
+    print(f"step / floor  {ratios['step_over_floor']:8.2f}")
+    print(f"loop overhead {_us(ratios['loop_overhead_ns'])} per period (logging in simulate)")
+    print(
+        f"memory: tracemalloc peak {memory['tracemalloc_peak_mib']:.1f} MiB,"
+        f" max RSS {memory['maxrss_mib']:.1f} MiB"
+    )
+
+
+def print_comparison(old: dict, new: dict) -> None:
+    """Median times and ratios of ``new`` against ``old``."""
+    print(f"against {old['meta'].get('date', '?')}:")
+    print(f"{'median':34s} {'old':>12s} {'new':>12s} {'new/old':>8s}")
+    for section in ("timings", "logging"):
+        for name, value in new[section].items():
+            if name in old.get(section, {}):
+                before, after = old[section][name]["median_ns"], value["median_ns"]
+                print(f"{name:34s} {_us(before)} {_us(after)} {after / before:8.3f}")
+    before, after = old["case"]["wall_time_s"], new["case"]["wall_time_s"]
+    print(f"{'case wall time':34s} {before:10.3f} s {after:10.3f} s {after / before:8.3f}")
+    for name in ("sim_over_wall", "step_over_floor"):
+        before, after = old["ratios"][name], new["ratios"][name]
+        print(f"{name:34s} {before:12.2f} {after:12.2f} {after / before:8.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--save", type=Path, help="write the results to this JSON file")
+    parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
+    parser.add_argument("--quick", action="store_true", help="few iterations, a 0.2 s case")
+    args = parser.parse_args(argv)
+    old = json.loads(args.compare.read_text()) if args.compare else None
+    results = measure_all(args.quick)
+    print_table(results)
+    if old is not None:
+        print()
+        print_comparison(old, results)
+    if args.save:
+        args.save.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.save}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

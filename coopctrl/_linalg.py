@@ -1,0 +1,82 @@
+"""Small dense linear algebra for the control loop: the same LAPACK calls, less overhead.
+
+``numpy.linalg.solve`` and ``inv`` spend most of their time on 3 x 3 matrices in Python
+checks around one LAPACK call. These call numpy's own LAPACK routines directly, so the
+results are bit for bit those of ``numpy.linalg`` (the closed loop of the paper's cases
+amplifies a last-bit difference into a visible one within a second, so "close" is not
+enough). A result that is not finite is recomputed by ``numpy.linalg``, which raises
+its usual ``LinAlgError`` for a singular matrix.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+try:  # numpy's private gufuncs behind numpy.linalg (numpy 1.x and 2.x)
+    from numpy.linalg import _umath_linalg
+except ImportError:  # pragma: no cover
+    _umath_linalg = None
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _finite(x: np.ndarray) -> bool:
+    # A sum of squares is finite only if every entry is (an overflow only costs a rerun).
+    flat = x if x.ndim == 1 else x.reshape(-1)
+    return math.isfinite(flat.dot(flat))
+
+
+@functools.lru_cache(maxsize=8)
+def identity(n: int) -> np.ndarray:
+    """The n x n identity, shared: never write to it."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
+
+
+def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``numpy.linalg.solve(A, b)`` for one square float matrix; ``b`` a vector or a matrix."""
+    if _umath_linalg is None:  # pragma: no cover
+        return np.linalg.solve(A, b)
+    gufunc = _umath_linalg.solve1 if b.ndim == 1 else _umath_linalg.solve
+    x = gufunc(A, b, signature="dd->d")
+    return x if _finite(x) else np.linalg.solve(A, b)
+
+
+def inv(A: np.ndarray) -> np.ndarray:
+    """``numpy.linalg.inv(A)`` for one square float matrix."""
+    if _umath_linalg is None:  # pragma: no cover
+        return np.linalg.inv(A)
+    x = _umath_linalg.inv(A, signature="d->d")
+    return x if _finite(x) else np.linalg.inv(A)
+
+
+def surely_regular(J: np.ndarray, min_sigma: float) -> bool:
+    """True if sigma_min(J) >= min_sigma max(1, sigma_max(J)) is certain without an SVD.
+
+    For an n x n matrix (n = 2, 3; larger ones answer False), with F the Frobenius norm:
+    sigma_max <= F and sigma_min >= |det| / (F^2 / (n-1))^((n-1)/2), because the product
+    of the other n-1 singular values is at most that (AM-GM). A factor 2 and an allowance
+    for the rounding of det keep the answer safe; False only means "look closer".
+    """
+    n = J.shape[0]
+    if n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = J.tolist()
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        frob2 = a * a + b * b + c * c + d * d + e * e + f * f + g * g + h * h + i * i
+        product_bound = frob2 / 2.0
+    elif n == 2:
+        (a, b), (c, d) = J.tolist()
+        det = a * d - b * c
+        frob2 = a * a + b * b + c * c + d * d
+        product_bound = math.sqrt(frob2)
+    else:
+        return False
+    frob = math.sqrt(frob2)
+    if not math.isfinite(frob) or frob == 0.0:
+        return False
+    allowance = 32.0 * _EPS * frob**n  # bounds the rounding of the cofactor sum
+    return abs(det) - allowance >= 2.0 * min_sigma * max(1.0, frob) * product_bound

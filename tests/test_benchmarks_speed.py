@@ -1,0 +1,66 @@
+"""benchmarks/speed.py keeps working: --quick runs as a script and writes the JSON it promises.
+
+Only the structure is checked, never a timing: the machine is shared and noisy.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
+STATS = {"median_ns", "p95_ns", "mean_ns", "n"}
+TIMINGS = {"measure", "controller_step", "plant_step", "full_step", "floor"}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> tuple[dict, str]:
+    """The saved JSON and the printed table of one ``--quick --save`` run."""
+    path = tmp_path_factory.mktemp("speed") / "quick.json"
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--save", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(path.read_text()), done.stdout
+
+
+def test_quick_run_saves_every_measurement(quick) -> None:
+    results, _ = quick
+    assert {"meta", "timings", "logging", "case", "ratios", "memory"} <= set(results)
+    assert results["meta"]["quick"] is True
+    assert set(results["timings"]) >= TIMINGS
+    for name, stats in {**results["timings"], **results["logging"]}.items():
+        assert set(stats) >= STATS, name
+        assert stats["n"] > 0, name
+    assert {"object_pose"} <= set(results["logging"])
+    expected_case = {"sim_time_s", "steps", "wall_time_s", "build_time_s", "sim_over_wall"}
+    assert expected_case <= set(results["case"])
+    assert results["case"]["sim_time_s"] == pytest.approx(0.2)
+    assert {"step_over_floor", "sim_over_wall", "loop_overhead_ns"} <= set(results["ratios"])
+    assert {"tracemalloc_peak_mib", "maxrss_mib"} <= set(results["memory"])
+
+
+def test_quick_run_prints_the_table(quick) -> None:
+    _, table = quick
+    for label in ("controller_step", "plant_step", "floor", "sim / wall", "step / floor"):
+        assert label in table
+
+
+def test_compare_prints_the_change(quick, capsys) -> None:
+    spec = importlib.util.spec_from_file_location("speed", SCRIPT)
+    speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(speed)
+    results, _ = quick
+    speed.print_comparison(results, results)
+    printed = capsys.readouterr().out
+    assert "controller_step" in printed and "step_over_floor" in printed
+    assert "1.000" in printed  # a run against itself changes by a factor 1

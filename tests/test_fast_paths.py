@@ -1,0 +1,160 @@
+"""The shortcuts of the fast loop give exactly what the plain computation gives.
+
+The plant keeps the sensor kinematics of its state and integrates both arms as one model,
+the leader's reference reuses the previous IK solution's kinematics, and small matrices go
+straight to LAPACK. Each shortcut must be invisible: same numbers, bit for bit, and no
+stale value after the state, the parameters or the gravity change behind its back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import STIFFNESS, Contact, make_system
+
+from coopctrl import _linalg
+from coopctrl.model import invert_jacobian
+from coopctrl.plant import SimulatedPlant
+from coopctrl.reference import LeaderReference
+from coopctrl.scenario import build_run, load_config
+
+ZERO = np.zeros(3)
+SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
+
+
+def _plant(contact: Contact, seed: int = 0) -> SimulatedPlant:
+    rng = np.random.default_rng(seed)
+    return SimulatedPlant(
+        make_system(),
+        STIFFNESS,
+        contact.q_leader,
+        contact.q_follower,
+        rng.normal(0.0, 0.3, 3),
+        rng.normal(0.0, 0.3, 3),
+    )
+
+
+def _fresh_copy(plant: SimulatedPlant) -> SimulatedPlant:
+    """A new plant on a copy of the same system and state: nothing cached."""
+    return SimulatedPlant(
+        plant.system.copy(),
+        plant.stiffness,
+        plant.q_leader,
+        plant.q_follower,
+        plant.v_leader,
+        plant.v_follower,
+    )
+
+
+def _assert_same_measurement(plant: SimulatedPlant) -> None:
+    got, expected = plant.measure(), _fresh_copy(plant).measure()
+    for name in ("wrench", "wrench_rate", "q_leader", "v_follower"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
+
+
+def test_measurement_follows_a_state_changed_in_place_or_replaced(contact: Contact) -> None:
+    plant = _plant(contact)
+    plant.measure()
+    plant.v_leader[0] += 0.5  # in place: same array object
+    _assert_same_measurement(plant)
+    plant.q_follower = plant.q_follower + 1e-3  # replaced
+    _assert_same_measurement(plant)
+
+
+def test_derivative_follows_inertia_and_gravity_changed_after_construction(
+    contact: Contact,
+) -> None:
+    plant = _plant(contact)
+    state = plant.state
+    before = plant.derivative(0.0, state, ZERO, ZERO)
+    plant.system.leader.set_inertia("object", pin.Inertia(35.0, np.zeros(3), 2.0 * np.eye(3)))
+    changed = plant.derivative(0.0, state, ZERO, ZERO)
+    assert not np.allclose(changed, before)
+    np.testing.assert_array_equal(changed, _fresh_copy(plant).derivative(0.0, state, ZERO, ZERO))
+    plant.system.set_gravity(np.zeros(3))
+    np.testing.assert_array_equal(
+        plant.derivative(0.0, state, ZERO, ZERO),
+        _fresh_copy(plant).derivative(0.0, state, ZERO, ZERO),
+    )
+
+
+def test_one_model_for_both_arms_is_the_two_arms(contact: Contact) -> None:
+    # ABA and the frame Jacobians of the combined model against each arm on its own.
+    plant = _plant(contact, seed=3)
+    system = plant.system
+    rng = np.random.default_rng(4)
+    tau_b, tau_a = rng.normal(0.0, 5.0, 3), rng.normal(0.0, 1.0, 3)
+    derivative = plant.derivative(0.0, plant.state, tau_b, tau_a)
+    wrench, _, J_c, J_a = plant.sensor(plant.state)
+    np.testing.assert_array_equal(J_c, system.contact_kinematics(plant.q_leader, ZERO)[1])
+    np.testing.assert_array_equal(J_a, system.tool_kinematics(plant.q_follower, ZERO)[1])
+    for arm, q, v, tau, offset in (
+        (system.leader, plant.q_leader, plant.v_leader, tau_b + J_c.T @ wrench, 0),
+        (system.follower, plant.q_follower, plant.v_follower, tau_a - J_a.T @ wrench, 3),
+    ):
+        data = arm.model.createData()
+        np.testing.assert_array_equal(
+            derivative[6 + offset : 9 + offset], pin.aba(arm.model, data, q, v, tau)
+        )
+
+
+def test_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        A = rng.normal(size=(3, 3))
+        b, B = rng.normal(size=3), rng.normal(size=(3, 2))
+        np.testing.assert_array_equal(_linalg.solve(A, b), np.linalg.solve(A, b))
+        np.testing.assert_array_equal(_linalg.solve(A, B), np.linalg.solve(A, B))
+        np.testing.assert_array_equal(_linalg.inv(A), np.linalg.inv(A))
+    with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
+        _linalg.solve(np.zeros((3, 3)), b)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
+    rng = np.random.default_rng(6)
+    for scale in (1e-3, 1.0, 1e3):
+        for closeness in (0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, 1.0):
+            for _ in range(100):
+                U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
+                sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
+                sigma[-1] = closeness * max(1.0, sigma[0])
+                J = U @ np.diag(sigma) @ Vt
+                exact = np.linalg.svd(J, compute_uv=False)
+                if _linalg.surely_regular(J, SINGULAR_MIN):
+                    assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
+
+
+def test_invert_jacobian_still_refuses_a_singular_pose() -> None:
+    from coopctrl.errors import SingularityError
+
+    with pytest.raises(SingularityError, match="singular"):
+        invert_jacobian(np.diag([1.0, 1.0, 1e-9]), "test")
+
+
+def test_leader_reference_reuses_nothing_after_its_guess_is_replaced() -> None:
+    run = build_run(load_config("fig2"), "inverse-dynamics")
+    reference = run.controller.leader_reference
+    for t in (0.0, 0.001, 0.002):
+        reference.evaluate(t)
+    guess = reference.q_guess + 0.01
+    reference.q_guess = guess
+    fresh = LeaderReference(reference.system, reference.object_path, guess.copy())
+    for got, expected in zip(reference.evaluate(0.003), fresh.evaluate(0.003), strict=True):
+        np.testing.assert_array_equal(got, expected)
+
+
+def test_after_run_helpers_are_the_per_state_calls(contact: Contact) -> None:
+    system = make_system()
+    rng = np.random.default_rng(7)
+    q_b = contact.q_leader + rng.normal(0.0, 0.05, (5, 3))
+    q_a = contact.q_follower + rng.normal(0.0, 0.05, (5, 3))
+    poses = system.object_poses(q_b)
+    masses = system.leader.mass_matrices(q_b)
+    jacobians = system.tool_jacobians(q_a)
+    for index in range(5):
+        np.testing.assert_array_equal(poses[index], system.object_pose(q_b[index]))
+        H, _ = system.leader_dynamics(q_b[index], ZERO)
+        np.testing.assert_array_equal(masses[index], H)
+        np.testing.assert_array_equal(jacobians[index], system.tool_kinematics(q_a[index], ZERO)[1])
