@@ -155,7 +155,7 @@ def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
     return build_system(
         section.get("leader", "planar_3dof"),
         section.get("follower", "planar_3dof"),
-        section.get("object", "object"),
+        _object_description(config),
         leader_base=section.get("leader_base"),
         follower_base=section.get("follower_base"),
         leader_tool=section.get("leader_tool"),
@@ -164,6 +164,25 @@ def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
         contact_frame=section.get("contact_frame", "contact"),
         task=section.get("task", "planar"),
         gravity=_vector(config, "system.gravity", 3, [0.0, -9.81, 0.0]),
+    )
+
+
+def _object_description(config: dict[str, Any]) -> str:
+    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``."""
+    box = _get(config, "system.box", None)
+    if box is None:
+        return _get(config, "system.object", "object")
+    from .objects import box_urdf
+
+    inertia = _get(config, "system.box.inertia", None)
+    return str(
+        box_urdf(
+            _vector(config, "system.box.size", 3),
+            _number(config, "system.box.mass"),
+            None if inertia is None else _vector(config, "system.box.inertia", 3),
+            grasp_rpy=_vector(config, "system.box.grasp_rpy", 3, [0.0, 0.0, 0.0]),
+            contact_rpy=_vector(config, "system.box.contact_rpy", 3, [0.0, 0.0, math.pi]),
+        )
     )
 
 

@@ -24,33 +24,65 @@ from .plant import SimulatedPlant
 
 @dataclass
 class Trajectory:
-    """Logged signals of a run, one row per control period (arrays after :meth:`freeze`)."""
+    """Logged signals of a run, one row per control period, in preallocated arrays."""
 
-    columns: dict[str, list] = field(default_factory=dict)
+    rows: int
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    size: int = 0
     diverged: bool = False
     message: str = ""
     eq34_warning: str = ""
 
-    def append(self, **values) -> None:
+    def record(self, row: int, **values) -> None:
+        """Write one row of every signal (arrays are made on the first row)."""
+        columns = self.columns
         for key, value in values.items():
-            self.columns.setdefault(key, []).append(np.array(value, dtype=float))
+            column = columns.get(key)
+            if column is None:
+                column = columns[key] = np.zeros((self.rows, *np.shape(value)))
+            column[row] = value
+        self.size = row + 1
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every column as a stacked array."""
-        return {key: np.array(value) for key, value in self.columns.items()}
+        """Every signal, trimmed to the rows written."""
+        return {key: value[: self.size] for key, value in self.columns.items()}
 
 
 class TruthMonitor:
-    """Reads the plant's true system each period for logging (never for control)."""
+    """Reads the plant's true system beside the loop for logging (never for control).
 
-    def __init__(self, plant: SimulatedPlant, controller: CooperativeController) -> None:
+    Condition eq 34 depends on the configuration only, slowly: it is evaluated every
+    ``every`` control periods and held in between.
+    """
+
+    def __init__(
+        self, plant: SimulatedPlant, controller: CooperativeController, every: int = 10
+    ) -> None:
         self.plant = plant
         self.controller = controller
         self.parameters: ParameterSet = controller.parameters
+        self.every = every
+        self._revision: object = None
+        self._values = np.zeros(0)
+        self._eq34 = (0.0, 0.0)
 
     def true_parameters(self) -> np.ndarray:
         """P of the plant now, in the controller's parameter description."""
-        return self.parameters.values(self.plant.system)
+        system = self.plant.system
+        revision = (
+            getattr(system.leader, "revision", None),
+            getattr(system.follower, "revision", None),
+        )
+        if revision != self._revision or revision == (None, None):
+            self._values = self.parameters.values(system)
+            self._revision = revision
+        return self._values
+
+    def eq34_at(self, step: int) -> tuple[float, float]:
+        """:meth:`eq34`, refreshed every ``every`` steps."""
+        if step % self.every == 0:
+            self._eq34 = self.eq34()
+        return self._eq34
 
     def eq34(self) -> tuple[float, float]:
         """max ||H_b*^-1 Hbar_b* - I|| and ||K_pp (H_a^-1 Hbar_a - I) K_pp^-1|| now (eq 34)."""
@@ -91,7 +123,7 @@ def simulate(
     period = controller.period
     steps = round(duration / period)
     monitor = TruthMonitor(plant, controller)
-    log = Trajectory()
+    log = Trajectory(steps)
     system = plant.system
     for k in range(steps):
         m = plant.measure()
@@ -101,7 +133,7 @@ def simulate(
             # A singular pose reached mid-run means the loop has already left its region.
             log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
             break
-        eq34 = monitor.eq34()
+        eq34 = monitor.eq34_at(k)
         if not log.eq34_warning and max(eq34) >= 1.0:
             log.eq34_warning = (
                 f"t = {m.t:.3f} s: condition eq 34 fails (leader {eq34[0]:.3f},"
@@ -109,7 +141,8 @@ def simulate(
                 " no longer exists"
             )
             warnings.warn(log.eq34_warning, RuntimeWarning, stacklevel=2)
-        log.append(
+        log.record(
+            k,
             t=m.t,
             q_leader=m.q_leader,
             v_leader=m.v_leader,
