@@ -1,0 +1,230 @@
+"""Shared pieces of the benchmark scripts: one timed run, a process pool, provenance, JSON.
+
+Not a benchmark itself: ``estimation.py`` and ``controllers.py`` import it (the scripts'
+folder is on ``sys.path`` when they run, as in mink's ``benchmarks/common.py``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import pinocchio as pin
+
+from coopctrl.experiment import execute
+from coopctrl.runio import TRAJECTORY, write_json
+from coopctrl.scenario import SCENARIO_DIR, apply_overrides, load_config
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS_DIR = REPO / "benchmarks" / "results"
+#: The paper's two cases of section 6, as shipped scenarios.
+CASES = ("fig2", "fig3")
+#: --quick: a smoke run that only proves the script works; its numbers mean nothing.
+QUICK_DURATION = 0.3  # [s] the whole reference is squeezed into this time
+QUICK_STEP_TIME = 0.1  # [s] fig3's parameter step, moved inside the short run
+#: Signals a run hands back when its trajectory is asked for.
+TRAJECTORY_KEYS = ("t", "estimate", "true_parameters")
+
+_ns = time.perf_counter_ns
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One simulated run: the library's metrics, its wall time, optionally its estimates."""
+
+    metrics: dict[str, Any]
+    wall_s: float  # [s] build, simulate, metrics (and writing the trajectory if asked)
+    signals: dict[str, np.ndarray] | None  # TRAJECTORY_KEYS, one row per control period
+
+
+def case_config(case: str, overrides: Sequence[str] = (), *, quick: bool = False) -> dict:
+    """The shipped scenario ``case`` with ``overrides``; shortened if ``quick``."""
+    config = load_config(case)
+    base = []
+    if quick:
+        base.append(f"duration={QUICK_DURATION}")
+        if "step" in config.get("object", {}):
+            base.append(f"object.step.t={QUICK_STEP_TIME}")
+    return apply_overrides(config, [*base, *overrides])
+
+
+def control_period(config: dict[str, Any]) -> float:
+    """The controller's period of a scenario [s] (the library's default is 1 kHz)."""
+    return float(config.get("control_period", 1e-3))
+
+
+def run(config: dict[str, Any], controller: str, *, trajectory: bool = False) -> Outcome:
+    """Simulate ``config`` with ``controller`` through :func:`coopctrl.experiment.execute`.
+
+    With ``trajectory`` the run is written to a temporary folder and its estimates read
+    back from ``trajectory.npz``. The eq 34 warning is silenced: the metrics carry it.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        start = _ns()
+        if not trajectory:
+            return Outcome(execute(config, controller, None, figures=False), _since(start), None)
+        with tempfile.TemporaryDirectory(prefix="coopctrl-bench-") as folder:
+            metrics = execute(config, controller, Path(folder), figures=False)
+            with np.load(Path(folder) / TRAJECTORY) as data:
+                signals = {key: data[key] for key in TRAJECTORY_KEYS if key in data}
+        return Outcome(metrics, _since(start), signals)
+
+
+def _since(start_ns: int) -> float:
+    return (_ns() - start_ns) * 1e-9
+
+
+def warm_up() -> None:
+    """Load the models and fill first-call caches before anything is timed."""
+    run(case_config(CASES[0], ["duration=0.02"]), "adaptive-robust")
+
+
+def parallel_map(function: Callable[[T], R], items: Iterable[T], jobs: int) -> list[R]:
+    """``[function(item) for item in items]`` on ``jobs`` warmed-up worker processes."""
+    items = list(items)
+    if jobs <= 1 or len(items) <= 1:
+        warm_up()
+        return [function(item) for item in items]
+    with multiprocessing.Pool(min(jobs, len(items)), initializer=warm_up) as pool:
+        return pool.map(function, items, chunksize=1)
+
+
+def summarize(values: Sequence[float]) -> dict[str, float | int]:
+    """n, median, p95, min, max and total of ``values`` (mink's benchmark summary)."""
+    ordered = sorted(values)
+    n = len(ordered)
+    if not n:
+        return {"n": 0}
+    return {
+        "n": n,
+        "median": statistics.median(ordered),
+        "p95": ordered[min(int(0.95 * n), n - 1)],
+        "min": ordered[0],
+        "max": ordered[-1],
+        "total": math.fsum(ordered),
+    }
+
+
+def scenario_sha256(cases: Sequence[str] = CASES) -> dict[str, str]:
+    """SHA-256 of each shipped scenario file: a saved result is stale when one changes."""
+    return {
+        case: hashlib.sha256((SCENARIO_DIR / f"{case}.toml").read_bytes()).hexdigest()
+        for case in cases
+    }
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on: CPU, cores, Python, Pinocchio, coopctrl commit."""
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "pinocchio": pin.__version__,
+        **_git_state(),
+    }
+
+
+def _git_state() -> dict[str, Any]:
+    """The checkout's commit and whether the code (coopctrl/, urdf/) differs from it."""
+    git = ["git", "-C", str(REPO)]
+    try:
+        commit = subprocess.run(
+            [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        changed = subprocess.run([*git, "diff", "--quiet", "HEAD", "--", "coopctrl", "urdf"])
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit, "dirty": changed.returncode != 0}
+
+
+def command_line(script: str, argv: Sequence[str]) -> str:
+    """How a results file was made: the script and its arguments, less ``--compare PATH``."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--compare":
+            skip = True
+        elif not arg.startswith("--compare="):
+            kept.append(arg)
+    return " ".join([f"benchmarks/{script}", *kept])
+
+
+def save_json(path: str | Path, data: dict[str, Any]) -> None:
+    """Write ``data`` (no NaN, no infinity) and say where."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, data)
+    print(f"saved -> {path}", file=sys.stderr)
+
+
+def load_json(path: str | Path) -> dict[str, Any]:
+    """A results file written by :func:`save_json`."""
+    return json.loads(Path(path).read_text())
+
+
+def flatten(data: Any, prefix: str = "") -> dict[str, float]:
+    """Every number in nested dicts, by dotted key (booleans as 0/1, None left out)."""
+    if isinstance(data, dict):
+        flat: dict[str, float] = {}
+        for key, value in data.items():
+            flat.update(flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+        return flat
+    if isinstance(data, bool):
+        return {prefix: float(data)}
+    if isinstance(data, (int, float)):
+        return {prefix: float(data)}
+    return {}
+
+
+def format_changes(old: dict[str, Any], new: dict[str, Any], *, rtol: float = 1e-9) -> str:
+    """A table of every number that differs between two nested dicts (old -> new)."""
+    flat_old, flat_new = flatten(old), flatten(new)
+    rows = []
+    for key in sorted(set(flat_old) | set(flat_new)):
+        a, b = flat_old.get(key), flat_new.get(key)
+        if a is not None and b is not None and math.isclose(a, b, rel_tol=rtol, abs_tol=1e-15):
+            continue
+        if a is None or b is None:
+            change = "only in old" if b is None else "only in new"
+        elif a == 0:
+            change = f"{b - a:+.3g}"
+        else:
+            change = f"{100 * (b - a) / abs(a):+.1f} %"
+        rows.append((key, _number(a), _number(b), change))
+    if not rows:
+        return "no change"
+    width = max(len(row[0]) for row in rows)
+    lines = [f"{'key':<{width}}  {'old':>10}  {'new':>10}  change"]
+    lines += [f"{k:<{width}}  {a:>10}  {b:>10}  {c}" for k, a, b, c in rows]
+    return "\n".join(lines)
+
+
+def _number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
