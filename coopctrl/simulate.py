@@ -150,7 +150,6 @@ def simulate(
             v_follower=m.v_follower,
             wrench=m.wrench,
             wrench_rate=m.wrench_rate,
-            object_pose=system.object_pose(m.q_leader),
             true_parameters=monitor.true_parameters(),
             eq34=eq34,
             tau_leader=out.tau_leader,
@@ -169,6 +168,8 @@ def simulate(
             break
         if progress is not None and k % 500 == 0:
             progress(m.t)
+    if log.size:
+        log.columns["object_pose"] = system.object_poses(log.columns["q_leader"][: log.size])
     return log
 
 
