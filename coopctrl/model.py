@@ -21,8 +21,6 @@ from .errors import DimensionError, FrameNotFoundError, ModelError, SingularityE
 from .robots import RobotDescription, load_model, resolve
 from .taskspace import TaskSpace, task_space
 
-_LOCAL = pin.ReferenceFrame.LOCAL
-
 
 @dataclass
 class Body:
@@ -122,8 +120,8 @@ def _bodies(model: pin.Model) -> dict[str, Body]:
         elif frame.parentJoint > 0:
             fixed_on_joint.setdefault(frame.parentJoint, []).append(body)
             bodies[frame.name] = body
-    for name, body in bodies.items():
-        if body.joint_id == 0 or name not in bodies:
+    for body in bodies.values():
+        if body.joint_id == 0:
             continue
         previous = model.frames[model.frames[body.frame_id].parentFrame]
         if previous.type != pin.FrameType.JOINT:

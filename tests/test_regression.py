@@ -12,17 +12,6 @@ from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
 TOLERANCE = 1e-9  # absolute, on every recorded signal
-SIGNALS = (
-    "q_leader",
-    "v_leader",
-    "q_follower",
-    "v_follower",
-    "wrench",
-    "wrench_rate",
-    "tau_leader",
-    "tau_follower",
-    "estimate",
-)
 
 
 @pytest.mark.parametrize("case", ["fig2", "fig3"])
@@ -33,7 +22,10 @@ def test_trajectory_matches_recorded_samples(case):
     every = round((t[1] - t[0]) / run.controller.period)
     log = simulate(run.plant, run.controller, float(t[-1]) + run.controller.period).arrays()
     np.testing.assert_allclose(log["t"][::every][: len(t)], t, atol=1e-12)
-    for name in SIGNALS:
+    # Every signal the recorder kept (tests/data/record_regression.py names them).
+    signals = [key.split("/", 1)[1] for key in recorded.files if key.startswith(f"{case}/")]
+    assert len(signals) > 5
+    for name in (s for s in signals if s != "t"):
         np.testing.assert_allclose(
             log[name][::every][: len(t)],
             recorded[f"{case}/{name}"],
