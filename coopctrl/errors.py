@@ -67,6 +67,10 @@ class ReachabilityError(CoopCtrlError):
     """A desired motion cannot be reached by an arm (inverse kinematics failed)."""
 
 
+class JointLimitError(ReachabilityError):
+    """A desired motion needs a joint beyond its position limits."""
+
+
 def require_positive(name: str, value: float, *, owner: str = "") -> float:
     """Return ``value`` as float, or raise :class:`GainError` unless it is finite and > 0."""
     value = float(value)

@@ -19,6 +19,8 @@ from .errors import ReachabilityError
 from .model import Arm, TwoArmSystem, invert_jacobian
 from .taskspace import TaskSpace
 
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 class FrameState(NamedTuple):
     """A frame's task pose and task Jacobian at joint positions ``q``."""
@@ -42,8 +44,20 @@ def solve_ik(
     """Joint positions that put ``frame`` of arm ``role`` at task pose ``target``.
 
     Damped Newton iterations from ``q0``; raises :class:`ReachabilityError` if they fail.
+    ``target`` is task coordinates in the plane and an SE3 placement in space (see
+    :meth:`~coopctrl.taskspace.TaskSpace.displaced`).
     """
     arm = system.arm(role)
+    if system.task.nonlinear_rate:
+        return newton_ik_spatial(
+            arm,
+            frame,
+            target,
+            np.array(q0, dtype=float),
+            tolerance=tolerance,
+            max_iterations=max_iterations,
+            what=lambda: what or role,
+        ).q
     return newton_ik(
         arm,
         system.task,
@@ -135,3 +149,90 @@ def frame_rates(
     pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
     J_dot = task.jacobian_dot(arm.model, arm.data, frame)
     return qd, J_inv.dot(xdd - J_dot.dot(qd))
+
+
+class SpatialFrameState(NamedTuple):
+    """A frame's placement and 6-D Jacobian (LOCAL_WORLD_ALIGNED) at joint positions ``q``."""
+
+    q: np.ndarray
+    placement: pin.SE3
+    jacobian: np.ndarray
+
+
+def pose_error(placement: pin.SE3, target: pin.SE3) -> np.ndarray:
+    """[p - p_t; log3(R R_t^T)]: the 6-D error whose rate is the world twist [v; omega]."""
+    return np.concatenate(
+        [
+            placement.translation - target.translation,
+            pin.log3(placement.rotation.dot(target.rotation.T)),
+        ]
+    )
+
+
+def newton_ik_spatial(
+    arm: Arm,
+    frame: int,
+    target: pin.SE3,
+    q: np.ndarray,
+    *,
+    free: np.ndarray | None = None,
+    tolerance: float = 1e-12,
+    max_iterations: int = 100,
+    what: Callable[[], str],
+) -> SpatialFrameState:
+    """Damped Newton iterations that put ``frame`` at the placement ``target``.
+
+    The error is :func:`pose_error` (the SO(3) log, no angle wrapping). Only the joints
+    in ``free`` move (all by default): a redundant arm with some joints held is solved as
+    the square arm of its free joints. Returns the frame state at the solution.
+    """
+    model, data = arm.model, arm.data
+    columns = np.arange(arm.nv) if free is None else np.asarray(free, dtype=np.intp)
+    identity = _linalg.identity(len(columns))
+    q = np.array(q, dtype=float)
+    error = np.full(6, np.inf)
+    for _ in range(max_iterations):
+        pin.computeJointJacobians(model, data, q)
+        placement = pin.updateFramePlacement(model, data, frame)
+        J = pin.getFrameJacobian(model, data, frame, _LWA)
+        error = pose_error(placement, target)
+        squared = error.dot(error)
+        if math.sqrt(squared) < tolerance:
+            return SpatialFrameState(q, placement.copy(), J)
+        Jf = J[:, columns]
+        damping = 1e-10 + 1e-3 * min(1.0, float(squared))
+        step = _linalg.solve(Jf.T.dot(Jf) + damping * identity, Jf.T.dot(error))
+        q = q.copy()
+        q[columns] -= step
+    raise ReachabilityError(
+        f"{what()}: inverse kinematics did not reach the placement p ="
+        f" {np.round(target.translation, 4).tolist()}, rpy ="
+        f" {np.round(pin.rpy.matrixToRpy(target.rotation), 4).tolist()}"
+        f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
+    )
+
+
+def spatial_frame_rates(
+    arm: Arm,
+    frame: int,
+    q: np.ndarray,
+    J: np.ndarray,
+    twist: np.ndarray,
+    acceleration: np.ndarray,
+    what: str,
+    free: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """qd and qdd that give ``frame`` the world twist and acceleration, held joints at rest.
+
+    With F the free joints: qd_F = J_F^-1 xd and qdd_F = J_F^-1 (xdd - Jdot qd), the other
+    entries zero; ``acceleration`` is d/dt of the LOCAL_WORLD_ALIGNED twist.
+    """
+    columns = np.arange(arm.nv) if free is None else np.asarray(free, dtype=np.intp)
+    J_inv = invert_jacobian(J[:, columns], what)
+    qd = np.zeros(arm.nv)
+    qd[columns] = J_inv.dot(twist)
+    pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
+    J_dot = pin.getFrameJacobianTimeVariation(arm.model, arm.data, frame, _LWA)
+    qdd = np.zeros(arm.nv)
+    qdd[columns] = J_inv.dot(acceleration - J_dot.dot(qd))
+    return qd, qdd

@@ -355,9 +355,13 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
 
     Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
     skipped when a cheap bound already proves the pose regular (:mod:`coopctrl._linalg`).
+    A wide Jacobian (a redundant arm) gets the damped pseudo-inverse of
+    :func:`pseudo_inverse` instead.
     """
+    if J.shape[0] < J.shape[1]:
+        return pseudo_inverse(J, what, min_sigma)
     if J.shape[0] != J.shape[1]:
-        raise DimensionError(f"{what}: Jacobian must be square, got shape {J.shape}")
+        raise DimensionError(f"{what}: Jacobian must be square or wide, got shape {J.shape}")
     if not _linalg.surely_regular(J, min_sigma):
         sigma = np.linalg.svd(J, compute_uv=False)
         if sigma[-1] < min_sigma * max(1.0, sigma[0]):
@@ -366,6 +370,43 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
                 f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
             )
     return _linalg.inv(J)
+
+
+#: Below this smallest singular value the pseudo-inverse of a redundant arm is damped.
+DAMPING_SIGMA = 0.05
+#: The damping lambda reached at a singular pose.
+MAX_DAMPING = 0.05
+
+
+def pseudo_inverse(
+    J: np.ndarray,
+    what: str,
+    min_sigma: float = 1e-6,
+    damping_sigma: float = DAMPING_SIGMA,
+    max_damping: float = MAX_DAMPING,
+) -> np.ndarray:
+    """Damped pseudo-inverse J^+ = V diag(sigma / (sigma^2 + lambda^2)) U^T of a wide J.
+
+    The damping is zero while sigma_min >= ``damping_sigma``, so that J J^+ = I exactly
+    and a null-space term (I - J^+ J) xi does not disturb the task; below it, lambda^2 =
+    (1 - (sigma_min / damping_sigma)^2) ``max_damping``^2 keeps J^+ bounded
+    (Maciejewski and Klein's variable damping). :class:`SingularityError` as in
+    :func:`invert_jacobian` when the pose is singular.
+    """
+    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
+    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+        raise SingularityError(
+            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+        )
+    ratio = sigma[-1] / damping_sigma
+    damping = 0.0 if ratio >= 1.0 else (1.0 - ratio**2) * max_damping**2
+    return (Vt.T * (sigma / (sigma**2 + damping))).dot(U.T)
+
+
+def manipulability(J: np.ndarray) -> float:
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of a task Jacobian."""
+    return float(np.prod(np.linalg.svd(J, compute_uv=False)))
 
 
 def build_system(
@@ -406,10 +447,10 @@ def build_system(
                 f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv}; only joints with"
                 " nq == nv (revolute, prismatic) are supported"
             )
-        if raw.nv != space.dim:
+        if raw.nv < space.dim:
             raise DimensionError(
                 f"{role} arm '{raw.name}' has {raw.nv} DOF but the {space.name} task space has"
-                f" {space.dim} coordinates; a non-redundant arm with {space.dim} DOF is expected"
+                f" {space.dim} coordinates; an arm with at least {space.dim} DOF is expected"
             )
         tool = tools[role] or descriptions[role].tool_frame or "tool"
         arms[role] = _placed(raw, bases[role], f"{role}:{raw.name}")

@@ -31,6 +31,7 @@ import pinocchio as pin
 from .errors import DimensionError, DivergenceError, GainError, StateError
 from .model import CombinedArms, TwoArmSystem
 from .parameters import set_parameters
+from .taskspace import TaskSpace
 
 Disturbance = Callable[[float], tuple[np.ndarray, np.ndarray]]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -43,6 +44,7 @@ class _Sensor(NamedTuple):
     wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
     relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]
     blocks: np.ndarray  # (2, n, dim): -J_c^T and J_a^T
+    placements: tuple[pin.SE3, pin.SE3] | None = None  # tool, contact (if the rate needs them)
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,13 @@ class ParameterChange:
     values: dict[str, float]
 
 
-def sensor_stiffness(values: Sequence[float] | np.ndarray, dim: int) -> np.ndarray:
-    """The diagonal of K_pp as an array, or :class:`GainError` unless every entry is > 0."""
+def sensor_stiffness(
+    values: Sequence[float] | np.ndarray, dim: int, task: TaskSpace | None = None
+) -> np.ndarray:
+    """The diagonal of K_pp as an array, or :class:`GainError` unless every entry is > 0.
+
+    With ``task``, also what that task space requires (one rotational stiffness in space).
+    """
     diagonal = np.asarray(values, dtype=float).reshape(-1)
     if diagonal.shape != (dim,):
         raise DimensionError(f"K_pp must have {dim} diagonal entries, got {diagonal.shape[0]}")
@@ -89,6 +96,8 @@ def sensor_stiffness(values: Sequence[float] | np.ndarray, dim: int) -> np.ndarr
         raise GainError(
             f"K_pp must be positive definite (every entry > 0), got {diagonal.tolist()}"
         )
+    if task is not None:
+        task.check_stiffness(diagonal)
     return diagonal
 
 
@@ -128,7 +137,7 @@ class SimulatedPlant:
 
     def __post_init__(self) -> None:
         dim = self.system.task.dim
-        self.stiffness = sensor_stiffness(self.stiffness, dim)
+        self.stiffness = sensor_stiffness(self.stiffness, dim, self.system.task)
         nb, na = self.system.leader.nv, self.system.follower.nv
         self.v_leader = np.zeros(nb) if self.v_leader is None else self.v_leader
         self.v_follower = np.zeros(na) if self.v_follower is None else self.v_follower
@@ -172,10 +181,9 @@ class SimulatedPlant:
         both, data, task = self._both, self._data, self.system.task
         model = both.model
         pin.computeJointJacobians(model, data, state[: model.nq])
-        deflection = task.deflection(
-            pin.updateFramePlacement(model, data, both.tool_frame_id),
-            pin.updateFramePlacement(model, data, both.contact_frame_id),
-        )
+        tool = pin.updateFramePlacement(model, data, both.tool_frame_id)
+        contact = pin.updateFramePlacement(model, data, both.contact_frame_id)
+        deflection = task.deflection(tool, contact)
         # J_a - J_c on [q_b, q_a]: its leader block is -J_c, its follower block J_a.
         relative = (
             pin.getFrameJacobian(model, data, both.tool_frame_id, _LWA)
@@ -183,17 +191,23 @@ class SimulatedPlant:
         ).take(task.row_index, 0)
         # Each block transposed, (arm, joint, task row), for both arms' J^T F_a in one call.
         blocks = relative.T.reshape(2, -1, task.dim)
-        sensed = _Sensor(self.stiffness * deflection, relative, blocks)
+        placements = (tool.copy(), contact.copy()) if task.nonlinear_rate else None
+        sensed = _Sensor(self.stiffness * deflection, relative, blocks, placements)
         self._sensed = (key, sensed)
         return sensed
 
     def _rate(self, sensed: _Sensor, state: np.ndarray) -> np.ndarray:
-        """dF_a/dt = K_pp (J_a qd_a - J_c qd_b), with -J_c the leader block of J_a - J_c."""
+        """dF_a/dt = K_pp de/dt; in the plane de/dt = J_a qd_a - J_c qd_b (-J_c is the
+        leader block of J_a - J_c), in space the task's exact rate of the SO(3) log."""
         both = self._both
         v = state[both.model.nq :]
         nb = both.leader_nv
         relative = sensed.relative
-        return self.stiffness * (relative[:, nb:].dot(v[nb:]) + relative[:, :nb].dot(v[:nb]))
+        contact_twist = relative[:, :nb].dot(v[:nb])  # -J_c qd_b
+        rate = relative[:, nb:].dot(v[nb:]) + contact_twist
+        if sensed.placements is not None:
+            rate = self.system.task.deflection_rate(*sensed.placements, rate, -contact_twist)
+        return self.stiffness * rate
 
     def sensor(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """F_a, dF_a/dt and the Jacobians J_c (leader) and J_a (follower) at ``state``."""

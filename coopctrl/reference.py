@@ -21,7 +21,13 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import GainError, ScenarioError
-from .kinematics import FrameState, frame_rates, newton_ik
+from .kinematics import (
+    FrameState,
+    frame_rates,
+    newton_ik,
+    newton_ik_spatial,
+    spatial_frame_rates,
+)
 from .model import TwoArmSystem
 
 _TWO_PI = 2 * np.pi
@@ -193,3 +199,144 @@ class LeaderReference:
             f"leader at t = {t:.3f} s",
         )
         return q, qd, qdd
+
+
+def rpy_motion(
+    rpy: np.ndarray, rpy_rate: np.ndarray, rpy_acc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rotation, world angular velocity and angular acceleration of R = Rz(y) Ry(p) Rx(r).
+
+    With a_y = Rz(y) e_y and a_x = Rz(y) Ry(p) e_x (the axes of the later rotations in
+    world axes), omega = y' e_z + p' a_y + r' a_x, and since a_y' = y' e_z x a_y and
+    a_x' = (y' e_z + p' a_y) x a_x,
+    alpha = y'' e_z + p'' a_y + r'' a_x + y' e_z x p' a_y + (y' e_z + p' a_y) x r' a_x.
+    """
+    roll, pitch, yaw = (float(v) for v in rpy)
+    droll, dpitch, dyaw = (float(v) for v in rpy_rate)
+    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+    e_z = np.array([0.0, 0.0, 1.0])
+    a_y = np.array([-sy, cy, 0.0])
+    a_x = np.array([cy * cp, sy * cp, -sp])
+    w_yaw, w_pitch, w_roll = dyaw * e_z, dpitch * a_y, droll * a_x
+    omega = w_yaw + w_pitch + w_roll
+    alpha = (
+        rpy_acc[2] * e_z
+        + rpy_acc[1] * a_y
+        + rpy_acc[0] * a_x
+        + np.cross(w_yaw, w_pitch)
+        + np.cross(w_yaw + w_pitch, w_roll)
+    )
+    return pin.rpy.rpyToMatrix(roll, pitch, yaw), omega, alpha
+
+
+def pose_motion(
+    x: np.ndarray, xd: np.ndarray, xdd: np.ndarray
+) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+    """Placement, world twist [v; omega] and its rate from (position, rpy) coordinates."""
+    rotation, omega, alpha = rpy_motion(x[3:], xd[3:], xdd[3:])
+    return (
+        pin.SE3(rotation, np.array(x[:3], dtype=float)),
+        np.concatenate([xd[:3], omega]),
+        np.concatenate([xdd[:3], alpha]),
+    )
+
+
+def rigid_point_motion(
+    placement: pin.SE3, twist: np.ndarray, acceleration: np.ndarray, offset: pin.SE3
+) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+    """Motion of a frame fixed at ``offset`` in a moving body (all twists in world axes).
+
+    With r = R offset.p: v' = v + omega x r, a' = a + alpha x r + omega x (omega x r); the
+    angular velocity and acceleration are the body's.
+    """
+    r = placement.rotation.dot(offset.translation)
+    omega, alpha = twist[3:], acceleration[3:]
+    spin = np.cross(omega, r)
+    return (
+        placement * offset,
+        np.concatenate([twist[:3] + spin, omega]),
+        np.concatenate([acceleration[:3] + np.cross(alpha, r) + np.cross(omega, spin), alpha]),
+    )
+
+
+@dataclass
+class SpatialLeaderReference:
+    """q_db, qd_db, qdd_db for a spatial leader from the object's desired pose.
+
+    ``object_path`` gives (x, y, z, roll, pitch, yaw) of the object's frame; the tool
+    follows as a point of the rigid object (:func:`rigid_point_motion`). A redundant
+    leader is resolved by holding the joints named in ``held_joints`` at their values in
+    ``q_guess`` (the reference of eq 7 must be unique): the free joints form a square arm,
+    and q_db, qd_db, qdd_db stay exact.
+    """
+
+    system: TwoArmSystem
+    object_path: TaskReference
+    q_guess: np.ndarray
+    held_joints: tuple[str, ...] = ()
+    _tool_in_object: pin.SE3 = field(init=False)
+    _free: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        leader = self.system.leader
+        pin.forwardKinematics(leader.model, leader.data, pin.neutral(leader.model))
+        pin.updateFramePlacements(leader.model, leader.data)
+        world_object = leader.data.oMf[self.system.object_frame_id]
+        world_tool = leader.data.oMf[leader.tool_frame_id]
+        self._tool_in_object = world_object.actInv(world_tool)
+        self.q_guess = np.array(self.q_guess, dtype=float)
+        self._free = free_joints(leader, self.held_joints, self.system.task.dim)
+
+    @property
+    def free(self) -> np.ndarray:
+        """Indices (in v) of the joints that move to follow the path."""
+        return self._free.copy()
+
+    def tool_motion(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+        """Desired placement, twist and acceleration of the leader's tool at ``t``."""
+        placement, twist, acceleration = pose_motion(*self.object_path.evaluate(t))
+        return rigid_point_motion(placement, twist, acceleration, self._tool_in_object)
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q_db, qd_db, qdd_db at time ``t``."""
+        target, twist, acceleration = self.tool_motion(t)
+        leader = self.system.leader
+        what = f"leader at t = {t:.3f} s"
+        solution = newton_ik_spatial(
+            leader, leader.tool_frame_id, target, self.q_guess, free=self._free, what=lambda: what
+        )
+        q = self.q_guess = solution.q
+        qd, qdd = spatial_frame_rates(
+            leader,
+            leader.tool_frame_id,
+            q,
+            solution.jacobian,
+            twist,
+            acceleration,
+            what,
+            self._free,
+        )
+        return q, qd, qdd
+
+
+def free_joints(arm, held: Sequence[str], dim: int) -> np.ndarray:
+    """Velocity indices of the joints of ``arm`` not in ``held``; they must number ``dim``."""
+    model = arm.model
+    names = [model.names[j] for j in range(1, model.njoints)]
+    held_indices = []
+    for name in held:
+        matches = [j for j in range(1, model.njoints) if model.names[j].endswith(name)]
+        if len(matches) != 1:
+            raise ScenarioError(
+                f"{arm.name}: held joint '{name}' is not a joint of the arm; joints:"
+                f" {', '.join(names)}"
+            )
+        held_indices.append(model.joints[matches[0]].idx_v)
+    free = np.array([i for i in range(arm.nv) if i not in held_indices], dtype=np.intp)
+    if len(free) != dim:
+        raise ScenarioError(
+            f"{arm.name} has {arm.nv} joints and {len(held_indices)} held, so {len(free)} follow"
+            f" the path; the {dim}-D task needs exactly {dim} (hold {arm.nv - dim} joints"
+            " of a redundant leader, e.g. system.leader_held_joints)"
+        )
+    return free

@@ -24,14 +24,28 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .control import CONTROLLERS, ForceGains, PositionGains, RobustGains, make_controller
+from .control import (
+    CONTROLLERS,
+    ForceGains,
+    PositionGains,
+    PostureGains,
+    RobustGains,
+    make_controller,
+)
 from .control.cooperative import CooperativeController
 from .errors import CoopCtrlError, ScenarioError
 from .kinematics import solve_ik
 from .model import TwoArmSystem, build_system
 from .parameters import ParameterSet, set_parameters
+from .pathcheck import MIN_MANIPULABILITY, PathReport, check_path
 from .plant import ParameterChange, SimulatedPlant, sensor_stiffness
-from .reference import LeaderReference, Sinusoid, TaskReference, task_reference
+from .reference import (
+    LeaderReference,
+    Sinusoid,
+    SpatialLeaderReference,
+    TaskReference,
+    task_reference,
+)
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -147,6 +161,7 @@ class Run:
     disturbance_windows: list[tuple[float, float, str]]
     change_times: list[float]
     rates: np.ndarray
+    path_report: PathReport
 
 
 def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
@@ -255,7 +270,7 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
     truth = system_from_config(config)
     nominal = truth.copy()
     dim = truth.task.dim
-    stiffness = sensor_stiffness(_vector(config, "sensor.stiffness"), dim)
+    stiffness = sensor_stiffness(_vector(config, "sensor.stiffness"), dim, truth.task)
 
     true_values = _object_values(config, "object")
     set_parameters(truth, true_values)
@@ -293,13 +308,22 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
     follower_guess = _vector(
         config, "system.follower_guess", truth.follower.nv, pin.neutral(truth.follower.model)
     )
-    reference = LeaderReference(nominal, path, leader_guess)
+    held = tuple(_get(config, "system.leader_held_joints", []))
+
+    def leader_reference() -> LeaderReference | SpatialLeaderReference:
+        if truth.task.nonlinear_rate:
+            return SpatialLeaderReference(nominal, path, leader_guess, held)
+        if held:
+            raise ScenarioError("system.leader_held_joints needs the spatial task space")
+        return LeaderReference(nominal, path, leader_guess)
+
+    reference = leader_reference()
     q_b, qd_b, _ = reference.evaluate(0.0)
     reference.q_guess = q_b.copy()
     # The follower starts in contact, its sensor already reading F_da(0).
     contact, _, _ = truth.contact_kinematics(q_b, qd_b)
     F_0 = force_path.evaluate(0.0)[0]
-    target = truth.task.pose(contact) + F_0 / stiffness
+    target = truth.task.displaced(contact, F_0 / stiffness)
     q_a = solve_ik(
         truth,
         "follower",
@@ -307,6 +331,18 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         target,
         follower_guess,
         what="follower start",
+    )
+
+    check = leader_reference()
+    report = check_path(
+        truth.copy(),
+        lambda t: check.evaluate(t)[0],
+        force_path,
+        stiffness,
+        q_a,
+        duration,
+        spacing=_number(config, "path_check.spacing", 0.01),
+        min_manipulability=_number(config, "path_check.min_manipulability", MIN_MANIPULABILITY),
     )
 
     step_table = _get(config, "object.step", None)
@@ -346,6 +382,11 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         force_gains=ForceGains(_number(config, "gains.K_df"), _number(config, "gains.K_pf")),
         robust_leader=robust_gains["leader"],
         robust_follower=robust_gains["follower"],
+        posture=PostureGains(
+            _number(config, "posture.K_p", PostureGains.K_p),
+            _number(config, "posture.K_d", PostureGains.K_d),
+        ),
+        posture_rest=q_a,
         rates=rates,
     )
     return Run(
@@ -359,4 +400,5 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
         windows,
         [change.t for change in changes],
         rates,
+        report,
     )

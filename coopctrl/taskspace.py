@@ -3,6 +3,12 @@
 The paper's arms are planar, so its task space is (x, y, phi) with 3x3 Jacobians. A task
 space picks the rows of Pinocchio's frame Jacobian (LOCAL_WORLD_ALIGNED: linear velocity
 of the frame origin and angular velocity, both in world axes) that the task uses.
+
+:class:`SpatialTaskSpace` is the 6-D generalisation: poses are read as position and
+roll-pitch-yaw, but every orientation *difference* is the SO(3) log of the relative
+rotation, never a difference of angles. With a sensor of stiffness K_pp = diag(k_t I,
+k_r I) the wrench K_pp [p_a - p_c; log3(R_a R_c^T)] is the gradient of a spring energy,
+so J^T F is exact and conserves energy (tests/test_spatial.py).
 """
 
 from __future__ import annotations
@@ -56,8 +62,45 @@ class TaskSpace(ABC):
     def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
         """Sensor deflection e = x_a - x_c between the follower's tool and the contact point.
 
-        Its time derivative is ``J_a qd_a - J_c qd_b`` with the Jacobians of :meth:`jacobian`.
+        Its time derivative is :meth:`deflection_rate`.
         """
+
+    #: Whether :meth:`deflection_rate` needs the two placements (else it is the relative
+    #: twist ``J_a qd_a - J_c qd_b`` itself).
+    nonlinear_rate: bool = False
+
+    def deflection_rate(
+        self, tool: pin.SE3, contact: pin.SE3, relative: np.ndarray, contact_twist: np.ndarray
+    ) -> np.ndarray:
+        """de/dt from the relative twist ``J_a qd_a - J_c qd_b`` and the contact's twist J_c qd_b.
+
+        In the plane the angle difference moves at omega_a - omega_c, so de/dt is the
+        relative twist.
+        """
+        return relative
+
+    @abstractmethod
+    def displaced(self, contact: pin.SE3, deflection: np.ndarray):
+        """The IK target of a tool placed at ``deflection`` from ``contact`` (inverse of e)."""
+
+    def check_stiffness(self, diagonal: np.ndarray) -> None:
+        """Raise :class:`GainError` if K_pp cannot be the stiffness of this task's sensor.
+
+        Any positive diagonal serves in the plane (checked by the caller).
+        """
+        return None
+
+    def position_error(self, pose: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Distance between rows of poses (N x dim) [m]."""
+        n = self.position_dims
+        return np.linalg.norm(pose[:, :n] - desired[:, :n], axis=1)
+
+    @abstractmethod
+    def orientation_error(self, pose: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Orientation error between rows of poses (N x dim) [rad]."""
+
+    #: How many leading pose coordinates are a position.
+    position_dims: int
 
 
 class PlanarTaskSpace(TaskSpace):
@@ -67,6 +110,7 @@ class PlanarTaskSpace(TaskSpace):
     rows = (0, 1, 5)
     wrench_labels = ("F_x", "F_y", "T_z")
     pose_labels = ("x", "y", "phi")
+    position_dims = 2
 
     # Both read each 4x4 placement matrix once. numpy's arctan2 and the matrix product
     # stay: math.atan2 or a hand-written product round differently in the last bit.
@@ -81,12 +125,93 @@ class PlanarTaskSpace(TaskSpace):
         (t0, t1), (c0, c1) = t[:2, 3].tolist(), c[:2, 3].tolist()
         return np.array([t0 - c0, t1 - c1, np.arctan2(rotation[1, 0], rotation[0, 0])])
 
+    def displaced(self, contact: pin.SE3, deflection: np.ndarray) -> np.ndarray:
+        return self.pose(contact) + deflection
 
-TASK_SPACES: dict[str, type[TaskSpace]] = {"planar": PlanarTaskSpace}
+    def orientation_error(self, pose: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Signed angle between rows of poses [rad]."""
+        return pose[:, 2] - desired[:, 2]
+
+
+class SpatialTaskSpace(TaskSpace):
+    """Motion in space: x = (position, roll-pitch-yaw), twists [v; omega] in world axes.
+
+    The pose coordinates serve the reference and the plots only; deflections and IK
+    errors use the SO(3) log: e = [p_a - p_c; log3(R_a R_c^T)].
+    """
+
+    name = "spatial"
+    rows = (0, 1, 2, 3, 4, 5)
+    wrench_labels = ("F_x", "F_y", "F_z", "T_x", "T_y", "T_z")
+    pose_labels = ("x", "y", "z", "roll", "pitch", "yaw")
+    position_dims = 3
+    nonlinear_rate = True
+
+    def pose(self, placement: pin.SE3) -> np.ndarray:
+        return np.concatenate([placement.translation, pin.rpy.matrixToRpy(placement.rotation)])
+
+    def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
+        return np.concatenate(
+            [
+                tool.translation - contact.translation,
+                pin.log3(tool.rotation.dot(contact.rotation.T)),
+            ]
+        )
+
+    def deflection_rate(
+        self, tool: pin.SE3, contact: pin.SE3, relative: np.ndarray, contact_twist: np.ndarray
+    ) -> np.ndarray:
+        """de/dt, exactly: theta = log3(R_e), R_e = R_a R_c^T has the world angular velocity
+        omega_e = omega_a - R_e omega_c, and d(log3 R)/dt = Jlog3(R) R^T omega_e.
+
+        Since theta is an eigenvector of R_e and of Jlog3(R_e)^T, theta . de/dt = theta .
+        (omega_a - omega_c): the rotational spring's power matches J^T F exactly.
+        """
+        R_e = tool.rotation.dot(contact.rotation.T)
+        omega_c = contact_twist[3:]
+        omega_e = relative[3:] + omega_c - R_e.dot(omega_c)
+        rate = relative.copy()
+        rate[3:] = pin.Jlog3(R_e).dot(R_e.T.dot(omega_e))
+        return rate
+
+    def displaced(self, contact: pin.SE3, deflection: np.ndarray) -> pin.SE3:
+        deflection = np.asarray(deflection, dtype=float)
+        return pin.SE3(
+            pin.exp3(deflection[3:]).dot(contact.rotation), contact.translation + deflection[:3]
+        )
+
+    def check_stiffness(self, diagonal: np.ndarray) -> None:
+        """The rotational stiffness must be the same about every axis (k_r I).
+
+        Only then is K_pp log3(R_a R_c^T) the gradient of an energy (k_r |theta|^2 / 2), so
+        that the spring neither creates nor destroys energy.
+        """
+        from .errors import GainError
+
+        rotational = diagonal[3:]
+        if not np.allclose(rotational, rotational[0], rtol=1e-12, atol=0.0):
+            raise GainError(
+                f"spatial K_pp needs one rotational stiffness about every axis (k_r I), got"
+                f" {rotational.tolist()} for T_x, T_y, T_z"
+            )
+
+    def orientation_error(self, pose: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Angle of the rotation between rows of poses, |log3(R R_d^T)| [rad]."""
+        return np.array(
+            [
+                np.linalg.norm(
+                    pin.log3(pin.rpy.rpyToMatrix(*row[3:]).dot(pin.rpy.rpyToMatrix(*aim[3:]).T))
+                )
+                for row, aim in zip(pose, desired, strict=True)
+            ]
+        )
+
+
+TASK_SPACES: dict[str, type[TaskSpace]] = {"planar": PlanarTaskSpace, "spatial": SpatialTaskSpace}
 
 
 def task_space(name: str) -> TaskSpace:
-    """The task space called ``name`` (``planar``)."""
+    """The task space called ``name`` (``planar`` or ``spatial``)."""
     from .errors import ModelError
 
     try:

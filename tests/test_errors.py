@@ -86,9 +86,11 @@ def test_frame_that_does_not_exist_lists_the_frames(option: str, model: str) -> 
     assert caught.value.frame == "nope"
 
 
-def test_dof_mismatch_with_the_task_space() -> None:
-    with pytest.raises(DimensionError, match=r"follower arm 'ur5' has 6 DOF.*planar.*3"):
-        build_system(follower="ur5")
+def test_arm_with_fewer_joints_than_the_task_space() -> None:
+    with pytest.raises(
+        DimensionError, match=r"leader arm 'planar_3dof' has 3 DOF.*spatial.*at least 6"
+    ):
+        build_system(follower="ur5", task="spatial")
 
 
 @pytest.mark.parametrize("spec", ["no_such_robot", "pandas"])

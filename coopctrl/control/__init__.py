@@ -9,7 +9,7 @@
 """
 
 from .cooperative import CONTROLLERS, ControlOutput, CooperativeController, make_controller
-from .gains import ForceGains, PositionGains, RobustGains
+from .gains import ForceGains, PositionGains, PostureGains, RobustGains
 
 __all__ = [
     "CONTROLLERS",
@@ -17,6 +17,7 @@ __all__ = [
     "CooperativeController",
     "ForceGains",
     "PositionGains",
+    "PostureGains",
     "RobustGains",
     "make_controller",
 ]

@@ -26,7 +26,7 @@ from ..plant import Measurement, check_measurement
 from ..reference import LeaderReference, TaskReference
 from .adaptive import AdaptiveLaw
 from .follower import FollowerForceControl
-from .gains import ForceGains, PositionGains, RobustGains
+from .gains import ForceGains, PositionGains, PostureGains, RobustGains
 from .leader import LeaderPositionControl
 from .robust import robust_bound, robust_control
 
@@ -58,6 +58,8 @@ class CooperativeController:
 
     ``nominal`` is the controller's own model, built with the known estimates Pbar; it is
     never the plant's system. ``rates`` is the diagonal of Gamma^-1, one per parameter.
+    A redundant follower needs ``posture_rest`` (its q_rest; ``posture`` gains default to
+    :class:`PostureGains`).
     """
 
     def __init__(
@@ -73,6 +75,8 @@ class CooperativeController:
         force_gains: ForceGains | None = None,
         robust_leader: RobustGains | None = None,
         robust_follower: RobustGains | None = None,
+        posture: PostureGains | None = None,
+        posture_rest: np.ndarray | None = None,
         rates: Sequence[float] = (),
         adaptive: bool = True,
         robust: bool = True,
@@ -94,8 +98,13 @@ class CooperativeController:
         self.robust_follower = robust_follower
         self.leader = LeaderPositionControl(nominal.leader, self.position_gains)
         self.follower = FollowerForceControl(
-            nominal.follower, nominal.task, stiffness, self.force_gains
+            nominal.follower, nominal.task, stiffness, self.force_gains, posture, posture_rest
         )
+        if self.follower.redundant and posture_rest is None:
+            raise CoopCtrlError(
+                f"the follower has {nominal.follower.nv} joints for a {nominal.task.dim}-D task:"
+                " a redundant follower needs posture_rest (q_rest of its null-space posture)"
+            )
         self.nominal_values = parameters.values(nominal)
         self.law = AdaptiveLaw(self.nominal_values, rates) if adaptive and len(parameters) else None
         self._leader_columns = _index(parameters.role_indices["leader"])
@@ -170,7 +179,9 @@ class CooperativeController:
             tau_b = tau_b + W_b.dot(delta[self._leader_columns])
             W[:nb, self._leader_columns] = _linalg.solve(self.leader.inertia(m.q_leader), W_b)
         if self.parameters.size("follower"):
-            alpha = self.follower.joint_acceleration(J_inv, J_dot, Fdd_d, m.wrench_rate)
+            alpha = self.follower.joint_acceleration(
+                J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
+            )
             W_f = self.parameters.regressor(
                 "follower", self.system.follower, m.q_follower, m.v_follower, alpha
             )

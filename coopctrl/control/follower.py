@@ -14,6 +14,18 @@ and the control law eq 18 is
 The sign of the J_a^T F_a term follows from the sensor convention, and U_f enters with a
 plus sign (as U_b in eq 7, NOTES.md). Since rhobar_1 x + rhobar_2 y = Hbar_a J_a^-1 (x -
 Jdot_a J_a^-1 y), the first, second and last terms are one RNEA call on the nominal model.
+
+Redundant arms (n joints > m task coordinates, README "Redundant arms"): J_a^-1 becomes
+the damped pseudo-inverse J^+ (:func:`coopctrl.model.pseudo_inverse`, undamped away from
+singularities, so J J^+ = I) and the commanded joint acceleration gains a null-space
+posture term,
+
+    beta = J^+ (K_pp^-1 (M + U_f) - Jdot (J^+ K_pp^-1 Fd_a + N qd_a)) + N xi,
+    N = I - J^+ J,   xi = -K_p (q_a - q_rest) - K_d qd_a.
+
+For a square J, N = 0 and this is eq 18 exactly. J N = 0, so the posture term does not
+enter the task-space force dynamics; the N qd_a term keeps the velocity of the arm's
+internal motion out of Jdot qd_a, which a square arm does not have.
 """
 
 from __future__ import annotations
@@ -21,37 +33,74 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .. import _linalg
 from ..model import Arm, invert_jacobian
 from ..taskspace import TaskSpace
-from .gains import ForceGains
+from .gains import ForceGains, PostureGains
 
 
 class FollowerForceControl:
     """Eq 18 on a nominal model of arm a, for a sensor of diagonal stiffness K_pp."""
 
-    def __init__(self, nominal: Arm, task: TaskSpace, stiffness: np.ndarray, gains: ForceGains):
+    def __init__(
+        self,
+        nominal: Arm,
+        task: TaskSpace,
+        stiffness: np.ndarray,
+        gains: ForceGains,
+        posture: PostureGains | None = None,
+        rest: np.ndarray | None = None,
+    ):
         self.arm = nominal
         self.task = task
         self.compliance = 1.0 / np.asarray(stiffness, dtype=float)  # K_pp^-1
         self.stiffness = np.asarray(stiffness, dtype=float)
         self.gains = gains
+        #: Whether the arm has more joints than task coordinates.
+        self.redundant = nominal.nv > task.dim
+        self.posture = posture or PostureGains()
+        #: q_rest of the posture term (redundant arms); set before the run.
+        self.rest = None if rest is None else np.array(rest, dtype=float)
+        #: N = I - J^+ J at the last :meth:`kinematics` call (redundant arms).
+        self.null: np.ndarray | None = None
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
         model, data = self.arm.model, self.arm.data
+        self._q = q
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         frame = self.arm.tool_frame_id
         J = self.task.jacobian(model, data, frame)
         J_dot = self.task.jacobian_dot(model, data, frame)
-        return J, invert_jacobian(J, "follower tool"), J_dot
+        J_inv = invert_jacobian(J, "follower tool")
+        if self.redundant:
+            self.null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
+        return J, J_inv, J_dot
 
     def joint_acceleration(
-        self, J_inv: np.ndarray, J_dot: np.ndarray, force_acc: np.ndarray, wrench_rate: np.ndarray
+        self,
+        J_inv: np.ndarray,
+        J_dot: np.ndarray,
+        force_acc: np.ndarray,
+        wrench_rate: np.ndarray,
+        v: np.ndarray | None = None,
     ) -> np.ndarray:
-        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc."""
+        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc.
+
+        For a redundant arm (``v`` = qd_a needed) the task part of beta in the module
+        docstring, and the posture term N xi on top.
+        """
+        rate = J_inv.dot(self.compliance * wrench_rate)
+        if not self.redundant:
+            return J_inv.dot(self.compliance * force_acc - J_dot.dot(rate))
         return J_inv.dot(
-            self.compliance * force_acc - J_dot.dot(J_inv.dot(self.compliance * wrench_rate))
-        )
+            self.compliance * force_acc - J_dot.dot(rate + self.null.dot(v))
+        ) + self.posture_acceleration(v)
+
+    def posture_acceleration(self, v: np.ndarray) -> np.ndarray:
+        """N xi, xi = -K_p (q - q_rest) - K_d qd, at the last :meth:`kinematics` state."""
+        xi = -self.posture.K_p * (self._q - self.rest) - self.posture.K_d * v
+        return self.null.dot(xi)
 
     def torque(
         self,
@@ -69,7 +118,7 @@ class FollowerForceControl:
     ) -> np.ndarray:
         """tau_a of eq 18."""
         M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
-        beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate)
+        beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate, v)
         return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T.dot(wrench)
 
     def inertia(self, q: np.ndarray) -> np.ndarray:

@@ -45,3 +45,19 @@ class RobustGains:
         require_nonnegative("b1", self.b1, owner="RobustGains")
         require_nonnegative("b2", self.b2, owner="RobustGains")
         require_nonnegative("b3", self.b3, owner="RobustGains")
+
+
+@dataclass(frozen=True)
+class PostureGains:
+    """Null-space posture gains of a redundant follower: xi = -K_p (q - q_rest) - K_d qd.
+
+    [1/s^2, 1/s]; the follower's torque gains Hbar_a (I - J^+ J) xi, which moves the arm
+    in the null space of its task Jacobian only.
+    """
+
+    K_p: float = 10.0
+    K_d: float = 6.0
+
+    def __post_init__(self) -> None:
+        require_nonnegative("K_p", self.K_p, owner="PostureGains")
+        require_nonnegative("K_d", self.K_d, owner="PostureGains")

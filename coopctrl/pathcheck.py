@@ -1,0 +1,124 @@
+"""Before a run: is the desired motion feasible for both arms?
+
+The leader's joint reference q_db(t) and the follower's pose along the contact point
+(the tool at the desired deflection F_da / K_pp from the contact, solved by IK from the
+previous sample) are sampled over the whole run. Each sample must be reachable, within
+the joint limits of the URDF, and away from singularities: Yoshikawa's manipulability
+w = sqrt(det(J J^T)) of the tool's task Jacobian (the product of its singular values)
+must stay above a minimum. The first failure is a one-line error naming the arm and the
+time; otherwise :class:`PathReport` says how close the path came.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import GainError, JointLimitError, SingularityError
+from .kinematics import solve_ik
+from .model import Arm, TwoArmSystem, manipulability
+from .reference import TaskReference
+
+#: Default minimum manipulability [m^k rad^l, by task]; scenarios set ``path_check``.
+MIN_MANIPULABILITY = 1e-4
+
+
+@dataclass(frozen=True)
+class PathReport:
+    """How close the desired motion comes to singularities and joint limits."""
+
+    samples: int
+    spacing_s: float
+    min_manipulability: dict[str, float]
+    min_manipulability_time_s: dict[str, float]
+    min_joint_margin_rad: dict[str, float]  # smallest distance to a position limit
+
+    def as_dict(self) -> dict[str, Any]:
+        """The report as plain JSON-ready data."""
+        return asdict(self)
+
+    def summary(self) -> str:
+        """One line for the command line."""
+        parts = [
+            f"{arm} min manipulability {value:.3g} at t = {self.min_manipulability_time_s[arm]:.2f}"
+            f" s, joint-limit margin {self.min_joint_margin_rad[arm]:.3g} rad"
+            for arm, value in self.min_manipulability.items()
+        ]
+        return "path check: " + "; ".join(parts)
+
+
+def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> float:
+    """Smallest distance of ``q`` to the arm's position limits [rad or m]; raise if outside."""
+    model = arm.model
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    margins = np.minimum(q - lower, upper - q)
+    worst = int(np.argmin(margins))
+    if margins[worst] < 0:
+        joint = next(j for j in range(1, model.njoints) if model.joints[j].idx_q == worst)
+        raise JointLimitError(
+            f"{where}: joint '{model.names[joint]}' at {q[worst]:.4f} is outside its limits"
+            f" [{lower[worst]:.4f}, {upper[worst]:.4f}]"
+        )
+    return float(margins[worst])
+
+
+def check_path(
+    system: TwoArmSystem,
+    leader_reference: Callable[[float], np.ndarray],
+    force_reference: TaskReference,
+    stiffness: np.ndarray,
+    q_follower: np.ndarray,
+    duration: float,
+    *,
+    spacing: float = 0.01,
+    min_manipulability: float = MIN_MANIPULABILITY,
+) -> PathReport:
+    """Sample the desired motion every ``spacing`` seconds; raise at the first problem.
+
+    ``leader_reference(t)`` gives q_db(t) (a fresh reference, so that the run's own
+    warm start is untouched); ``q_follower`` is the follower's start posture, the seed of
+    its first IK. ``system`` is only used for kinematics.
+    """
+    if not spacing > 0:
+        raise GainError(f"path_check.spacing must be > 0 s, got {spacing!r}")
+    if not min_manipulability >= 0:
+        raise GainError(f"path_check.min_manipulability must be >= 0, got {min_manipulability!r}")
+    task = system.task
+    count = max(1, math.ceil(duration / spacing - 1e-9))
+    times = np.linspace(0.0, duration, count + 1)
+    lowest = {"leader": math.inf, "follower": math.inf}
+    lowest_time = {"leader": 0.0, "follower": 0.0}
+    margin = {"leader": math.inf, "follower": math.inf}
+    q_a = np.array(q_follower, dtype=float)
+    leader, follower = system.leader, system.follower
+    for t in times.tolist():
+        q_b = leader_reference(t)
+        contact, _, _ = system.contact_kinematics(q_b, np.zeros(leader.nv))
+        target = task.displaced(contact, force_reference.evaluate(t)[0] / stiffness)
+        q_a = solve_ik(
+            system,
+            "follower",
+            follower.tool_frame_id,
+            target,
+            q_a,
+            what=f"follower at t = {t:.3f} s (path check)",
+        )
+        for role, arm, q in (("leader", leader, q_b), ("follower", follower, q_a)):
+            where = f"{role} at t = {t:.3f} s (path check)"
+            margin[role] = min(margin[role], check_joint_limits(arm, q, where))
+            pin.computeJointJacobians(arm.model, arm.data, q)
+            w = manipulability(task.jacobian(arm.model, arm.data, arm.tool_frame_id))
+            if w < lowest[role]:
+                lowest[role], lowest_time[role] = w, t
+            if w < min_manipulability:
+                raise SingularityError(
+                    f"{where}: manipulability {w:.3g} is below the minimum"
+                    f" {min_manipulability:.3g}; the desired motion passes near a singular pose"
+                    " (change the path, or set path_check.min_manipulability)"
+                )
+    return PathReport(len(times), float(spacing), lowest, lowest_time, margin)
