@@ -38,8 +38,9 @@ def execute(
     task = run.plant.system.task
     lyapunov_summary = _lyapunov(run, signals)
     metrics = compute_metrics(
-        signals, list(run.controller.parameters.names), task.wrench_labels, log.diverged
+        signals, list(run.controller.parameters.names), task.wrench_labels, log.diverged, task
     )
+    metrics["path_check"] = run.path_report.as_dict()
     metrics.update(lyapunov_summary)
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning
@@ -76,7 +77,7 @@ def _lyapunov(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
     if not len(signals.get("t", ())):
         return {}
     nb = controller.system.leader.nv
-    na = controller.system.follower.nv
+    na = controller.system.task.dim  # the follower's errors live in task space
     position, force = controller.position_gains, controller.force_gains
     damping = np.r_[np.full(nb, position.K_db), np.full(na, force.K_df)]
     stiffness = np.r_[np.full(nb, position.K_pb), np.full(na, force.K_pf)]

@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from .taskspace import PlanarTaskSpace, TaskSpace
+
 
 def _rms(values: np.ndarray, axis: int = 0) -> np.ndarray:
     return np.sqrt(np.mean(values**2, axis=axis))
@@ -16,14 +18,22 @@ def compute_metrics(
     parameter_names: list[str],
     wrench_labels: tuple[str, ...],
     diverged: bool,
+    task: TaskSpace | None = None,
 ) -> dict[str, Any]:
-    """metrics.json of a run (the keys are documented in the README)."""
+    """metrics.json of a run (the keys are documented in the README).
+
+    ``task`` (planar by default) says how poses are compared: the position error is the
+    distance of the object's frame from its desired place, the orientation error the
+    angle between its orientation and the desired one (in space, |log3(R R_d^T)|).
+    """
     if diverged or len(signals.get("t", ())) == 0:
         return {"diverged": True, "steps": len(signals.get("t", ()))}
-    position_error = signals["object_pose"][:, :2] - signals["object_pose_desired"][:, :2]
-    distance = np.linalg.norm(position_error, axis=1)
+    task = task or PlanarTaskSpace()
+    distance = task.position_error(signals["object_pose"], signals["object_pose_desired"])
     force_error = signals["wrench"] - signals["wrench_desired"]
-    orientation_error = signals["object_pose"][:, 2] - signals["object_pose_desired"][:, 2]
+    orientation_error = task.orientation_error(
+        signals["object_pose"], signals["object_pose_desired"]
+    )
     metrics: dict[str, Any] = {
         "diverged": False,
         "duration_s": float(signals["t"][-1] - signals["t"][0]),

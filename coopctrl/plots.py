@@ -34,7 +34,9 @@ def plot_run(folder: Path, signals: dict[str, np.ndarray], info: dict[str, Any])
     order = [labels.index(name) for name in ("T_z", "F_x", "F_y") if name in labels] or list(
         range(len(labels))
     )
-    figure, axes = plt.subplots(len(order) + 2, 1, figsize=(7, 9), sharex=True)
+    positions = [label for label in info.get("pose_labels", ("x", "y")) if label in "xyz"]
+    rows = len(order) + len(positions)
+    figure, axes = plt.subplots(rows, 1, figsize=(7, max(9, 1.3 * rows)), sharex=True)
     for axis, index in zip(axes, order, strict=False):
         axis.plot(t, signals["wrench"][:, index], lw=1.0, label="measured")
         axis.plot(t, signals["wrench_desired"][:, index], "k--", lw=0.8, label="desired")
@@ -42,8 +44,10 @@ def plot_run(folder: Path, signals: dict[str, np.ndarray], info: dict[str, Any])
         _mark_events(axis, info)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title(title)
-    error = signals["object_pose"][:, :2] - signals["object_pose_desired"][:, :2]
-    for axis, column, name in zip(axes[len(order) :], (0, 1), ("E_x", "E_y"), strict=True):
+    n = len(positions)
+    error = signals["object_pose"][:, :n] - signals["object_pose_desired"][:, :n]
+    names = [f"E_{label}" for label in positions]
+    for axis, column, name in zip(axes[len(order) :], range(n), names, strict=True):
         axis.plot(t, error[:, column], lw=1.0)
         axis.set_ylabel(f"{name} [m]")
         _mark_events(axis, info)

@@ -101,7 +101,9 @@ class TruthMonitor:
                 J = plant.system.task.jacobian(
                     true_arm.model, true_arm.data, true_arm.tool_frame_id
                 )
-                M = (scale[:, None] * (J @ M @ np.linalg.inv(J))) / scale[None, :]
+                # A redundant arm: J^+ in place of J^-1, as in its control law.
+                J_inv = np.linalg.inv(J) if J.shape[0] == J.shape[1] else np.linalg.pinv(J)
+                M = (scale[:, None] * (J @ M @ J_inv)) / scale[None, :]
             values.append(float(np.linalg.norm(M, 2)))
         return values[0], values[1]
 

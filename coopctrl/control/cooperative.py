@@ -171,7 +171,8 @@ class CooperativeController:
         """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
         delta = self.law.estimate - self.nominal_values
         nb = self.system.leader.nv
-        W = np.zeros((nb + self.system.follower.nv, len(self.parameters)))
+        # Rows: the leader's joints, then the follower's task coordinates (eq 24).
+        W = np.zeros((nb + self.system.task.dim, len(self.parameters)))
         if self.parameters.size("leader"):
             W_b = self.parameters.regressor(
                 "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
