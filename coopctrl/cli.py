@@ -93,6 +93,17 @@ def _summary_line(metrics: dict) -> str:
     )
 
 
+def _path_line(report: dict) -> str:
+    """The path check of a run (metrics["path_check"]) on one line."""
+    parts = [
+        f"{arm} min manipulability {value:.3g}"
+        f" at t = {report['min_manipulability_time_s'][arm]:.2f}"
+        f" s, joint-limit margin {report['min_joint_margin_rad'][arm]:.3g}"
+        for arm, value in report["min_manipulability"].items()
+    ]
+    return "path check: " + "; ".join(parts)
+
+
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     return f"coopctrl: warning: {message}\n"
 
@@ -120,6 +131,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         out = args.out / str(config.get("name", Path(args.scenario).stem)) / args.controller
         metrics = _run_one(config, args.controller, out, args.quiet)
         print(_summary_line(metrics))
+        if "path_check" in metrics:
+            print(_path_line(metrics["path_check"]))
         print(f"wrote {out}")
         if metrics.get("diverged"):
             print(

@@ -22,10 +22,17 @@ def execute(
     *,
     progress: Callable[[float], None] | None = None,
     figures: bool = True,
+    duration: float | None = None,
 ) -> dict[str, Any]:
-    """Simulate ``config`` with ``controller_name``; write to ``out`` if given; return metrics."""
+    """Simulate ``config`` with ``controller_name``; write to ``out`` if given; return metrics.
+
+    ``duration`` [s] stops the run early: the first seconds of the scenario's motion
+    (whereas ``--set duration=...`` makes the whole motion happen in that time).
+    """
     run = build_run(config, controller_name)
-    log = simulate(run.plant, run.controller, run.duration, progress=progress)
+    log = simulate(
+        run.plant, run.controller, run.duration if duration is None else duration, progress=progress
+    )
     signals = log.arrays()
     if len(signals.get("t", ())):
         signals["object_pose_desired"] = np.array(

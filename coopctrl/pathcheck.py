@@ -42,15 +42,6 @@ class PathReport:
         """The report as plain JSON-ready data."""
         return asdict(self)
 
-    def summary(self) -> str:
-        """One line for the command line."""
-        parts = [
-            f"{arm} min manipulability {value:.3g} at t = {self.min_manipulability_time_s[arm]:.2f}"
-            f" s, joint-limit margin {self.min_joint_margin_rad[arm]:.3g} rad"
-            for arm, value in self.min_manipulability.items()
-        ]
-        return "path check: " + "; ".join(parts)
-
 
 def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> float:
     """Smallest distance of ``q`` to the arm's position limits [rad or m]; raise if outside."""

@@ -243,14 +243,24 @@ def _disturbance(config: dict[str, Any], nb: int, na: int):
     return (disturbance if pulses else None), windows
 
 
-def build_run(config: dict[str, Any], controller_name: str = "adaptive-robust") -> Run:
-    """Build plant and controller for ``config``; every bad value is a :class:`ScenarioError`."""
+def build_run(
+    config: dict[str, Any],
+    controller_name: str = "adaptive-robust",
+    *,
+    system: TwoArmSystem | None = None,
+) -> Run:
+    """Build plant and controller for ``config``; every bad value is a :class:`ScenarioError`.
+
+    ``system`` (from :func:`~coopctrl.model.build_system`) replaces the arms and object
+    that the scenario's ``[system]`` table names; it is copied, never changed. The
+    scenario's other values (reference, sensor, gains, ...) must fit it.
+    """
     if controller_name not in CONTROLLERS:
         raise CoopCtrlError(
             f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}"
         )
     try:
-        return _build_run(config, controller_name)
+        return _build_run(config, controller_name, system)
     except CoopCtrlError:
         raise
     except (TypeError, ValueError, KeyError, AttributeError) as error:
@@ -259,7 +269,7 @@ def build_run(config: dict[str, Any], controller_name: str = "adaptive-robust") 
         ) from error
 
 
-def _build_run(config: dict[str, Any], controller_name: str) -> Run:
+def _build_run(config: dict[str, Any], controller_name: str, system: TwoArmSystem | None) -> Run:
     duration = _number(config, "duration")
     period = _number(config, "control_period", 1e-3)
     if not duration > 0 or not period > 0 or period > duration:
@@ -267,7 +277,7 @@ def _build_run(config: dict[str, Any], controller_name: str) -> Run:
             f"need 0 < control_period <= duration, got control_period={period}, duration={duration}"
         )
     substeps = int(_number(config, "plant_substeps", 1))
-    truth = system_from_config(config)
+    truth = system_from_config(config) if system is None else system.copy()
     nominal = truth.copy()
     dim = truth.task.dim
     stiffness = sensor_stiffness(_vector(config, "sensor.stiffness"), dim, truth.task)

@@ -163,3 +163,51 @@ def test_committed_estimation_results_match_the_shipped_scenarios(quick_controll
 def test_committed_results_cover_every_case_and_controller(committed, controllers):
     pairs = [(r["case"], r["controller"]) for r in committed["runs"]]
     assert pairs == [(c, k) for c in ("fig2", "fig3") for k in controllers.CONTROLLERS]
+
+
+# The spatial arms (benchmarks/spatial.py): README's table is the committed full run, the
+# run still matches the shipped scenarios, and it met issue 6's acceptance.
+SPATIAL_RERUN = (
+    "rerun `.venv/bin/python benchmarks/spatial.py --save benchmarks/results/spatial.json"
+    " --update-readme` (about 1 min)"
+)
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    return _module("spatial")
+
+
+@pytest.fixture(scope="module")
+def spatial_committed(spatial) -> dict:
+    assert spatial.RESULTS.is_file(), f"{spatial.RESULTS} is missing; {SPATIAL_RERUN}"
+    return json.loads(spatial.RESULTS.read_text())
+
+
+def test_spatial_quick_runs_every_case_and_controller(spatial, tmp_path, capsys):
+    path = tmp_path / "spatial.json"
+    assert spatial.main(["--quick", "--jobs", "1", "--save", str(path)]) == 0
+    data = json.loads(path.read_text())
+    pairs = [(r["case"], r["controller"]) for r in data["runs"]]
+    assert pairs == [(c, k) for c in spatial.CASES for k in spatial.CONTROLLERS]
+    assert all(not record["diverged"] for record in data["runs"])
+    assert set(data["acceptance"]) == set(spatial.CASES)
+    table = capsys.readouterr().out
+    assert table.count("| ur5_box |") == 4 and table.count("| panda_box |") == 4
+
+
+def test_spatial_readme_table_is_the_committed_results(spatial, spatial_committed):
+    assert not spatial_committed["quick"], f"{spatial.RESULTS} is a --quick run; {SPATIAL_RERUN}"
+    assert spatial.readme_current() == spatial.readme_region(spatial_committed), SPATIAL_RERUN
+    digests = _module("_common").scenario_sha256(spatial.CASES)
+    assert spatial_committed["scenario_sha256"] == digests, (
+        f"the spatial scenarios changed since {spatial.RESULTS} was made; {SPATIAL_RERUN}"
+    )
+
+
+def test_spatial_acceptance_recomputed_from_the_committed_runs(spatial, spatial_committed):
+    """Issue 6: adaptive-robust beats inverse-dynamics >= 3x, mass within 5 %, both cases."""
+    again = spatial.acceptance(spatial_committed["runs"])
+    assert again == spatial_committed["acceptance"]
+    for case, entry in again.items():
+        assert entry["passed"], f"{case}: {entry}"
