@@ -70,19 +70,27 @@ def control_period(config: dict[str, Any]) -> float:
     return float(config.get("control_period", 1e-3))
 
 
-def run(config: dict[str, Any], controller: str, *, trajectory: bool = False) -> Outcome:
+def run(
+    config: dict[str, Any],
+    controller: str,
+    *,
+    trajectory: bool = False,
+    duration: float | None = None,
+) -> Outcome:
     """Simulate ``config`` with ``controller`` through :func:`coopctrl.experiment.execute`.
 
     With ``trajectory`` the run is written to a temporary folder and its estimates read
     back from ``trajectory.npz``. The eq 34 warning is silenced: the metrics carry it.
+    ``duration`` stops the run after that many seconds of the scenario's motion.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         start = _ns()
         if not trajectory:
-            return Outcome(execute(config, controller, None, figures=False), _since(start), None)
+            metrics = execute(config, controller, None, figures=False, duration=duration)
+            return Outcome(metrics, _since(start), None)
         with tempfile.TemporaryDirectory(prefix="coopctrl-bench-") as folder:
-            metrics = execute(config, controller, Path(folder), figures=False)
+            metrics = execute(config, controller, Path(folder), figures=False, duration=duration)
             with np.load(Path(folder) / TRAJECTORY) as data:
                 signals = {key: data[key] for key in TRAJECTORY_KEYS if key in data}
         return Outcome(metrics, _since(start), signals)

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -42,13 +41,13 @@ from _common import (
     load_json,
     machine,
     parallel_map,
+    run,
     save_json,
     scenario_sha256,
     summarize,
 )
 
 from coopctrl.control import CONTROLLERS
-from coopctrl.experiment import execute
 from coopctrl.scenario import load_config
 
 CASES = ("ur5_box", "panda_box")
@@ -62,6 +61,9 @@ REQUIRED_RATIO = 3.0
 #: ... and its final mass estimate within this relative error.
 REQUIRED_MASS_ERROR = 0.05
 FORCES, TORQUES = ("F_x", "F_y", "F_z"), ("T_x", "T_y", "T_z")
+#: The mass estimate's error is also reported over this last part of each run [s]: an
+#: estimate can end close to the truth while it still wanders.
+BAND_WINDOW = 3.0
 
 
 def _rms_norm(values: dict[str, float], labels: Sequence[str]) -> float:
@@ -69,15 +71,20 @@ def _rms_norm(values: dict[str, float], labels: Sequence[str]) -> float:
     return float(np.sqrt(sum(values[label] ** 2 for label in labels)))
 
 
+def _band(signals: dict[str, np.ndarray], window: float) -> dict[str, float]:
+    """Mean and max relative error of the mass estimate over the run's last ``window`` s."""
+    t = signals["t"]
+    last = t >= t[-1] - window
+    estimate, actual = signals["estimate"][last, 0], signals["true_parameters"][last, 0]
+    error = np.abs(estimate - actual) / np.abs(actual)
+    return {"window_s": window, "mean": float(error.mean()), "max": float(error.max())}
+
+
 def _simulate(job: tuple[str, str, bool]) -> dict[str, Any]:
     case, controller, quick = job
     config = load_config(case)
-    start = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # the eq 34 warning is in the metrics
-        metrics = execute(
-            config, controller, None, figures=False, duration=QUICK_DURATION if quick else None
-        )
+    outcome = run(config, controller, trajectory=True, duration=QUICK_DURATION if quick else None)
+    metrics = outcome.metrics
     record: dict[str, Any] = {"case": case, "controller": controller}
     record["diverged"] = bool(metrics["diverged"])
     if record["diverged"]:
@@ -102,11 +109,12 @@ def _simulate(job: tuple[str, str, bool]) -> dict[str, Any]:
             name: {key: values[key] for key in ("actual_final", "estimate_final")}
             for name, values in metrics["parameters"].items()
         }
+        record["mass_error_band"] = _band(outcome.signals, BAND_WINDOW)
         record["eq34_max"] = metrics["eq34_max"]
         record["path_check"] = metrics["path_check"]
     if "eq34_warning" in metrics:
         record["eq34_warning"] = metrics["eq34_warning"]
-    record["wall_s"] = time.perf_counter() - start
+    record["wall_s"] = outcome.wall_s
     return record
 
 
@@ -167,6 +175,7 @@ TABLE_HEADER = (
     "RMS force error |F| [N]",
     "RMS torque error |T| [N m]",
     "final mass [kg] (actual)",
+    "mass error, last 3 s: mean / max [%]",
 )
 
 
@@ -175,7 +184,7 @@ def format_table(data: dict[str, Any]) -> str:
     lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + " --- |" * len(TABLE_HEADER)]
     for record in data["runs"]:
         if record["diverged"]:
-            cells = [f"diverged at {record['diverged_at_s']:.2f} s"] + ["-"] * 4
+            cells = [f"diverged at {record['diverged_at_s']:.2f} s"] + ["-"] * 5
         else:
             mass = record["parameters"]["object.mass"]
             cells = [
@@ -185,6 +194,8 @@ def format_table(data: dict[str, Any]) -> str:
                 _g(record["rms_force_norm_N"]),
                 _g(record["rms_torque_norm_Nm"]),
                 f"{mass['estimate_final']:.4g} ({mass['actual_final']:g})",
+                f"{100 * record['mass_error_band']['mean']:.2g} /"
+                f" {100 * record['mass_error_band']['max']:.2g}",
             ]
         lines.append("| " + " | ".join([record["case"], record["controller"], *cells]) + " |")
     lines.append("")
