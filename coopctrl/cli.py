@@ -39,6 +39,13 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scenario value, e.g. --set object.mass=35 (repeatable)",
     )
     run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument(
+        "--until",
+        type=float,
+        metavar="SECONDS",
+        help="stop after this much of the scenario's motion (--set duration=... instead"
+        " makes the whole motion happen in that time)",
+    )
     run.add_argument("--play", action="store_true", help="play the run in meshcat when it ends")
     run.add_argument("--quiet", action="store_true", help="no progress line")
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
@@ -65,13 +72,13 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run_one(config, controller: str, out: Path, quiet: bool) -> dict:
+def _run_one(config, controller: str, out: Path, quiet: bool, until: float | None = None) -> dict:
     from .experiment import execute
     from .simulate import print_progress
 
     label = f"{config.get('name', 'scenario')}/{controller}"
     progress = None if quiet else print_progress(label)
-    metrics = execute(config, controller, out, progress=progress)
+    metrics = execute(config, controller, out, progress=progress, duration=until)
     if not quiet:
         sys.stderr.write("\n")
     return metrics
@@ -129,7 +136,9 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "run":
         config = apply_overrides(load_config(args.scenario), args.overrides)
         out = args.out / str(config.get("name", Path(args.scenario).stem)) / args.controller
-        metrics = _run_one(config, args.controller, out, args.quiet)
+        if args.until is not None and not args.until > 0:
+            raise CoopCtrlError(f"--until must be > 0 s, got {args.until}")
+        metrics = _run_one(config, args.controller, out, args.quiet, args.until)
         print(_summary_line(metrics))
         if "path_check" in metrics:
             print(_path_line(metrics["path_check"]))

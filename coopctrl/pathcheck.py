@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import GainError, JointLimitError, SingularityError
+from .errors import GainError, JointLimitError, ReachabilityError, SingularityError
 from .kinematics import solve_ik
 from .model import Arm, TwoArmSystem, manipulability
 from .reference import TaskReference
@@ -88,7 +88,10 @@ def check_path(
     q_a = np.array(q_follower, dtype=float)
     leader, follower = system.leader, system.follower
     for t in times.tolist():
-        q_b = leader_reference(t)
+        try:
+            q_b = leader_reference(t)
+        except ReachabilityError as error:  # the leader's reference names arm and time
+            raise type(error)(f"{error} (path check)") from None
         contact, _, _ = system.contact_kinematics(q_b, np.zeros(leader.nv))
         target = task.displaced(contact, force_reference.evaluate(t)[0] / stiffness)
         q_a = solve_ik(

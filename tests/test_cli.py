@@ -20,8 +20,27 @@ from coopctrl.cli import main
         (["run", "fig2", "--set", "sensor.stiffness=[1.0,0.0,1.0]", "--out", "OUT"], "K_pp"),
         (["run", "fig2", "--set", "duration=-1", "--out", "OUT"], "duration"),
         (["run", "fig2", "--set", "objectmass", "--out", "OUT"], "key=value"),
+        (["run", "fig2", "--until", "-1", "--out", "OUT"], "--until"),
         (["play", "OUT"], "not"),
         (["bounds", "fig2", "--range", "object.mass=3"], "LOW:HIGH"),
+        # Spatial arms: anisotropic rotational stiffness, a grasp out of reach, a held
+        # joint that does not exist, a path that leaves the workspace half-way.
+        (
+            ["run", "ur5_box", "--set", "sensor.stiffness=[1e3,1e3,1e3,10,20,10]", "--out", "OUT"],
+            "one rotational stiffness",
+        ),
+        (
+            ["run", "ur5_box", "--set", "system.leader_base=[-1.5,0,0]", "--out", "OUT"],
+            "leader at t = 0.000 s",
+        ),
+        (
+            ["run", "panda_box", "--set", 'system.leader_held_joints=["nope"]', "--out", "OUT"],
+            "panda_joint3",
+        ),
+        (
+            ["run", "ur5_box", "--set", "reference.end=[0.55,0.2,1.4,0,0,0]", "--out", "OUT"],
+            "(path check)",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path, capsys):
@@ -64,3 +83,19 @@ def test_diverged_run_exits_3_and_says_so(tmp_path, capsys):
     assert "diverged" in capsys.readouterr().err
     metrics = json.loads((tmp_path / "fig2" / "inverse-dynamics" / "metrics.json").read_text())
     assert metrics["diverged"] is True
+
+
+def test_spatial_run_prints_the_path_check(tmp_path, capsys):
+    argv = ["run", "ur5_box", "--until", "0.05", "--out", str(tmp_path), "--quiet"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "path check: leader min manipulability" in out and "follower" in out
+    metrics = json.loads((tmp_path / "ur5_box" / "adaptive-robust" / "metrics.json").read_text())
+    assert set(metrics["path_check"]["min_manipulability"]) == {"leader", "follower"}
+    assert set(metrics["rms_force_error"]) == {"F_x", "F_y", "F_z", "T_x", "T_y", "T_z"}
+
+
+def test_bounds_of_a_redundant_spatial_pair(capsys):
+    assert main(["bounds", "panda_box", "--range", "object.mass=2:3", "--samples", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["leader", "follower"]

@@ -11,6 +11,8 @@ true parameter values, the terms of eq 30 are evaluated with the closed loop of 
 
 with a_2 = -K_p Omega_2, a_3 = -K_d Omega_2, and eq 33 gives b_i = |a_i| / (1 - |Omega_2|).
 |Omega_2| < 1 is condition eq 34. These are worst cases of the sampled points, not proofs.
+In space the same formulas hold with 6-D twists; a redundant follower uses J^+ for J^-1
+(its null-space posture term is left out of beta_d).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..kinematics import joint_rates, solve_ik
+from ..model import invert_jacobian
 from ..parameters import set_parameters
 
 
@@ -80,10 +83,12 @@ def estimate_bounds(
         contact, J_c, J_c_dot = truth.contact_kinematics(q_b, qd_b)
         xd_c = J_c @ qd_b
         xdd_c = J_c @ qdd_b + J_c_dot @ qd_b
-        target = truth.task.pose(contact) + F_d / K_pp
+        target = truth.task.displaced(contact, F_d / K_pp)
         tool = truth.follower.tool_frame_id
         q_a = solve_ik(truth, "follower", tool, target, q_a, what=f"follower at t = {t:.2f} s")
-        qd_a, _ = joint_rates(truth, "follower", tool, q_a, xd_c + Fd_d / K_pp, np.zeros(len(q_a)))
+        qd_a, _ = joint_rates(
+            truth, "follower", tool, q_a, xd_c + Fd_d / K_pp, np.zeros(truth.task.dim)
+        )
         states.append((q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c))
     worst = {"leader": np.zeros(4), "follower": np.zeros(4)}
     for corner in corners:
@@ -99,7 +104,7 @@ def estimate_bounds(
             H_a, n_a = plant.follower_dynamics(q_a, qd_a)
             H_a_bar, n_a_bar = nominal.follower_dynamics(q_a, qd_a)
             _, J_a, J_a_dot = plant.tool_kinematics(q_a, qd_a)
-            J_inv = np.linalg.inv(J_a)
+            J_inv = invert_jacobian(J_a, "follower tool")  # J^+ for a redundant arm
             beta = J_inv @ (Fdd_d / K_pp - J_a_dot @ (J_inv @ (Fd_d / K_pp)))
             inner = np.linalg.solve(H_a, H_a_bar) - np.eye(len(q_a))
             omega2_f = (K_pp[:, None] * (J_a @ inner @ J_inv)) / K_pp[None, :]
