@@ -9,12 +9,16 @@ offline HTML file.
 from __future__ import annotations
 
 import contextlib
+import copy
+import functools
 import html as html_text
 import io
 import signal
 import threading
 import time
+import uuid
 import webbrowser
+import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from typing import NamedTuple
 
@@ -25,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 from meshcat.animation import Animation, AnimationFrameVisualizer
 from pinocchio.visualize import MeshcatVisualizer
+from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from .errors import UrdfError
 from .model import TwoArmSystem
@@ -48,9 +53,12 @@ _CAMERA_MARGIN = 1.15  # the scene's box fills at most 1 / 1.15 of the view
 
 _ARROW_SHAFT_RADIUS = 0.03  # [m] thicker than the paper's links, so it shows around them
 _ARROW_HEAD = (0.1, 0.06)  # [m] length and radius of the arrow's cone
+_OBJECT_OPACITY = 0.5  # the object's paths run through its centre, inside it
 _MARKER_LIFT = 0.2  # [m] the parameter-step marker floats this far above the object
 _DISTURBANCE_RADIUS = 0.15  # [m] red sphere around the base of a disturbed arm
 _STEP_RADIUS = 0.06  # [m]
+
+_COLLADA_NAMESPACE = "http://www.collada.org/2005/11/COLLADASchema"
 
 _FORCE_COLOR = 0x20B040  # green
 _DESIRED_COLOR = 0x404040  # dark grey
@@ -71,15 +79,103 @@ class Playback(NamedTuple):
     force_scale: float  # [N/m] the force arrow is |F| / force_scale long
 
 
+class _PartedMeshcatVisualizer(MeshcatVisualizer):
+    """Pinocchio's MeshcatVisualizer, sending a COLLADA file that places several meshes in parts.
+
+    meshcat's viewer merges the meshes of one COLLADA file into one geometry whose material
+    list holds each mesh's material; a mesh with several materials puts a list in that list,
+    and three.js draws none of its triangles (UR5's joint housings, parts of Panda's links).
+    Sent as one document per mesh (under ``NODE/part_K``), every mesh keeps its materials.
+    """
+
+    def loadViewerGeometryObject(
+        self,
+        geometry_object: pin.GeometryObject,
+        geometry_type: pin.GeometryType,
+        color: np.ndarray | list[float] | None = None,
+    ) -> None:
+        mesh_path = geometry_object.meshPath
+        parts = _collada_parts(mesh_path) if mesh_path.lower().endswith(".dae") else ()
+        if len(parts) < 2:
+            super().loadViewerGeometryObject(geometry_object, geometry_type, color)
+            return
+        node = self.viewer[self.getViewerNodeName(geometry_object, geometry_type)]
+        whole = DaeMeshGeometry(mesh_path)  # reads the file's textures, if any
+        for index, document in enumerate(parts):
+            part = copy.copy(whole)
+            part.uuid = str(uuid.uuid1())  # three.js tells objects apart by their uuid
+            part.dae_raw = document
+            part.path = node[f"part_{index}"].path
+            node.window.send(part)
+
+
+@functools.lru_cache(maxsize=32)
+def _collada_parts(path: str) -> tuple[str, ...]:
+    """The COLLADA file at ``path`` as one document per mesh it places.
+
+    Each document keeps the file's scene, nodes and materials, but only one
+    ``instance_geometry`` and the geometry it refers to. A file that does not parse, or
+    places a geometry it does not hold, gives ``()`` and is sent whole.
+    """
+    try:
+        root = ElementTree.parse(path).getroot()
+    except (OSError, ElementTree.ParseError):
+        return ()
+    # Plain tag names and one default namespace: three.js' ColladaLoader finds elements by
+    # their written name, which ElementTree would otherwise prefix (ns0:COLLADA).
+    for element in root.iter():
+        element.tag = element.tag.rpartition("}")[2]
+    root.set("xmlns", _COLLADA_NAMESPACE)
+    library = root.find("library_geometries")
+    if library is None:
+        return ()
+    geometries = {geometry.get("id"): geometry for geometry in library}
+    index = list(root).index(library)
+    root.remove(library)  # copied once per part below without its (large) geometries
+    count = sum(1 for _ in root.iter("instance_geometry"))
+    parts = []
+    for keep in range(count):
+        document = copy.deepcopy(root)
+        placed = [
+            (parent, child)
+            for parent in document.iter()
+            for child in parent
+            if child.tag == "instance_geometry"
+        ]
+        for number, (parent, child) in enumerate(placed):
+            if number != keep:
+                parent.remove(child)
+        geometry = geometries.get(placed[keep][1].get("url", "").removeprefix("#"))
+        if geometry is None:
+            return ()
+        kept = ElementTree.Element("library_geometries", library.attrib)
+        kept.append(geometry)
+        document.insert(index, kept)
+        parts.append(ElementTree.tostring(document, encoding="unicode"))
+    return tuple(parts)
+
+
 class UrdfVisual:
     """One URDF's visual geometry, drawn by Pinocchio's MeshcatVisualizer under ``node``.
 
+    COLLADA meshes go in parts, see :class:`_PartedMeshcatVisualizer`.
+
     The URDF is parsed on its own (fixed root), so its geometry is placed in the frame of
     ``node``; the caller places ``node`` in the world (an arm's base, the carried object).
-    Meshes resolve against the description's ``package_dirs``.
+    Meshes resolve against the description's ``package_dirs``. The model is the one the
+    system uses: with locked joints (Panda's fingers) the links past them ride on the
+    joint before, where the lock holds them. ``opacity`` scales the URDF colours' alpha
+    (of primitives, STL and OBJ meshes; a COLLADA file keeps its own materials).
     """
 
-    def __init__(self, vis: meshcat.Visualizer, description: RobotDescription, node: str) -> None:
+    def __init__(
+        self,
+        vis: meshcat.Visualizer,
+        description: RobotDescription,
+        node: str,
+        *,
+        opacity: float = 1.0,
+    ) -> None:
         model = load_model(description)
         try:
             geometry = pin.buildGeomFromUrdf(
@@ -93,7 +189,9 @@ class UrdfVisual:
             raise UrdfError(
                 f"visual geometry of URDF '{description.urdf_path}' does not load: {first_line}"
             ) from error
-        self.viewer = MeshcatVisualizer(model, None, geometry)
+        for item in geometry.geometryObjects:
+            item.meshColor = np.append(item.meshColor[:3], item.meshColor[3] * opacity)
+        self.viewer = _PartedMeshcatVisualizer(model, None, geometry)
         self.viewer.initViewer(viewer=vis)
         self.viewer.loadViewerModel(rootNodeName=node)
         self.viewer.display(pin.neutral(model))
@@ -202,11 +300,12 @@ def draw_run(
 ) -> Playback:
     """Draw ``record`` (a run of ``system``) into ``vis`` and build its animation.
 
-    Drawn: both arms and the object from their URDFs; the sensor force F_a that the
-    follower applies to the object, as an arrow ending at the follower's tool and
-    |F| / ``force_scale`` long; the desired (grey) and actual (blue) path of the object's
-    centre; a red sphere around the base of an arm while a disturbance acts on it and a
-    purple sphere above the object for :data:`STEP_MARKER_HOLD` after a parameter step.
+    Drawn: both arms and the object (translucent) from their URDFs; the sensor force F_a
+    that the follower applies to the object, as an arrow ending at the follower's tool,
+    |F| / ``force_scale`` long and drawn over the rest; the desired (grey) and actual
+    (blue) path of the object's centre, in 3-D for the spatial task; a red sphere around
+    the base of an arm while a disturbance acts on it and a purple sphere above the object
+    for :data:`STEP_MARKER_HOLD` after a parameter step.
     """
     signals = _signals(record)
     t = signals["t"]
@@ -225,7 +324,9 @@ def draw_run(
     }
     for role, placement in system.base_placements.items():
         vis[f"{ROOT}/{role}"].set_transform(placement.homogeneous)
-    carried = UrdfVisual(vis, system.descriptions["object"], f"{ROOT}/object")
+    carried = UrdfVisual(
+        vis, system.descriptions["object"], f"{ROOT}/object", opacity=_OBJECT_OPACITY
+    )
     object_name = leader.model.frames[system.object_frame_id].name
     object_model = carried.viewer.model
     root_in_object = object_model.frames[object_model.getFrameId(object_name)].placement.inverse()
@@ -375,7 +476,8 @@ def _draw_force(
     cylinder scaled to length, the cone keeps its size unless the arrow is shorter.
     """
     head_length, head_radius = _ARROW_HEAD
-    material = mg.MeshPhongMaterial(color=_FORCE_COLOR, opacity=0.9)
+    # Drawn over everything else: a spatial follower's wrist lies along its squeeze force.
+    material = mg.MeshPhongMaterial(color=_FORCE_COLOR, opacity=0.9, depthTest=False)
     node = f"{ROOT}/wrench"
     vis[f"{node}/shaft/body"].set_object(mg.Cylinder(1.0, _ARROW_SHAFT_RADIUS), material)
     vis[f"{node}/shaft/body"].set_transform(mtf.translation_matrix([0.0, 0.5, 0.0]))

@@ -2,18 +2,23 @@
 
 The page's scene is read back from its embedded meshcat commands (msgpack in base64), and
 each animated pose is compared with Pinocchio's kinematics of the recorded joint angles at
-the same time: the viewer's clock is the simulation's.
+the same time: the viewer's clock is the simulation's. The planar paper case and both
+spatial scenarios (UR5, and Panda with its fingers locked) are played.
 """
 
 from __future__ import annotations
 
 import base64
 import dataclasses
+import functools
 import json
 import re
 import shutil
 import urllib.error
 import urllib.request
+import xml.etree.ElementTree as ElementTree
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import meshcat
@@ -25,7 +30,7 @@ from meshcat.animation import Animation
 
 from coopctrl import viz
 from coopctrl.experiment import execute
-from coopctrl.robots import resolve
+from coopctrl.robots import RobotDescription, resolve
 from coopctrl.runio import RunFolderError, load_run
 from coopctrl.scenario import apply_overrides, load_config, system_from_config
 
@@ -34,7 +39,11 @@ DISTURBANCE = (0.05, 0.1)  # [s] window of a leader disturbance inside the run
 STEP_TIME = 0.1  # [s] of a step of the object's mass
 FORCE_SCALE = 50.0  # [N/m] fixed for the arrow checks
 POSITION_TOL = 1e-5  # [m] meshcat keys are sent as float64 but quaternions are re-derived
+ANGLE_TOL = 1e-6  # [rad]
+PATH_TOL = 1e-6  # [m] path points are sent as float32
 ROOT = f"/meshcat/{viz.ROOT}"
+SPATIAL = ("ur5_box", "panda_box")
+COLLADA = "{http://www.collada.org/2005/11/COLLADASchema}"
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +68,60 @@ def page(run_folder, tmp_path_factory) -> str:
     return target.read_text()
 
 
+@pytest.fixture(scope="module")
+def spatial_runs(tmp_path_factory) -> Callable[[str], tuple[Path, str]]:
+    """Short runs of the spatial scenarios and their offline pages, each made once."""
+
+    @functools.cache
+    def make(name: str) -> tuple[Path, str]:
+        config = apply_overrides(load_config(name), [f"duration={DURATION}"])
+        folder = tmp_path_factory.mktemp(name)
+        execute(config, "adaptive-robust", folder, figures=False)
+        page = viz.play(folder, html=folder / "run.html", force_scale=FORCE_SCALE)
+        return folder, page.read_text()
+
+    return make
+
+
+@pytest.fixture(params=SPATIAL)
+def spatial(request, spatial_runs) -> tuple[Path, str]:
+    """Each spatial run: its folder and page."""
+    return spatial_runs(request.param)
+
+
+@pytest.fixture(params=["fig2", *SPATIAL])
+def played(request, run_folder, page, spatial_runs) -> tuple[Path, str]:
+    """Each played run, planar and spatial: its folder and page."""
+    return (run_folder, page) if request.param == "fig2" else spatial_runs(request.param)
+
+
+@functools.lru_cache(maxsize=4)
 def commands(html: str) -> list[dict]:
-    """The meshcat commands embedded in a static page."""
+    """The meshcat commands embedded in a static page (decoded once per page)."""
     blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
     return [umsgpack.unpackb(base64.b64decode(blob)) for blob in blobs]
+
+
+def scene_objects(html: str) -> dict[str, dict]:
+    """Node path -> the object set there."""
+    return {c["path"]: c["object"] for c in commands(html) if c["type"] == "set_object"}
+
+
+def placed(html: str, path: str) -> pin.SE3:
+    """The last placement set on the node at ``path`` (meshcat sends column-major 4x4)."""
+    matrix = next(
+        c["matrix"]
+        for c in reversed(commands(html))
+        if c["type"] == "set_transform" and c["path"] == path
+    )
+    return pin.SE3(np.array(matrix).reshape(4, 4).T)
+
+
+def line_points(html: str, path: str) -> np.ndarray:
+    """The N x 3 points of the line drawn at ``path``."""
+    (geometry,) = scene_objects(html)[path]["geometries"]
+    position = geometry["data"]["attributes"]["position"]
+    return np.frombuffer(position["array"].data, dtype=np.float32).reshape(-1, position["itemSize"])
 
 
 def tracks(html: str) -> dict[str, dict[str, tuple[np.ndarray, list]]]:
@@ -93,6 +152,31 @@ def row_at(t: np.ndarray, time: float) -> int:
     return int(np.searchsorted(t, time + 1e-9, side="right") - 1)
 
 
+@functools.cache
+def full_visuals(description: RobotDescription) -> tuple[pin.Model, pin.GeometryModel]:
+    """The URDF's own model (no joint locked) and visual geometry, meshes resolved."""
+    return pin.buildModelsFromUrdf(
+        str(description.urdf_path),
+        package_dirs=[str(folder) for folder in description.package_dirs],
+        geometry_types=pin.GeometryType.VISUAL,
+    )
+
+
+def unlocked(q: np.ndarray, arm_model: pin.Model, full_model: pin.Model) -> np.ndarray:
+    """``q`` of an arm's model in the URDF's full model, locked joints at their neutral."""
+    q_full = pin.neutral(full_model)
+    for joint in range(1, arm_model.njoints):
+        inner = arm_model.joints[joint]
+        outer = full_model.joints[full_model.getJointId(arm_model.names[joint])]
+        q_full[outer.idx_q : outer.idx_q + outer.nq] = q[inner.idx_q : inner.idx_q + inner.nq]
+    return q_full
+
+
+def wrapped(angle: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped into (-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(angle)))
+
+
 def test_page_is_self_contained(page):
     assert not re.search(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", page)
     assert "MeshCat.Viewer" in page  # meshcat's viewer is inlined, not fetched
@@ -100,7 +184,8 @@ def test_page_is_self_contained(page):
     assert f"{FORCE_SCALE:g} N per m" in page
 
 
-def test_animation_spans_the_run_on_its_clock(page, run_folder):
+def test_animation_spans_the_run_on_its_clock(played):
+    run_folder, page = played
     t = load_run(run_folder).signals["t"]
     animated = tracks(page)
     assert {f"{ROOT}/object", f"{ROOT}/wrench"} <= set(animated)
@@ -112,29 +197,39 @@ def test_animation_spans_the_run_on_its_clock(page, run_folder):
     assert times[-1] == pytest.approx(t[-1])
 
 
-def test_object_follows_its_recorded_pose(page, run_folder):
-    signals = load_run(run_folder).signals
+def test_object_follows_its_recorded_pose(played):
+    """The keyed object, read in the task's coordinates (x, y, phi or x, y, z, rpy)."""
+    run_folder, page = played
+    record = load_run(run_folder)
+    task = system_from_config(record.config).task
     node = tracks(page)[f"{ROOT}/object"]
     times, _ = node[".position"]
     for index, time in enumerate(times):
-        placement = keyed_placement(node, index)
-        x, y, phi = signals["object_pose"][row_at(signals["t"], time)]
-        np.testing.assert_allclose(placement.translation[:2], [x, y], atol=POSITION_TOL)
-        angle = np.arctan2(placement.rotation[1, 0], placement.rotation[0, 0])
-        assert angle == pytest.approx(phi, abs=1e-6)
+        keyed = task.pose(keyed_placement(node, index))
+        recorded = record.signals["object_pose"][row_at(record.signals["t"], time)]
+        dims = task.position_dims
+        np.testing.assert_allclose(keyed[:dims], recorded[:dims], atol=POSITION_TOL)
+        np.testing.assert_allclose(wrapped(keyed[dims:] - recorded[dims:]), 0.0, atol=ANGLE_TOL)
 
 
 @pytest.mark.parametrize("role", ["leader", "follower"])
-def test_arm_geometry_sits_where_pinocchio_puts_it(page, run_folder, role):
-    """Keyed poses, in the arm's base frame, agree with the system's own model."""
+def test_arm_geometry_sits_where_the_urdf_puts_it(played, role):
+    """Keyed poses in an arm's node agree with the URDF's own model; the node sits at the base.
+
+    The URDF is parsed here in full, so Panda's locked fingers are checked against the
+    full model at their neutral (locked) position, not against the reduced model.
+    """
+    run_folder, page = played
     record = load_run(run_folder)
     system = system_from_config(record.config)
     arm = system.arm(role)
-    description = system.descriptions[role]
-    geometry = pin.buildGeomFromUrdf(arm.model, str(description.urdf_path), pin.GeometryType.VISUAL)
-    data = geometry.createData()
+    model, geometry = full_visuals(system.descriptions[role])
+    data, geometry_data = model.createData(), geometry.createData()
     animated = tracks(page)
-    base = system.base_placements[role]
+    base = placed(page, f"{ROOT}/{role}")
+    np.testing.assert_allclose(
+        base.homogeneous, system.base_placements[role].homogeneous, atol=1e-12
+    )
     for item_id, item in enumerate(geometry.geometryObjects):
         path = f"{ROOT}/{role}/visuals/{item.name}"
         if item.parentJoint == 0:
@@ -143,18 +238,21 @@ def test_arm_geometry_sits_where_pinocchio_puts_it(page, run_folder, role):
         times, _ = animated[path][".position"]
         for index in (0, len(times) // 2, len(times) - 1):
             q = record.signals[f"q_{role}"][row_at(record.signals["t"], times[index])]
-            pin.forwardKinematics(arm.model, arm.data, q)
-            pin.updateGeometryPlacements(arm.model, arm.data, geometry, data)
-            keyed = base * keyed_placement(animated[path], index)
+            pin.forwardKinematics(model, data, unlocked(q, arm.model, model))
+            pin.updateGeometryPlacements(model, data, geometry, geometry_data)
             np.testing.assert_allclose(
-                keyed.homogeneous, data.oMg[item_id].homogeneous, atol=POSITION_TOL
+                keyed_placement(animated[path], index).homogeneous,
+                geometry_data.oMg[item_id].homogeneous,
+                atol=POSITION_TOL,
             )
 
 
-def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(page, run_folder):
+def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(played):
+    run_folder, page = played
     record = load_run(run_folder)
     system = system_from_config(record.config)
     follower = system.follower
+    labels = system.task.wrench_labels
     animated = tracks(page)
     arrow, head = animated[f"{ROOT}/wrench"], animated[f"{ROOT}/wrench/head"]
     times, _ = arrow[".position"]
@@ -162,8 +260,10 @@ def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(page, run_folder
     np.testing.assert_allclose(head_times, times)
     for index, time in enumerate(times):
         row = row_at(record.signals["t"], time)
-        force = np.zeros(3)
-        force[:2] = record.signals["wrench"][row][:2]  # F_x, F_y of the planar wrench
+        wrench = record.signals["wrench"][row]
+        force = np.array(
+            [wrench[labels.index(f"F_{axis}")] if f"F_{axis}" in labels else 0.0 for axis in "xyz"]
+        )
         length = head_positions[index][1]
         assert length == pytest.approx(np.linalg.norm(force) / FORCE_SCALE, rel=1e-9)
         tail = keyed_placement(arrow, index)
@@ -174,6 +274,13 @@ def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(page, run_folder
         np.testing.assert_allclose(
             tail.translation + length * direction, tool.translation, atol=POSITION_TOL
         )
+
+
+def test_force_arrow_is_drawn_over_the_arms(page):
+    """A spatial follower's wrist lies along the squeeze: the arrow must show through it."""
+    for part in ("shaft", "head"):
+        (material,) = scene_objects(page)[f"{ROOT}/wrench/{part}/body"]["materials"]
+        assert material["depthTest"] is False
 
 
 def test_markers_show_only_while_events_are_active(page):
@@ -187,6 +294,90 @@ def test_markers_show_only_while_events_are_active(page):
         expected = (times >= start - 1e-9) & (times < end - 1e-9)
         assert expected.any() and not expected.all()
         assert shown == expected.tolist()
+
+
+def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
+    run_folder, page = spatial
+    config = load_run(run_folder).config
+    system = system_from_config(config)
+    objects = scene_objects(page)
+    for role in ("leader", "follower"):
+        _, geometry = full_visuals(system.descriptions[role])
+        links = {item.name for item in geometry.geometryObjects}
+        assert len(links) >= 7  # a base and six or seven links, each with a mesh
+        for name in links:
+            node = f"{ROOT}/{role}/visuals/{name}"
+            assert any(path == node or path.startswith(f"{node}/") for path in objects), name
+    box = objects[f"{ROOT}/object/visuals/object_0"]
+    (geometry,) = box["geometries"]
+    assert geometry["type"] == "BoxGeometry"
+    size = [geometry[key] for key in ("width", "height", "depth")]
+    np.testing.assert_allclose(size, config["system"]["box"]["size"])
+    (material,) = box["materials"]
+    assert material["transparent"] and 0.0 < material["opacity"] < 1.0  # its paths show
+
+
+def test_follower_base_is_turned_to_face_the_leader(spatial):
+    """The follower's node carries the scenario's base: 1.1 m along x, turned by yaw pi."""
+    run_folder, page = spatial
+    x, y, z, roll, pitch, yaw = load_run(run_folder).config["system"]["follower_base"]
+    base = placed(page, f"{ROOT}/follower")
+    np.testing.assert_allclose(base.translation, [x, y, z], atol=1e-12)
+    np.testing.assert_allclose(base.rotation, pin.rpy.rpyToMatrix(roll, pitch, yaw), atol=1e-12)
+    np.testing.assert_allclose(base.rotation[:, 0], [-1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_spatial_paths_run_in_three_dimensions(spatial):
+    """Both paths pass through the recorded x, y, z of the object (z included)."""
+    run_folder, page = spatial
+    signals = load_run(run_folder).signals
+    for name, pose in (("desired", "object_pose_desired"), ("actual", "object_pose")):
+        points = line_points(page, f"{ROOT}/paths/{name}")
+        np.testing.assert_allclose(points, signals[pose][:, :3], atol=PATH_TOL)
+        assert np.ptp(points[:, 2]) > 0.01  # [m] the scenario lifts the box
+
+
+def test_collada_meshes_are_sent_one_mesh_per_document(spatial):
+    """Each COLLADA document sent places one mesh, and together they place all of the file.
+
+    meshcat's viewer drops a mesh with several materials when it merges the meshes of one
+    document; alone in its document, the mesh keeps its materials.
+    """
+    run_folder, page = spatial
+    system = system_from_config(load_run(run_folder).config)
+    objects = scene_objects(page)
+    checked = 0
+    for role in ("leader", "follower"):
+        _, geometry = full_visuals(system.descriptions[role])
+        for item in geometry.geometryObjects:
+            if not item.meshPath.endswith(".dae"):
+                continue
+            node = f"{ROOT}/{role}/visuals/{item.name}"
+            documents = [
+                ElementTree.fromstring(sent["object"]["data"])
+                for path, sent in objects.items()
+                if path == node or path.startswith(f"{node}/")
+            ]
+            file = ElementTree.parse(item.meshPath).getroot()
+            urls = Counter(e.get("url") for e in file.iter(f"{COLLADA}instance_geometry"))
+            sent_urls = Counter()
+            for document in documents:
+                assert document.tag == f"{COLLADA}COLLADA"  # the default namespace is kept
+                instances = list(document.iter(f"{COLLADA}instance_geometry"))
+                assert len(instances) == 1, f"{item.meshPath}: a document places {len(instances)}"
+                (instance,) = instances
+                sent_urls[instance.get("url")] += 1
+                ids = {e.get("id") for e in document.iter(f"{COLLADA}geometry")}
+                assert instance.get("url").removeprefix("#") in ids
+                materials = {e.get("id") for e in document.iter(f"{COLLADA}material")}
+                bound = {
+                    e.get("target").removeprefix("#")
+                    for e in instance.iter(f"{COLLADA}instance_material")
+                }
+                assert bound <= materials
+            assert sent_urls == urls, item.meshPath
+            checked += len(urls) > 1
+    assert checked  # some meshes of UR5 and Panda place several meshes
 
 
 def test_force_scale_is_chosen_round(run_folder, tmp_path):
@@ -255,10 +446,9 @@ def test_mesh_robot_from_example_robot_data_is_drawn():
     meshes = [item.meshPath for item in drawn.viewer.visual_model.geometryObjects]
     assert meshes and all(Path(mesh).is_file() for mesh in meshes)
     drawn_paths = {c["path"] for c in scene if c["type"] == "set_object"}
-    visuals = {
-        f"/meshcat/ur5/visuals/{item.name}" for item in drawn.viewer.visual_model.geometryObjects
-    }
-    assert visuals <= drawn_paths
+    for item in drawn.viewer.visual_model.geometryObjects:
+        node = f"/meshcat/ur5/visuals/{item.name}"  # its mesh, or the mesh's parts below it
+        assert any(path == node or path.startswith(f"{node}/") for path in drawn_paths)
     assert len(animation.clips) == sum(
         item.parentJoint > 0 for item in drawn.viewer.visual_model.geometryObjects
     )
