@@ -66,12 +66,25 @@ def _jsonable(value: Any) -> Any:
 
 
 def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:
-    """Read a run folder; :class:`RunFolderError` if it is not one (or diverged)."""
+    """Read a run folder; :class:`RunFolderError` if it is not one (or diverged).
+
+    A folder that holds exactly one run below it (the ``--out`` folder of one
+    ``coopctrl run``) stands for that run.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise RunFolderError(f"'{folder}' is not a folder")
     missing = [name for name in (TRAJECTORY, RUN_INFO) if not (folder / name).is_file()]
     if missing:
+        # The --out folder of `coopctrl run` holds the run at OUT/<scenario>/<controller>.
+        inside = sorted(path.parent for path in folder.glob(f"*/*/{RUN_INFO}"))
+        if len(inside) == 1:
+            return load_run(inside[0], allow_diverged=allow_diverged)
+        if inside:
+            raise RunFolderError(
+                f"'{folder}' holds {len(inside)} runs; name one:"
+                f" {', '.join(str(path) for path in inside)}"
+            )
         raise RunFolderError(
             f"'{folder}' is not a run's output folder: {', '.join(missing)} missing"
             " (expected a folder written by `coopctrl run`, e.g. DIR/fig2/adaptive-robust)"

@@ -452,3 +452,13 @@ def test_mesh_robot_from_example_robot_data_is_drawn():
     assert len(animation.clips) == sum(
         item.parentJoint > 0 for item in drawn.viewer.visual_model.geometryObjects
     )
+
+
+def test_the_out_folder_of_one_run_stands_for_that_run(run_folder, tmp_path):
+    """`coopctrl run ... --out OUT` writes OUT/<scenario>/<controller>; OUT plays that run."""
+    shutil.copytree(run_folder, tmp_path / "out" / "fig2" / "inverse-dynamics")
+    assert load_run(tmp_path / "out").folder == tmp_path / "out" / "fig2" / "inverse-dynamics"
+    shutil.copytree(run_folder, tmp_path / "out" / "fig2" / "robust")
+    with pytest.raises(RunFolderError, match="holds 2 runs") as error:
+        load_run(tmp_path / "out")
+    assert "\n" not in str(error.value)
