@@ -3,7 +3,8 @@
 Chromium is driven through its DevTools protocol (over tornado's websocket client, which
 meshcat already needs), so the test installs nothing; ``.ci/install-browser`` installs
 Chromium and the test skips, saying so, when it is missing. Screenshots are kept in
-``tests/artifacts/`` for a human to look at.
+``tests/artifacts/`` for a human to look at. The planar paper case is played offline and
+live; the spatial Panda case offline, with every mesh of its COLLADA files.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import signal
 import subprocess
 import time
 import urllib.request
-from collections.abc import Iterator
+import xml.etree.ElementTree as ElementTree
+from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 
 import matplotlib.image
@@ -49,6 +51,22 @@ MIN_ARM_PIXELS = 0.005  # fraction of the picture
 MIN_MOTION_PIXELS = 0.003  # fraction of the picture that must change between two times
 MIN_MARKER_PIXELS = 0.001  # fraction of the picture
 DISTURBANCE = (0.05, 0.1)  # [s] window of the leader disturbance in the test run
+MIN_NODE_PIXELS = 0.005  # fraction of the picture that each spatial arm and the box cover
+CHANGED = 0.1  # summed RGB change of a pixel that counts as drawn by a hidden node
+COLLADA = "{http://www.collada.org/2005/11/COLLADASchema}"
+#: Three.js meshes under the URDFs' visual nodes (whose material lists hold only materials).
+VISUAL_MESHES = """(() => {
+  const counts = {}, root = viewer.scene.getObjectByName('coopctrl');
+  for (const role of ['leader', 'follower', 'object']) {
+    const visuals = root && root.getObjectByName(role)?.getObjectByName('visuals');
+    for (const link of visuals ? visuals.children : []) {
+      let meshes = 0, broken = 0;
+      link.traverse(o => { if (!o.isMesh) return; meshes += 1;
+        const list = Array.isArray(o.material) ? o.material : [o.material];
+        broken += list.every(m => m && m.isMaterial) ? 0 : 1; });
+      counts[`${role}/${link.name}`] = [meshes, broken];
+    } }
+  return counts; })()"""
 
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="chromium is not installed (CI installs it with .ci/install-browser)"
@@ -142,27 +160,39 @@ def run_folder(tmp_path_factory) -> Path:
     return folder
 
 
-def urdf_visuals(run_folder: Path) -> int:
-    """Number of visual geometries in the URDFs of a run (both arms and the object)."""
+def urdf_meshes(run_folder: Path) -> dict[str, int]:
+    """Three.js meshes each visual geometry of a run's URDFs makes, by ``role/node``.
+
+    One per mesh a COLLADA file places (they are sent one per document), else one.
+    """
     system = system_from_config(load_run(run_folder).config)
-    return sum(
-        len(
-            pin.buildGeomFromUrdf(
-                load_model(description), str(description.urdf_path), pin.GeometryType.VISUAL
-            ).geometryObjects
+    counts = {}
+    for role, description in system.descriptions.items():
+        geometry = pin.buildGeomFromUrdf(
+            load_model(description),
+            str(description.urdf_path),
+            pin.GeometryType.VISUAL,
+            package_dirs=[str(folder) for folder in description.package_dirs],
         )
-        for description in system.descriptions.values()
-    )
+        for item in geometry.geometryObjects:
+            placed = 1
+            if item.meshPath.endswith(".dae"):
+                file = ElementTree.parse(item.meshPath).getroot()
+                placed = max(1, sum(1 for _ in file.iter(f"{COLLADA}instance_geometry")))
+            counts[f"{role}/{item.name}"] = placed
+    return counts
 
 
-def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[str, float]):
-    """Load ``page_url``, then for each named time scrub the animation there and screenshot.
+def on_loaded_page(
+    websocket_url: str, page_url: str, meshes: int, work: Callable[[DevTools], Awaitable]
+):
+    """Load ``page_url``, wait until it is drawn, and return what ``work`` does with it.
 
-    The page is ready when its animation and at least ``meshes`` three.js meshes have
-    arrived. Returns the animation's duration as the page sees it and the PNGs by name.
+    The page is ready when its animation and at least ``meshes`` three.js meshes of the
+    URDFs' visuals have arrived (meshcat's page handles its commands in any order).
     """
 
-    async def session() -> tuple[float, dict[str, bytes]]:
+    async def session():
         socket = await tornado.websocket.websocket_connect(
             websocket_url, max_message_size=64 * 2**20
         )
@@ -171,23 +201,34 @@ def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[s
             await page.call("Page.enable")
             await page.call("Page.navigate", url=page_url)
             await page.wait_for(
-                "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0 && (() => {"
-                " let meshes = 0; viewer.scene.traverse(o => { meshes += o.isMesh ? 1 : 0; });"
-                f" return meshes >= {meshes}; }})()"
+                "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0 &&"
+                f" Object.values({VISUAL_MESHES}).reduce((n, [m]) => n + m, 0) >= {meshes}"
             )
-            duration = await page.evaluate("viewer.animator.duration")
-            shots = {}
-            for name, t in times.items():
-                # What a user does: pause, then drag the Animations panel's time slider.
-                await page.evaluate(
-                    f"viewer.animator.pause(); viewer.animator.time_scrubber.setValue({t}); true"
-                )
-                shots[name] = await page.screenshot()
-            return duration, shots
+            return await work(page)
         finally:
             socket.close()
 
     return asyncio.run(session())
+
+
+def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[str, float]):
+    """Load ``page_url``, then for each named time scrub the animation there and screenshot.
+
+    Returns the animation's duration as the page sees it and the PNGs by name.
+    """
+
+    async def work(page: DevTools) -> tuple[float, dict[str, bytes]]:
+        duration = await page.evaluate("viewer.animator.duration")
+        shots = {}
+        for name, t in times.items():
+            # What a user does: pause, then drag the Animations panel's time slider.
+            await page.evaluate(
+                f"viewer.animator.pause(); viewer.animator.time_scrubber.setValue({t}); true"
+            )
+            shots[name] = await page.screenshot()
+        return duration, shots
+
+    return on_loaded_page(websocket_url, page_url, meshes, work)
 
 
 def keep(name: str, png: bytes) -> np.ndarray:
@@ -223,7 +264,7 @@ def test_offline_html_draws_moving_arms(chromium, run_folder, tmp_path):
     duration, shots = shots_at_times(
         chromium,
         page.as_uri(),
-        urdf_visuals(run_folder),
+        sum(urdf_meshes(run_folder).values()),
         {"start": 0.0, "disturbed": sum(DISTURBANCE) / 2, "end": end},
     )
     assert duration == pytest.approx(end)  # the page's clock is the run's
@@ -240,10 +281,59 @@ def test_live_viewer_draws_moving_arms(chromium, run_folder):
         assert url.startswith("http://127.0.0.1:")
         end = float(load_run(run_folder).signals["t"][-1])  # [s]
         duration, shots = shots_at_times(
-            chromium, url, urdf_visuals(run_folder), {"start": 0.0, "end": end}
+            chromium, url, sum(urdf_meshes(run_folder).values()), {"start": 0.0, "end": end}
         )
     finally:
         viz.close()
     assert duration == pytest.approx(end)
     images = {name: keep(f"viz_live_{name}.png", png) for name, png in shots.items()}
     check_drawn_and_moving(images["start"], images["end"])
+
+
+@pytest.fixture(scope="module")
+def panda_folder(tmp_path_factory) -> Path:
+    """A short run of the two Pandas (fingers locked) carrying the box."""
+    config = apply_overrides(load_config("panda_box"), ["duration=0.2"])
+    folder = tmp_path_factory.mktemp("panda")
+    execute(config, "adaptive-robust", folder, figures=False)
+    return folder
+
+
+def drawn_by(shown: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """Pixels that change when a node is hidden: the ones it draws."""
+    return np.abs(shown - hidden).sum(axis=-1) > CHANGED
+
+
+def test_offline_html_draws_both_pandas_and_the_box(chromium, panda_folder, tmp_path):
+    """Every mesh of every link arrives with real materials; the arms flank the box."""
+    page_path = viz.play(panda_folder, html=tmp_path / "panda.html")
+    expected = urdf_meshes(panda_folder)
+
+    async def work(page: DevTools) -> tuple[dict, dict[str, bytes]]:
+        counts = await page.evaluate(VISUAL_MESHES)
+        await page.evaluate(
+            "viewer.animator.pause(); viewer.animator.time_scrubber.setValue(0); true"
+        )
+        shots = {"all": await page.screenshot()}
+        for node in ("leader", "follower", "object"):
+            path = f"['meshcat', '{viz.ROOT}', '{node}']"
+            show = "viewer.set_property({path}, 'visible', {}); viewer.set_dirty(); true"
+            await page.evaluate(show.format("false", path=path))
+            shots[node] = await page.screenshot()
+            await page.evaluate(show.format("true", path=path))
+        return counts, shots
+
+    counts, shots = on_loaded_page(chromium, page_path.as_uri(), sum(expected.values()), work)
+    assert {node: meshes for node, (meshes, _) in counts.items()} == expected
+    assert not [node for node, (_, broken) in counts.items() if broken]
+    image = keep("viz_panda_offline.png", shots["all"])
+    assert image.std() > 0.05, "the picture is uniform: nothing is drawn"
+    columns = {}
+    for node in ("leader", "follower", "object"):
+        mask = drawn_by(
+            image, matplotlib.image.imread(io.BytesIO(shots[node]), format="png")[..., :3]
+        )
+        assert mask.mean() > MIN_NODE_PIXELS, f"the {node} is not drawn"
+        columns[node] = np.nonzero(mask)[1].mean()
+    # The camera looks along +y: the leader (x = 0) is left of the box, the follower right.
+    assert columns["leader"] < columns["object"] < columns["follower"]
