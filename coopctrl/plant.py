@@ -43,7 +43,8 @@ class _Sensor(NamedTuple):
 
     wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
     relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]
-    blocks: np.ndarray  # (2, n, dim): -J_c^T and J_a^T
+    # -J_c^T and J_a^T: one (2, n, dim) array if both arms have n joints, else a pair.
+    blocks: np.ndarray | tuple[np.ndarray, np.ndarray]
     placements: tuple[pin.SE3, pin.SE3] | None = None  # tool, contact (if the rate needs them)
 
 
@@ -190,7 +191,12 @@ class SimulatedPlant:
             - pin.getFrameJacobian(model, data, both.contact_frame_id, _LWA)
         ).take(task.row_index, 0)
         # Each block transposed, (arm, joint, task row), for both arms' J^T F_a in one call.
-        blocks = relative.T.reshape(2, -1, task.dim)
+        nb = both.leader_nv
+        blocks = (
+            relative.T.reshape(2, -1, task.dim)  # one matmul for both arms
+            if 2 * nb == model.nv
+            else (relative[:, :nb].T, relative[:, nb:].T)  # arms of different sizes
+        )
         placements = (tool.copy(), contact.copy()) if task.nonlinear_rate else None
         sensed = _Sensor(self.stiffness * deflection, relative, blocks, placements)
         self._sensed = (key, sensed)
@@ -235,7 +241,11 @@ class SimulatedPlant:
         """
         sensed = self._sense(state)
         # The leader's block of the product is -J_c^T F_a, the follower's J_a^T F_a.
-        torque = tau - np.matmul(sensed.blocks, sensed.wrench).ravel()
+        blocks, wrench = sensed.blocks, sensed.wrench
+        if isinstance(blocks, tuple):
+            torque = tau - np.concatenate([blocks[0].dot(wrench), blocks[1].dot(wrench)])
+        else:
+            torque = tau - np.matmul(blocks, wrench).ravel()
         disturbance = self._disturbance_at(t)
         if disturbance is not None:
             torque = torque + disturbance

@@ -854,3 +854,51 @@ def test_shipped_spatial_scenarios_track_in_closed_loop(name: str) -> None:
     plain_force, plain_leader, _, _ = _peaks(name, "inverse-dynamics")
     assert force_error.max() * IMPROVEMENT < plain_force.max()
     assert leader_error < plain_leader
+
+
+# --- Arms of different sizes: a UR5 leader (6 joints) with a Panda follower (7) -----------
+MIXED_FOLLOWER_GUESS = [0.0, -0.47, 0.0, -2.49, 0.0, 2.02, 0.785]  # [rad] Panda near "ready"
+
+
+@pytest.fixture(scope="module")
+def mixed_run() -> Run:
+    """ur5_box with a Panda follower (hand pointing down onto the box's far end)."""
+    box = box_urdf(BOX_SIZE, BOX_MASS, grasp_rpy=GRASP_RPY, contact_rpy=(math.pi, 0.0, 0.0))
+    system = build_system(
+        "ur5", "panda", box, follower_base=FOLLOWER_BASE, task="spatial", gravity=GRAVITY
+    )
+    config = load_config("ur5_box")
+    config["system"]["follower_guess"] = MIXED_FOLLOWER_GUESS
+    config["reference"]["yaw"] = [[0.05, 0.4]]  # the Panda's wrist 7 reaches its limit at 0.15
+    config["disturbance"][1]["torque"] = [0.1] * 7
+    return build_run(config, "adaptive-robust", system=system)
+
+
+def test_arms_of_different_sizes_conserve_energy(mixed_run: Run) -> None:
+    """The sensor's generalised forces split at the leader's 6 joints, not in halves."""
+    run = mixed_run
+    plant = SimulatedPlant(
+        run.plant.system.copy(),
+        STIFFNESS,
+        run.plant.q_leader,
+        run.plant.q_follower,
+        np.random.default_rng(0).normal(scale=0.2, size=6),
+        np.random.default_rng(1).normal(scale=0.2, size=7),
+        substeps=4,
+    )
+    initial, worst = plant.energy(), 0.0
+    for _ in range(100):
+        plant.step(np.zeros(6), np.zeros(7), 2e-3)
+        worst = max(worst, abs(plant.energy() - initial))
+    # RK4 at 0.5 ms over 0.2 s: the UR5 pair drifts ~1e-9 of its energy; a wrong split of
+    # J^T F between the arms is not conservative and drifts by orders of magnitude more.
+    assert worst < 1e-6 * abs(initial)
+
+
+def test_arms_of_different_sizes_run_in_closed_loop(mixed_run: Run) -> None:
+    run = mixed_run
+    log = simulate(run.plant, run.controller, 0.3).arrays()
+    assert log["tau_leader"].shape[1] == 6 and log["tau_follower"].shape[1] == 7
+    error = log["wrench"][:, :3] - log["wrench_desired"][:, :3]
+    # The UR5 pair's force error stays under 2 N in its first 0.3 s (measured 1.07 N).
+    assert np.abs(error).max() < 2.0
