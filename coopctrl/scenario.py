@@ -66,9 +66,92 @@ def load_config(spec: str | Path) -> dict[str, Any]:
             " nor an existing TOML file"
         )
     try:
-        return tomllib.loads(path.read_text())
+        config = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"scenario file '{path}' is not valid TOML: {error}") from error
+    try:
+        check_keys(config)
+    except ScenarioError as error:
+        raise ScenarioError(f"{path}: {error}") from None
+    _resolve_paths(config, path.parent)
+    return config
+
+
+def _resolve_paths(config: dict[str, Any], folder: Path) -> None:
+    """URDF paths of ``[system]`` relative to the scenario file's folder, when they exist."""
+    system = config.get("system", {})
+    for key in ("leader", "follower", "object"):
+        value = system.get(key)
+        if isinstance(value, str) and not Path(value).is_absolute():
+            candidate = folder / value
+            if candidate.is_file():
+                system[key] = str(candidate.resolve())
+
+
+_ROBUST = {"eps": None, "b1": None, "b2": None, "b3": None}
+_POSE_LABELS = ("x", "y", "z", "phi", "roll", "pitch", "yaw")
+_WRENCH_LABELS = ("F_x", "F_y", "F_z", "T_x", "T_y", "T_z")
+_KINDS = ("mass", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+#: Every key a scenario may hold: a dict is a table, None a value, a list a list of tables.
+SCHEMA: dict[str, Any] = {
+    "name": None,
+    "description": None,
+    "duration": None,
+    "control_period": None,
+    "plant_substeps": None,
+    "system": {
+        **dict.fromkeys(
+            (
+                "task",
+                "leader",
+                "follower",
+                "object",
+                "leader_base",
+                "follower_base",
+                "leader_tool",
+                "follower_tool",
+                "grasp_frame",
+                "contact_frame",
+                "gravity",
+                "leader_guess",
+                "follower_guess",
+                "leader_held_joints",
+            )
+        ),
+        "box": dict.fromkeys(("size", "mass", "inertia", "grasp_rpy", "contact_rpy")),
+    },
+    "sensor": {"stiffness": None},
+    "reference": dict.fromkeys(("start", "end", *_POSE_LABELS)),
+    "force_reference": dict.fromkeys(("start", "end", *_WRENCH_LABELS)),
+    "object": {**dict.fromkeys(_KINDS), "step": dict.fromkeys(("t", *_KINDS))},
+    "estimate": dict.fromkeys(("parameters", "initial", "rates")),
+    "gains": dict.fromkeys(("K_db", "K_pb", "K_df", "K_pf")),
+    "robust": {"leader": _ROBUST, "follower": _ROBUST},
+    "posture": dict.fromkeys(("K_p", "K_d")),
+    "path_check": dict.fromkeys(("spacing", "min_manipulability")),
+    "disturbance": [dict.fromkeys(("arm", "start", "end", "torque"))],
+}
+
+
+def check_keys(config: dict[str, Any], schema: dict[str, Any] = SCHEMA, where: str = "") -> None:
+    """Raise :class:`ScenarioError` for a key that :data:`SCHEMA` does not know (a typo)."""
+    for key, value in config.items():
+        dotted = f"{where}{key}"
+        if key not in schema:
+            table = f"[{where[:-1]}]" if where else "the scenario's top level"
+            raise ScenarioError(
+                f"unknown scenario key '{dotted}': {table} takes {', '.join(schema)}"
+            )
+        expected = schema[key]
+        if isinstance(expected, dict):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"scenario key '{dotted}' must be a table, got {value!r}")
+            check_keys(value, expected, f"{dotted}.")
+        elif isinstance(expected, list):
+            if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+                raise ScenarioError(f"scenario key '{dotted}' must be a list of tables")
+            for index, item in enumerate(value):
+                check_keys(item, expected[0], f"{dotted}[{index}].")
 
 
 def _parse_value(text: str) -> Any:
@@ -85,18 +168,25 @@ def apply_overrides(config: dict[str, Any], overrides: Sequence[str]) -> dict[st
         key, sep, text = override.partition("=")
         if not sep or not key:
             raise ScenarioError(f"override '{override}' must read key=value")
-        node = result
+        node, schema = result, SCHEMA
         parts = key.strip().split(".")
         for depth, part in enumerate(parts):
-            if not isinstance(node, dict) or part not in node:
+            known = isinstance(schema, dict) and part in schema
+            if not isinstance(node, dict) or (part not in node and not known):
                 where = ".".join(parts[:depth]) or "the scenario"
-                known = ", ".join(sorted(node)) if isinstance(node, dict) else "none"
-                raise ScenarioError(f"unknown scenario key '{key}': {where} has keys {known}")
+                keys = sorted(set(node) | set(schema or {})) if isinstance(node, dict) else []
+                raise ScenarioError(
+                    f"unknown scenario key '{key}': {where} has keys {', '.join(keys) or 'none'}"
+                )
+            schema = schema.get(part) if isinstance(schema, dict) else None
             if depth < len(parts) - 1:
-                node = node[part]
-        old = node[parts[-1]]
+                # A documented table the file leaves out (e.g. path_check) is made.
+                node = node.setdefault(part, {})
         new = _parse_value(text.strip())
-        if isinstance(old, dict) or (isinstance(old, list) != isinstance(new, list)):
+        old = node.get(parts[-1], new)
+        if isinstance(old, dict) or isinstance(schema, dict):
+            raise ScenarioError(f"scenario key '{key}' is a table; set one of its keys")
+        if isinstance(old, list) != isinstance(new, list):
             raise ScenarioError(f"scenario key '{key}' holds {type(old).__name__}; got '{text}'")
         node[parts[-1]] = new
     return result
@@ -259,6 +349,7 @@ def build_run(
         raise CoopCtrlError(
             f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}"
         )
+    check_keys(config)
     try:
         return _build_run(config, controller_name, system)
     except CoopCtrlError:

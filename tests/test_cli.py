@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from coopctrl.cli import main
+from coopctrl.scenario import SCENARIO_DIR
 
 
 @pytest.mark.parametrize(
@@ -99,3 +101,31 @@ def test_bounds_of_a_redundant_spatial_pair(capsys):
     assert main(["bounds", "panda_box", "--range", "object.mass=2:3", "--samples", "3"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split(":")[0] for line in lines] == ["leader", "follower"]
+
+
+def test_a_typo_in_a_scenario_file_is_refused(tmp_path, capsys):
+    text = (Path(SCENARIO_DIR) / "fig2.toml").read_text().replace("K_pf =", "K_ppf =")
+    (tmp_path / "typo.toml").write_text(text)
+    assert main(["run", str(tmp_path / "typo.toml"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown scenario key 'gains.K_ppf'" in err and "K_pf" in err and "\n" not in err
+
+
+def test_set_may_add_a_documented_key_the_file_leaves_out(tmp_path, capsys):
+    argv = ["run", "ur5_box", "--set", "path_check.min_manipulability=0.05", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "manipulability" in err and "below the minimum 0.05" in err
+
+
+def test_relative_urdf_paths_resolve_against_the_scenario_file(tmp_path):
+    from coopctrl.robots import shipped_urdf
+    from coopctrl.scenario import load_config
+
+    (tmp_path / "arms").mkdir()
+    (tmp_path / "arms" / "my_arm.urdf").write_text(shipped_urdf("planar_3dof").read_text())
+    text = (Path(SCENARIO_DIR) / "fig2.toml").read_text()
+    text = text.replace('follower = "planar_3dof"', 'follower = "arms/my_arm.urdf"')
+    (tmp_path / "mine.toml").write_text(text)
+    config = load_config(tmp_path / "mine.toml")
+    assert config["system"]["follower"] == str((tmp_path / "arms" / "my_arm.urdf").resolve())
