@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .control.lyapunov import ellipsoid, lyapunov
+from .errors import GainError
 from .metrics import compute_metrics
 from .runio import METRICS, save_run, write_json
 from .scenario import Run, build_run
@@ -30,6 +31,11 @@ def execute(
     (whereas ``--set duration=...`` makes the whole motion happen in that time).
     """
     run = build_run(config, controller_name)
+    if duration is not None and not duration >= run.controller.period:
+        raise GainError(
+            f"the run must last at least one control period ({run.controller.period:g} s),"
+            f" got {duration!r} s"
+        )
     log = simulate(
         run.plant, run.controller, run.duration if duration is None else duration, progress=progress
     )

@@ -145,8 +145,13 @@ def as_se3(placement: pin.SE3 | np.ndarray | list[float] | None) -> pin.SE3:
     if placement is None:
         return pin.SE3.Identity()
     if isinstance(placement, pin.SE3):
+        array = placement.homogeneous
+    else:
+        array = np.asarray(placement, dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise DimensionError(f"a placement must hold finite numbers, got {array.tolist()}")
+    if isinstance(placement, pin.SE3):
         return placement.copy()
-    array = np.asarray(placement, dtype=float)
     if array.shape == (4, 4):
         return pin.SE3(array)
     if array.shape == (3,):

@@ -235,7 +235,14 @@ def set_parameters(system: TwoArmSystem, values: dict[str, float]) -> None:
         standard = _uses_first_moments(
             [p for p, _ in parsed if p.role == parameter.role], parameter.body
         )
-        inertia = _with(parameter.kind, arm.bodies[parameter.body].inertia, value, standard)
+        try:
+            inertia = _with(parameter.kind, arm.bodies[parameter.body].inertia, value, standard)
+        except RuntimeError as error:  # Pinocchio refuses a non-positive inertia tensor
+            raise ParameterError(
+                f"parameter '{parameter.name}' = {value!r} makes the inertia of"
+                f" '{parameter.body}' non-physical ({error}); expected a positive definite"
+                " inertia tensor (principal moments > 0)"
+            ) from None
         arm.set_inertia(parameter.body, inertia)
 
 

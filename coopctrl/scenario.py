@@ -227,13 +227,20 @@ def _vector(
     return array
 
 
+def _finite(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(f"scenario key '{key}' must hold finite numbers, got {value!r}")
+    return float(value)
+
+
 def _terms(config: dict[str, Any], key: str) -> tuple[Sinusoid, ...]:
     raw = _get(config, key, [])
     terms = []
     for item in raw:
         if not (isinstance(item, list) and len(item) == 2):
             raise ScenarioError(f"scenario key '{key}' must list [amplitude, frequency] pairs")
-        terms.append(Sinusoid(float(item[0]), float(item[1])))
+        amplitude, frequency = (_finite(value, key) for value in item)
+        terms.append(Sinusoid(amplitude, frequency))
     return tuple(terms)
 
 
@@ -383,6 +390,8 @@ def _build_run(config: dict[str, Any], controller_name: str, system: TwoArmSyste
             true_values.get(n, v) for n, v in zip(names, parameters.values(nominal), strict=True)
         ]
     initial = np.asarray(initial, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(initial)):
+        raise ScenarioError(f"estimate.initial must hold finite numbers, got {initial.tolist()}")
     if initial.shape != (len(names),):
         raise ScenarioError(
             f"estimate.initial needs one value per parameter ({len(names)}), got {initial.shape}"

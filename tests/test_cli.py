@@ -23,6 +23,11 @@ from coopctrl.scenario import SCENARIO_DIR
         (["run", "fig2", "--set", "duration=-1", "--out", "OUT"], "duration"),
         (["run", "fig2", "--set", "objectmass", "--out", "OUT"], "key=value"),
         (["run", "fig2", "--until", "-1", "--out", "OUT"], "--until"),
+        (["run", "fig2", "--until", "0.0005", "--out", "OUT"], "one control period"),
+        (["run", "ur5_box", "--set", "object.Ixx=-0.04", "--out", "OUT"], "object.Ixx"),
+        (["run", "ur5_box", "--set", "system.follower_base=[nan,0,0]", "--out", "OUT"], "finite"),
+        (["run", "ur5_box", "--set", "reference.x=[[0.03,nan]]", "--out", "OUT"], "reference.x"),
+        (["run", "ur5_box", "--set", "estimate.initial=[nan]", "--out", "OUT"], "estimate.initial"),
         (["play", "OUT"], "not"),
         (["bounds", "fig2", "--range", "object.mass=3"], "LOW:HIGH"),
         # Spatial arms: anisotropic rotational stiffness, a grasp out of reach, a held
