@@ -28,9 +28,13 @@ class RobotNotFoundError(ModelError):
 class FrameNotFoundError(ModelError):
     """A frame (or link) named by the user does not exist in a model."""
 
-    def __init__(self, frame: str, model_name: str, existing: Iterable[str]) -> None:
+    def __init__(
+        self, frame: str, model_name: str, existing: Iterable[str], hint: str = ""
+    ) -> None:
         names = ", ".join(sorted(set(existing)))
-        super().__init__(f"frame '{frame}' does not exist in model '{model_name}'; frames: {names}")
+        super().__init__(
+            f"frame '{frame}' does not exist in model '{model_name}'{hint}; frames: {names}"
+        )
         self.frame = frame
         self.model_name = model_name
 

@@ -206,9 +206,30 @@ def newton_ik_spatial(
         q[columns] -= step
     raise ReachabilityError(
         f"{what()}: inverse kinematics did not reach the placement p ="
-        f" {np.round(target.translation, 4).tolist()}, rpy ="
-        f" {np.round(pin.rpy.matrixToRpy(target.rotation), 4).tolist()}"
-        f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
+        f" {np.round(target.translation, 4).tolist()}, R ="
+        f" {np.round(target.rotation, 3).tolist()}"
+        f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations);"
+        f" {reach_hint(arm, frame, target.translation)}"
+    )
+
+
+def reach_hint(arm: Arm, frame: int, point: np.ndarray) -> str:
+    """How far ``point`` is from the arm's first joint, against the arm's length.
+
+    The length is the sum of the distances between successive joint origins and from the
+    last to ``frame``, an upper bound of the reach: a point beyond it cannot be reached.
+    """
+    model = arm.model
+    placements = [model.jointPlacements[j].translation for j in range(2, model.njoints)]
+    length = sum(float(np.linalg.norm(p)) for p in placements)
+    length += float(np.linalg.norm(model.frames[frame].placement.translation))
+    pin.forwardKinematics(model, arm.data, pin.neutral(model))
+    base = arm.data.oMi[1].translation
+    distance = float(np.linalg.norm(np.asarray(point) - base))
+    verdict = "out of reach" if distance > length else "within its length: check the orientation"
+    return (
+        f"the point is {distance:.3g} m from the arm's first joint, whose links add up to"
+        f" {length:.3g} m ({verdict}, or move the base or the path)"
     )
 
 

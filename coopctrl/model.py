@@ -459,6 +459,14 @@ def build_system(
             )
         tool = tools[role] or descriptions[role].tool_frame or "tool"
         arms[role] = _placed(raw, bases[role], f"{role}:{raw.name}")
+        if not arms[role].existFrame(tool):
+            raise FrameNotFoundError(
+                tool,
+                arms[role].name,
+                (frame.name for frame in arms[role].frames),
+                f" (the {role}'s tool frame: pass {role}_tool=..., scenario key"
+                f" system.{role}_tool{'' if tools[role] else '; the default is tool'})",
+            )
         tool_ids[role] = frame_id(arms[role], tool, arms[role].name)
     object_model = load_model(descriptions["object"])
     grasp_id = frame_id(object_model, grasp_frame, f"object:{object_model.name}")

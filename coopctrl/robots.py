@@ -8,6 +8,7 @@ the installed distribution's metadata.
 from __future__ import annotations
 
 import importlib.metadata
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +74,22 @@ def example_robot_data_dir() -> Path:
     raise RobotNotFoundError("example-robot-data is installed but ships no robots folder")
 
 
+def _package_dirs(urdf: Path) -> tuple[Path, ...]:
+    """Where the ``package://`` meshes of a user's URDF are looked for (playback only).
+
+    The URDF's folder and its two parents (``PKG/urdf/x.urdf`` resolves ``package://PKG``),
+    the folders of ``ROS_PACKAGE_PATH``, and example-robot-data's, if installed.
+    """
+    folders = [urdf.parent, urdf.parent.parent, urdf.parent.parent.parent]
+    folders += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    try:
+        robots = example_robot_data_dir()
+        folders += [robots, robots.parent, robots.parent.parent]
+    except RobotNotFoundError:
+        pass
+    return tuple(dict.fromkeys(folders))
+
+
 def resolve(spec: str | Path) -> RobotDescription:
     """Turn a user's robot spec into a :class:`RobotDescription`.
 
@@ -83,8 +100,11 @@ def resolve(spec: str | Path) -> RobotDescription:
     path = Path(text).expanduser()
     if text.endswith(".urdf") or path.is_file():
         if not path.is_file():
-            raise UrdfError(f"URDF file '{text}' does not exist")
-        return RobotDescription(path.resolve(), (path.resolve().parent,))
+            raise UrdfError(
+                f"URDF file '{text}' does not exist (relative paths are taken from the"
+                f" current folder {Path.cwd()}, or from a scenario file's folder)"
+            )
+        return RobotDescription(path.resolve(), _package_dirs(path.resolve()))
     if (URDF_DIR / f"{text}.urdf").is_file():
         return RobotDescription(shipped_urdf(text), (URDF_DIR,))
     if text in EXAMPLE_ROBOTS:
