@@ -199,6 +199,9 @@ def format_table(data: dict[str, Any]) -> str:
             ]
         lines.append("| " + " | ".join([record["case"], record["controller"], *cells]) + " |")
     lines.append("")
+    if data["quick"]:
+        lines.append(f"- acceptance not evaluated: --quick runs only {QUICK_DURATION} s")
+        return "\n".join(lines)
     for case, entry in data["acceptance"].items():
         if "reason" in entry:
             lines.append(f"- {case}: FAILED ({entry['reason']})")

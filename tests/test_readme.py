@@ -29,3 +29,26 @@ def test_setup_has_exactly_two_commands_and_ci_runs_the_test_one():
     ci = (README.parent / ".ci" / "run").read_text()
     assert commands[1].strip() in ci
     assert "reproduce" in commands[0]
+
+
+def test_every_scenario_key_is_documented():
+    """README's "Scenario files" names every key the scenario schema accepts."""
+    from coopctrl.scenario import SCHEMA
+
+    text = _section("Scenario files")
+
+    def keys(schema, prefix=""):
+        for key, value in schema.items():
+            yield key
+            if isinstance(value, dict):
+                yield from keys(value)
+            elif isinstance(value, list):
+                yield from keys(value[0])
+
+    # A key is named as `key`, a table as [table], [[table]] or [parent.table].
+    missing = sorted(
+        {key for key in keys(SCHEMA) if not re.search(rf"[`\[.]{re.escape(key)}[`\].]", text)}
+    )
+    # Kinds and labels are documented as ranges (`mx` ... `mz`, `F_x` ... `T_z`).
+    ranges = {"my", "Ixy", "Iyy", "Ixz", "Iyz", "F_y", "F_z", "T_x", "T_y"}
+    assert not set(missing) - ranges, f"README does not name scenario keys {missing}"
