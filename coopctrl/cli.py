@@ -226,7 +226,6 @@ def _play(folder: Path, html: Path | None, *, open_browser: bool) -> int:
     if html is not None:
         print(f"wrote {result}")
         return 0
-    print("Ctrl-C to stop")
     viz.serve_forever()
     return 0
 

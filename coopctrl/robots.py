@@ -7,8 +7,11 @@ the installed distribution's metadata.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import os
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,17 +124,55 @@ def resolve(spec: str | Path) -> RobotDescription:
     )
 
 
+class _Captured:
+    text = ""
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Collect what C++ code (urdfdom) writes to file descriptor 2 inside the block."""
+    captured = _Captured()
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            captured.text = sink.read().decode(errors="replace")
+
+
 def load_model(description: RobotDescription) -> pin.Model:
     """Parse a URDF into a Pinocchio model, re-raising parser errors as :class:`UrdfError`."""
     try:
         xml = description.urdf_path.read_text()
     except OSError as error:
         raise UrdfError(f"cannot read URDF '{description.urdf_path}': {error}") from error
-    try:
-        model = pin.buildModelFromXML(xml)
-    except (RuntimeError, ValueError) as error:
-        first_line = str(error).strip().splitlines()[0] if str(error).strip() else "parse error"
-        raise UrdfError(f"URDF '{description.urdf_path}' does not parse: {first_line}") from error
+    with _captured_stderr() as parser_output:
+        try:
+            model = pin.buildModelFromXML(xml)
+        except (RuntimeError, ValueError) as error:
+            failure = error
+        else:
+            failure = None
+    if failure is not None:
+        # urdfdom explains on stderr; keep its "Error:" lines, in one line.
+        reasons = [
+            line.split("Error:", 1)[1].strip()
+            for line in parser_output.text.splitlines()
+            if "Error:" in line
+        ]
+        text = str(failure).strip()
+        first_line = text.splitlines()[0] if text else "parse error"
+        why = f" ({'; '.join(reasons)})" if reasons else ""
+        raise UrdfError(
+            f"URDF '{description.urdf_path}' does not parse: {first_line}{why}"
+        ) from failure
+    if parser_output.text.strip():
+        sys.stderr.write(parser_output.text)
     if not description.locked_joints:
         return model
     missing = [name for name in description.locked_joints if not model.existJointName(name)]
