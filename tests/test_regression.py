@@ -1,35 +1,202 @@
-"""The fast path must reproduce the trajectory recorded before any speed work (1e-9)."""
+"""The fast path reproduces what the code did before any speed work (tests/data/, recorded by
+tests/data/record_regression.py at fd47fec, before the speed work started).
+
+The closed loop amplifies last-bit differences tenfold every 0.13 s or so: moving one start
+joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
+some logged signal differ by more than 1e-9 from 0.905 s on in fig2 and from 0.879 s on
+in fig3. A faster step that merely orders its floating-point operations differently does
+the same, so the result is held to the old code in three ways:
+
+- the whole trajectory, to 1e-9, up to :data:`HORIZON` (well inside those 0.88 s);
+- one period from each of 503 recorded states per case (every 20th period of the full
+  10 s, and the periods around fig3's parameter step): from the complete state going in
+  (time, q and v of both arms, Phat, the leader reference's IK warm start, the true
+  parameters), one step of the loop must give the recorded torques, controller outputs,
+  estimate update and plant state to 1e-9. Nothing is amplified over one period, so
+  this holds every term of the step to the old code over the whole run;
+- the metrics of the 10 s runs, within what a one-ulp change of the start or of the true
+  mass or Izz already does to them (measured by measure_horizon.py --metrics; see
+  :data:`METRIC_SPREAD`).
+"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from coopctrl.experiment import execute
+from coopctrl.plant import SimulatedPlant
 from coopctrl.scenario import build_run, load_config
 from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
+CASES = ("fig2", "fig3")
+CONTROLLER = "adaptive-robust"
 TOLERANCE = 1e-9  # absolute, on every recorded signal
+HORIZON = 0.5  # [s] of the whole-trajectory check (a one-ulp change passes 1e-9 at 0.88 s)
+TIME_TOLERANCE = 1e-12  # [s] on the plant's clock after one period
+
+#: Largest relative change of each metric of the 10 s runs, over both cases, under the 16
+#: one-ulp changes of measure_horizon.py --metrics (12 start positions, true mass and Izz
+#: up and down). The check allows :data:`SPREAD_FACTOR` times that; metrics not named
+#: here did not move and must match to :data:`EXACT`.
+METRIC_SPREAD = {
+    "rms_position_error_m": 4.8e-3,
+    "max_position_error_m": 4.5e-3,
+    "rms_orientation_error_rad": 8.8e-3,
+    "rms_force_error": 4.9e-2,  # T_z of fig3; F_x, F_y up to 1.3e-2
+    "max_force_error": 2.0e-3,
+    "rms_force_error_norm": 6.2e-3,
+    "rms_torque_leader": 1.5e-4,
+    "rms_torque_follower": 1.3e-3,
+    "eq34_max": 2.9e-6,
+    "estimate_final": 1.6e-3,
+    "time_within_5_percent_s": 3.5e-3,
+    "lyapunov": 9.7e-3,
+}
+SPREAD_FACTOR = 3.0
+EXACT = 1e-12  # relative, and absolute for the values that are rounding noise around 0
+#: Derived from estimate_final and actual_final, which are checked.
+DERIVED = ("relative_error_final",)
 
 
-@pytest.mark.parametrize("case", ["fig2", "fig3"])
-def test_trajectory_matches_recorded_samples(case):
+@pytest.mark.parametrize("case", CASES)
+def test_trajectory_matches_recorded_samples_up_to_the_horizon(case):
     recorded = np.load(DATA / "regression_samples.npz")
     t = recorded[f"{case}/t"]
-    run = build_run(load_config(case), "adaptive-robust")
+    kept = t <= HORIZON + 1e-9
+    run = build_run(load_config(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
-    log = simulate(run.plant, run.controller, float(t[-1]) + run.controller.period).arrays()
-    np.testing.assert_allclose(log["t"][::every][: len(t)], t, atol=1e-12)
+    log = simulate(run.plant, run.controller, float(t[kept][-1]) + run.controller.period).arrays()
+    np.testing.assert_allclose(log["t"][::every], t[kept], atol=TIME_TOLERANCE)
     # Every signal the recorder kept (tests/data/record_regression.py names them).
     signals = [key.split("/", 1)[1] for key in recorded.files if key.startswith(f"{case}/")]
     assert len(signals) > 5
     for name in (s for s in signals if s != "t"):
         np.testing.assert_allclose(
-            log[name][::every][: len(t)],
-            recorded[f"{case}/{name}"],
+            log[name][::every],
+            recorded[f"{case}/{name}"][kept],
             rtol=0,
             atol=TOLERANCE,
             err_msg=f"{case}: {name}",
         )
+
+
+def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> SimulatedPlant:
+    """A new plant on a copy of the untouched truth, at recorded transition ``index``.
+
+    Constructed at the recorded time, it applies the parameter changes already due.
+    """
+    return SimulatedPlant(
+        truth.copy(),
+        template.stiffness,
+        steps["in/q_leader"][index],
+        steps["in/q_follower"][index],
+        steps["in/v_leader"][index],
+        steps["in/v_follower"][index],
+        disturbance=template.disturbance,
+        changes=template.changes,
+        substeps=template.substeps,
+        time=float(steps["in/t"][index]),
+    )
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_one_period_from_every_recorded_state_matches(case):
+    recorded = np.load(DATA / "regression_steps.npz")
+    steps = {
+        key.split("/", 1)[1]: recorded[key] for key in recorded.files if key.startswith(f"{case}/")
+    }
+    count = len(steps["k"])
+    assert count > 500
+    assert steps["in/t"][-1] > 9.9  # the whole 10 s run
+    run = build_run(load_config(case), CONTROLLER)
+    truth = run.plant.system.copy()  # before any parameter change
+    controller, period = run.controller, run.controller.period
+    parameters = controller.parameters
+    worst: dict[str, float] = {}
+    for index in range(count):
+        plant = _replay_plant(run.plant, truth, steps, index)
+        np.testing.assert_array_equal(
+            parameters.values(plant.system), steps["in/true_parameters"][index]
+        )
+        controller.law.estimate = steps["in/estimate"][index].copy()
+        controller.leader_reference.q_guess = steps["in/q_guess"][index].copy()
+        m = plant.measure()
+        out = controller.step(m)
+        got = {
+            "wrench": m.wrench,
+            "wrench_rate": m.wrench_rate,
+            **{name: getattr(out, name) for name in _OUTPUTS},
+            "estimate": controller.estimate,
+            "q_guess": controller.leader_reference.q_guess,
+        }
+        np.testing.assert_array_equal(out.estimate, steps["in/estimate"][index])
+        plant.step(out.tau_leader, out.tau_follower, period)
+        after = plant.measure()
+        got.update(
+            {
+                "q_leader": plant.q_leader,
+                "v_leader": plant.v_leader,
+                "q_follower": plant.q_follower,
+                "v_follower": plant.v_follower,
+                "true_parameters": parameters.values(plant.system),
+                "wrench_next": after.wrench,
+                "wrench_rate_next": after.wrench_rate,
+            }
+        )
+        assert abs(plant.time - steps["out/t"][index]) <= TIME_TOLERANCE
+        for name, value in got.items():
+            difference = float(np.max(np.abs(value - steps[f"out/{name}"][index])))
+            worst[name] = max(worst.get(name, 0.0), difference)
+        # One period moves the state and Phat by only period x their rates: compare the
+        # mean rates too, so that a change of a force in the plant or of the adaptive law
+        # shows at the same 1e-9.
+        for name in (*_STATE, "estimate"):
+            rate = (got[name] - steps[f"in/{name}"][index]) / period
+            expected = (steps[f"out/{name}"][index] - steps[f"in/{name}"][index]) / period
+            difference = float(np.max(np.abs(rate - expected)))
+            worst[f"{name} rate"] = max(worst.get(f"{name} rate", 0.0), difference)
+    recorded_outputs = {key[4:] for key in steps if key.startswith("out/")} - {"t"}
+    assert set(worst) == recorded_outputs | {f"{name} rate" for name in (*_STATE, "estimate")}
+    failing = {name: value for name, value in worst.items() if not value <= TOLERANCE}
+    assert not failing, f"{case}: largest one-period differences beyond {TOLERANCE:g}: {failing}"
+
+
+_OUTPUTS = ("tau_leader", "tau_follower", "q_desired", "wrench_desired", "X", "Y", "U")
+_STATE = ("q_leader", "v_leader", "q_follower", "v_follower")
+
+
+def _flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
+    flat = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{name}."))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            flat[name] = float(value)
+    return flat
+
+
+def _tolerance(name: str) -> float:
+    """Relative tolerance of metric ``name`` (see :data:`METRIC_SPREAD`)."""
+    parts = name.split(".")
+    for key, spread in METRIC_SPREAD.items():
+        if key in parts or name == key:
+            return SPREAD_FACTOR * spread
+    return EXACT
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_ten_second_metrics_match_the_recorded_ones(case):
+    recorded = _flatten(json.loads((DATA / "regression_metrics.json").read_text())[case])
+    got = _flatten(execute(load_config(case), CONTROLLER, figures=False))
+    assert set(got) == set(recorded)
+    for name, expected in recorded.items():
+        if name.split(".")[-1] in DERIVED:
+            continue
+        # eq 34 of the follower (exact model) and fig3's initial V are rounding noise.
+        assert got[name] == pytest.approx(expected, rel=_tolerance(name), abs=EXACT), name
