@@ -14,10 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
 from .control import CooperativeController
 from .errors import DivergenceError, GainError, SingularityError
+from .model import TwoArmSystem
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
 
@@ -51,8 +51,11 @@ class Trajectory:
 class TruthMonitor:
     """Reads the plant's true system beside the loop for logging (never for control).
 
-    Condition eq 34 depends on the configuration only, slowly: it is evaluated every
-    ``every`` control periods and held in between.
+    Condition eq 34 depends on the configuration and the true parameters only, slowly: it
+    is evaluated every ``every`` control periods and held in between. The loop only
+    notes, at each period, whether the true parameters changed (a copy of the true
+    system is kept from then on); :meth:`eq34_rows` evaluates eq 34 after the run from
+    the logged joint positions, with the same numbers as :meth:`eq34` gives during it.
     """
 
     def __init__(
@@ -64,46 +67,86 @@ class TruthMonitor:
         self.every = every
         self._revision: object = None
         self._values = np.zeros(0)
-        self._eq34 = (0.0, 0.0)
+        #: (first row, copy of the true system) for each stretch of constant truth.
+        self._truths: list[tuple[int, TwoArmSystem]] = []
 
-    def true_parameters(self) -> np.ndarray:
-        """P of the plant now, in the controller's parameter description."""
+    def true_parameters(self, row: int | None = None) -> np.ndarray:
+        """P of the plant now, in the controller's parameter description.
+
+        With ``row`` (the log row of this period), a change of the truth since the last
+        call is remembered for :meth:`eq34_rows`.
+        """
         system = self.plant.system
-        revision = (
-            getattr(system.leader, "revision", None),
-            getattr(system.follower, "revision", None),
-        )
-        if revision != self._revision or revision == (None, None):
+        revision = system.revision
+        if revision != self._revision:
             self._values = self.parameters.values(system)
             self._revision = revision
+            if row is not None:
+                self._truths.append((row, system.copy()))
         return self._values
-
-    def eq34_at(self, step: int) -> tuple[float, float]:
-        """:meth:`eq34`, refreshed every ``every`` steps."""
-        if step % self.every == 0:
-            self._eq34 = self.eq34()
-        return self._eq34
 
     def eq34(self) -> tuple[float, float]:
         """max ||H_b*^-1 Hbar_b* - I|| and ||K_pp (H_a^-1 Hbar_a - I) K_pp^-1|| now (eq 34)."""
-        plant, nominal = self.plant, self.controller.system
-        values = []
-        for true_arm, nominal_arm, q, scale in (
-            (plant.system.leader, nominal.leader, plant.q_leader, None),
-            (plant.system.follower, nominal.follower, plant.q_follower, plant.stiffness),
-        ):
-            H = pin.crba(true_arm.model, true_arm.data, q)
-            H_bar = pin.crba(nominal_arm.model, nominal_arm.data, q)
-            M = np.linalg.solve(H, H_bar) - np.eye(len(q))
-            if scale is not None:
+        plant = self.plant
+        values = self._eq34(plant.system, plant.q_leader[None, :], plant.q_follower[None, :])
+        return float(values[0, 0]), float(values[0, 1])
+
+    def eq34_rows(self, q_leader: np.ndarray, q_follower: np.ndarray) -> np.ndarray:
+        """eq 34 (leader, follower) at each logged row: every ``every`` rows, held between.
+
+        Each sampled row is evaluated with the true system that was in force at that row.
+        """
+        rows = len(q_leader)
+        sampled = np.arange(0, rows, self.every)
+        values = np.empty((len(sampled), 2))
+        starts = [row for row, _ in self._truths] + [rows]
+        for (start, truth), end in zip(self._truths, starts[1:], strict=True):
+            mine = (sampled >= start) & (sampled < end)
+            if np.any(mine):
+                picked = sampled[mine]
+                values[mine] = self._eq34(truth, q_leader[picked], q_follower[picked])
+        return np.repeat(values, self.every, axis=0)[:rows]
+
+    def _eq34(
+        self, truth: TwoArmSystem, q_leader: np.ndarray, q_follower: np.ndarray
+    ) -> np.ndarray:
+        """eq 34 for rows of joint positions, with the true system ``truth``."""
+        nominal, scale = self.controller.system, self.plant.stiffness
+        values = np.empty((len(q_leader), 2))
+        arms = (
+            (truth.leader, nominal.leader, q_leader),
+            (truth.follower, nominal.follower, q_follower),
+        )
+        for column, (true_arm, nominal_arm, q) in enumerate(arms):
+            H, H_bar = true_arm.mass_matrices(q), nominal_arm.mass_matrices(q)
+            M = np.linalg.solve(H, H_bar) - np.eye(q.shape[1])
+            if column == 1:
                 # K_pp acts in task space; map through J_a: K J (H^-1 Hbar - I) J^-1 K^-1.
-                pin.computeJointJacobians(true_arm.model, true_arm.data, q)
-                J = plant.system.task.jacobian(
-                    true_arm.model, true_arm.data, true_arm.tool_frame_id
-                )
+                J = truth.tool_jacobians(q)
                 M = (scale[:, None] * (J @ M @ np.linalg.inv(J))) / scale[None, :]
-            values.append(float(np.linalg.norm(M, 2)))
-        return values[0], values[1]
+            values[:, column] = np.linalg.norm(M, 2, axis=(1, 2))
+        return values
+
+
+#: What the loop logs each period, in this order (see :func:`simulate`).
+LOGGED = (
+    "t",
+    "q_leader",
+    "v_leader",
+    "q_follower",
+    "v_follower",
+    "wrench",
+    "wrench_rate",
+    "true_parameters",
+    "tau_leader",
+    "tau_follower",
+    "q_desired",
+    "wrench_desired",
+    "X",
+    "Y",
+    "U",
+    "estimate",
+)
 
 
 def simulate(
@@ -116,7 +159,8 @@ def simulate(
     """Run the loop for ``duration`` seconds at the controller's period.
 
     On divergence the run stops; the trajectory holds what was logged before, with
-    ``diverged`` set and ``message`` saying when and why.
+    ``diverged`` set and ``message`` saying when and why. Quantities that depend on the
+    logged states alone (the object's pose, condition eq 34) are computed after the run.
     """
     if not duration > 0:
         raise GainError(f"duration must be > 0 s, got {duration!r}")
@@ -125,6 +169,7 @@ def simulate(
     monitor = TruthMonitor(plant, controller)
     log = Trajectory(steps)
     system = plant.system
+    columns: list[np.ndarray] = []
     for k in range(steps):
         m = plant.measure()
         try:
@@ -133,34 +178,31 @@ def simulate(
             # A singular pose reached mid-run means the loop has already left its region.
             log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
             break
-        eq34 = monitor.eq34_at(k)
-        if not log.eq34_warning and max(eq34) >= 1.0:
-            log.eq34_warning = (
-                f"t = {m.t:.3f} s: condition eq 34 fails (leader {eq34[0]:.3f},"
-                f" follower {eq34[1]:.3f}; each must stay < 1); the robust bound rho of eq 32"
-                " no longer exists"
-            )
-            warnings.warn(log.eq34_warning, RuntimeWarning, stacklevel=2)
-        log.record(
-            k,
-            t=m.t,
-            q_leader=m.q_leader,
-            v_leader=m.v_leader,
-            q_follower=m.q_follower,
-            v_follower=m.v_follower,
-            wrench=m.wrench,
-            wrench_rate=m.wrench_rate,
-            true_parameters=monitor.true_parameters(),
-            eq34=eq34,
-            tau_leader=out.tau_leader,
-            tau_follower=out.tau_follower,
-            q_desired=out.q_desired,
-            wrench_desired=out.wrench_desired,
-            X=out.X,
-            Y=out.Y,
-            U=out.U,
-            estimate=out.estimate,
+        row = (
+            m.t,
+            m.q_leader,
+            m.v_leader,
+            m.q_follower,
+            m.v_follower,
+            m.wrench,
+            m.wrench_rate,
+            monitor.true_parameters(k),
+            out.tau_leader,
+            out.tau_follower,
+            out.q_desired,
+            out.wrench_desired,
+            out.X,
+            out.Y,
+            out.U,
+            out.estimate,
         )
+        if columns:
+            for column, value in zip(columns, row, strict=True):
+                column[k] = value
+            log.size = k + 1
+        else:
+            log.record(k, **dict(zip(LOGGED, row, strict=True)))
+            columns = [log.columns[name] for name in LOGGED]
         try:
             plant.step(out.tau_leader, out.tau_follower, period)
         except DivergenceError as error:
@@ -169,8 +211,25 @@ def simulate(
         if progress is not None and k % 500 == 0:
             progress(m.t)
     if log.size:
-        log.columns["object_pose"] = system.object_poses(log.columns["q_leader"][: log.size])
+        _after_run(log, monitor, system)
     return log
+
+
+def _after_run(log: Trajectory, monitor: TruthMonitor, system: TwoArmSystem) -> None:
+    """Log the object's pose and eq 34 from the logged states; warn if eq 34 failed."""
+    size, columns = log.size, log.columns
+    q_leader, q_follower = columns["q_leader"][:size], columns["q_follower"][:size]
+    columns["object_pose"] = system.object_poses(q_leader)
+    eq34 = columns["eq34"] = monitor.eq34_rows(q_leader, q_follower)
+    failed = np.flatnonzero(eq34.max(axis=1) >= 1.0)
+    if failed.size:
+        row = failed[0]
+        log.eq34_warning = (
+            f"t = {columns['t'][row]:.3f} s: condition eq 34 fails (leader {eq34[row, 0]:.3f},"
+            f" follower {eq34[row, 1]:.3f}; each must stay < 1); the robust bound rho of eq 32"
+            " no longer exists"
+        )
+        warnings.warn(log.eq34_warning, RuntimeWarning, stacklevel=3)
 
 
 def print_progress(label: str) -> Callable[[float], None]:
