@@ -42,7 +42,6 @@ class _Sensor(NamedTuple):
 
     wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
     relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]
-    blocks: np.ndarray  # (2, n, dim): -J_c^T and J_a^T
 
 
 @dataclass(frozen=True)
@@ -102,9 +101,10 @@ class SimulatedPlant:
 
     Both arms are integrated as one Pinocchio model (:meth:`TwoArmSystem.combined`, kept
     in step with ``system`` through :attr:`TwoArmSystem.revision`), so an RK4 evaluation
-    is one Jacobian pass, two frame Jacobians and one ABA. The sensor kinematics of the
-    current state are kept: they serve :meth:`measure` and the next step's first RK4 stage.
-    ``disturbance`` must be a function of time alone, since its values are reused.
+    is one Jacobian pass, two frame placements and Jacobians, and one ABA. The sensor
+    kinematics of the current state are kept: they serve :meth:`measure` and the next
+    step's first RK4 stage. ``disturbance`` must be a function of time alone, since its
+    values are reused.
     """
 
     system: TwoArmSystem
@@ -122,6 +122,9 @@ class SimulatedPlant:
     _pending: list[ParameterChange] = field(init=False)
     _both: CombinedArms = field(init=False, repr=False)
     _data: pin.Data = field(init=False, repr=False)
+    #: (model, data, tool frame, contact frame, task) of the combined model, for the loop.
+    _frames: tuple = field(init=False, repr=False)
+    _stages: np.ndarray = field(init=False, repr=False)  # RK4 stage derivatives, row each
     _revision: tuple[int, int] = field(init=False, repr=False)
     _sensed: tuple[bytes, _Sensor] | None = field(init=False, repr=False, default=None)
     _disturbed: dict[float, np.ndarray] = field(init=False, repr=False, default_factory=dict)
@@ -142,6 +145,15 @@ class SimulatedPlant:
             raise GainError(f"substeps must be >= 1, got {self.substeps}")
         self._both = self.system.combined()
         self._data = self._both.model.createData()
+        both = self._both
+        self._stages = np.zeros((4, both.model.nq + both.model.nv))
+        self._frames = (
+            both.model,
+            self._data,
+            both.tool_frame_id,
+            both.contact_frame_id,
+            self.system.task,
+        )
         self._revision = self.system.revision
         self._pending = sorted(self.changes, key=lambda change: change.t)
         self._apply_changes()
@@ -169,23 +181,24 @@ class SimulatedPlant:
         key = state.tobytes() + self.stiffness.tobytes()
         if self._sensed is not None and self._sensed[0] == key:
             return self._sensed[1]
-        both, data, task = self._both, self._data, self.system.task
-        model = both.model
-        pin.computeJointJacobians(model, data, state[: model.nq])
+        sensed = _Sensor(*self._kinematics(state[: self._both.model.nq]))
+        self._sensed = (key, sensed)
+        return sensed
+
+    def _kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F_a and the task rows of J_a - J_c at joint positions ``q`` = [q_b, q_a]."""
+        model, data, tool, contact, task = self._frames
+        pin.computeJointJacobians(model, data, q)
         deflection = task.deflection(
-            pin.updateFramePlacement(model, data, both.tool_frame_id),
-            pin.updateFramePlacement(model, data, both.contact_frame_id),
+            pin.updateFramePlacement(model, data, tool),
+            pin.updateFramePlacement(model, data, contact),
         )
         # J_a - J_c on [q_b, q_a]: its leader block is -J_c, its follower block J_a.
         relative = (
-            pin.getFrameJacobian(model, data, both.tool_frame_id, _LWA)
-            - pin.getFrameJacobian(model, data, both.contact_frame_id, _LWA)
+            pin.getFrameJacobian(model, data, tool, _LWA)
+            - pin.getFrameJacobian(model, data, contact, _LWA)
         ).take(task.row_index, 0)
-        # Each block transposed, (arm, joint, task row), for both arms' J^T F_a in one call.
-        blocks = relative.T.reshape(2, -1, task.dim)
-        sensed = _Sensor(self.stiffness * deflection, relative, blocks)
-        self._sensed = (key, sensed)
-        return sensed
+        return self.stiffness * deflection, relative
 
     def _rate(self, sensed: _Sensor, state: np.ndarray) -> np.ndarray:
         """dF_a/dt = K_pp (J_a qd_a - J_c qd_b), with -J_c the leader block of J_a - J_c."""
@@ -214,20 +227,33 @@ class SimulatedPlant:
             value = self._disturbed[t] = np.concatenate([d_b, d_a])
         return value
 
+    def _acceleration(
+        self, q: np.ndarray, v: np.ndarray, torque: np.ndarray, sensed: _Sensor | None = None
+    ) -> np.ndarray:
+        """qdd of both arms (eq 1, 6 and 16) under the held joint torques ``torque``.
+
+        The arms feel ``torque`` plus the sensor's generalised forces: -J_a^T F_a on the
+        follower and +J_c^T F_a on the leader, i.e. -(J_a - J_c)^T F_a on [q_b, q_a].
+        ``sensed`` is the sensor at ``q`` if known; the combined model must be fresh.
+        """
+        wrench, relative = sensed if sensed is not None else self._kinematics(q)
+        model, data = self._frames[:2]
+        return pin.aba(model, data, q, v, torque - relative.T.dot(wrench))
+
+    def _held(self, tau: np.ndarray, t: float) -> np.ndarray:
+        """The joint torques at time ``t``: the controller's ``tau`` plus the disturbance."""
+        disturbance = self._disturbance_at(t)
+        return tau if disturbance is None else tau + disturbance
+
     def _evaluate(self, t: float, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """d(state)/dt for the held torques ``tau`` = [tau_b, tau_a] (eq 1, 6 and 16).
 
         The combined model must be fresh (:meth:`_refresh`).
         """
-        sensed = self._sense(state)
-        # The leader's block of the product is -J_c^T F_a, the follower's J_a^T F_a.
-        torque = tau - np.matmul(sensed.blocks, sensed.wrench).ravel()
-        disturbance = self._disturbance_at(t)
-        if disturbance is not None:
-            torque = torque + disturbance
         n = self._both.model.nq
         v = state[n:]
-        return np.concatenate([v, pin.aba(self._both.model, self._data, state[:n], v, torque)])
+        acceleration = self._acceleration(state[:n], v, self._held(tau, t), self._sense(state))
+        return np.concatenate((v, acceleration))
 
     def derivative(
         self, t: float, state: np.ndarray, tau_leader: np.ndarray, tau_follower: np.ndarray
@@ -262,14 +288,28 @@ class SimulatedPlant:
             )
         self._refresh()
         h = duration / self.substeps
+        half = h / 2
+        weights = np.array([h / 6, h / 3, h / 3, h / 6])
+        n = self._both.model.nq
+        acceleration = self._acceleration
+        k1, k2, k3, k4 = stages = self._stages
         state, t = self.state, self.time
-        f = self._evaluate
         for _ in range(self.substeps):
-            k1 = f(t, state, tau)
-            k2 = f(t + h / 2, state + h / 2 * k1, tau)
-            k3 = f(t + h / 2, state + h / 2 * k2, tau)
-            k4 = f(t + h, state + h * k3, tau)
-            state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            # Classic RK4; each row of ``stages`` is one stage's d(state)/dt = [v, qdd].
+            # The first stage's kinematics are those of the state (kept by _sense).
+            held, held_mid = self._held(tau, t), self._held(tau, t + half)
+            v = k1[:n] = state[n:]
+            k1[n:] = acceleration(state[:n], v, held, self._sense(state))
+            x = state + half * k1
+            v = k2[:n] = x[n:]
+            k2[n:] = acceleration(x[:n], v, held_mid)
+            x = state + half * k2
+            v = k3[:n] = x[n:]
+            k3[n:] = acceleration(x[:n], v, held_mid)
+            x = state + h * k3
+            v = k4[:n] = x[n:]
+            k4[n:] = acceleration(x[:n], v, self._held(tau, t + h))
+            state = state + weights.dot(stages)
             t += h
         self._set_state(state, t)
         self._apply_changes()

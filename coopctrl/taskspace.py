@@ -7,6 +7,7 @@ of the frame origin and angular velocity, both in world axes) that the task uses
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -68,18 +69,20 @@ class PlanarTaskSpace(TaskSpace):
     wrench_labels = ("F_x", "F_y", "T_z")
     pose_labels = ("x", "y", "phi")
 
-    # Both read each 4x4 placement matrix once. numpy's arctan2 and the matrix product
-    # stay: math.atan2 or a hand-written product round differently in the last bit.
+    # Both read each 4x4 placement matrix once, into Python floats: for the 2 to 3 numbers
+    # a planar pose needs, that is cheaper than numpy on the 3x3 rotations.
 
     def pose(self, placement: pin.SE3) -> np.ndarray:
         (r00, _, _, x), (r10, _, _, y) = placement.homogeneous.tolist()[:2]
-        return np.array([x, y, np.arctan2(r10, r00)])
+        return np.array([x, y, math.atan2(r10, r00)])
 
     def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
-        t, c = tool.homogeneous, contact.homogeneous
-        rotation = c[:3, :3].T.dot(t[:3, :3])
-        (t0, t1), (c0, c1) = t[:2, 3].tolist(), c[:2, 3].tolist()
-        return np.array([t0 - c0, t1 - c1, np.arctan2(rotation[1, 0], rotation[0, 0])])
+        # The angle of R_c^T R_t from its first column: (cos, sin) = (R_c^T R_t)[0:2, 0].
+        (t00, _, _, t0), (t10, _, _, t1), (t20, _, _, _), _ = tool.homogeneous.tolist()
+        (c00, c01, _, c0), (c10, c11, _, c1), (c20, c21, _, _), _ = contact.homogeneous.tolist()
+        cosine = c00 * t00 + c10 * t10 + c20 * t20
+        sine = c01 * t00 + c11 * t10 + c21 * t20
+        return np.array([t0 - c0, t1 - c1, math.atan2(sine, cosine)])
 
 
 TASK_SPACES: dict[str, type[TaskSpace]] = {"planar": PlanarTaskSpace}
