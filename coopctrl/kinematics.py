@@ -26,6 +26,8 @@ class FrameState(NamedTuple):
     q: np.ndarray
     pose: np.ndarray
     jacobian: np.ndarray
+    #: pose - target (wrapped) when the state is an IK solution (:func:`newton_ik`).
+    error: np.ndarray | None = None
 
 
 def solve_ik(
@@ -73,7 +75,8 @@ def newton_ik(
 
     ``start``, the frame state at ``q`` if the caller knows it (the previous solution of a
     path), saves the first kinematics pass. With ``jacobian`` the returned state carries
-    the Jacobian at the solution (for :func:`frame_rates`), else ``None``.
+    the Jacobian at the solution (for :func:`frame_rates`), else ``None``; it always
+    carries the residual ``error`` (below ``tolerance`` in norm).
     """
     model, data = arm.model, arm.data
     identity = _linalg.identity(arm.nv)
@@ -91,7 +94,7 @@ def newton_ik(
         if math.sqrt(squared) < tolerance:
             if jacobian and J is None:
                 J = task.jacobian(model, data, frame)
-            return FrameState(q, pose, J)
+            return FrameState(q, pose, J, error)
         if J is None:
             J = task.jacobian(model, data, frame)
         damping = 1e-10 + 1e-3 * min(1.0, float(squared))
@@ -128,9 +131,14 @@ def frame_rates(
     xd: np.ndarray,
     xdd: np.ndarray,
     what: str,
+    *,
+    inverse: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``."""
-    J_inv = invert_jacobian(J, what)
+    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``.
+
+    ``inverse``, J^-1 from :func:`~coopctrl.model.invert_jacobian` if the caller has it.
+    """
+    J_inv = invert_jacobian(J, what) if inverse is None else inverse
     qd = J_inv.dot(xd)
     pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
     J_dot = task.jacobian_dot(arm.model, arm.data, frame)

@@ -22,7 +22,7 @@ import pinocchio as pin
 
 from .errors import GainError, ScenarioError
 from .kinematics import FrameState, frame_rates, newton_ik
-from .model import TwoArmSystem
+from .model import TwoArmSystem, invert_jacobian
 
 _TWO_PI = 2 * np.pi
 
@@ -122,7 +122,13 @@ class LeaderReference:
 
     The object's frame follows ``object_path``; the leader's tool (welded to the grasp) is
     placed accordingly. IK is warm-started from the previous call, and reuses that call's
-    kinematics at the solution while ``q_guess`` is still that solution.
+    kinematics at the solution while ``q_guess`` is still that solution. After three
+    calls in a row it starts instead from the Taylor polynomial of q_db to fourth order
+    about the last solution: qd_db and qdd_db there are exact (from the path's rates), the
+    third and fourth derivatives are differences of the last three qdd_db. That start
+    is within about 1e-14 of the solution, so it usually meets the IK tolerance (1e-12)
+    as it is; the IK checks it and iterates if not, so every q_db returned meets the
+    tolerance whatever the start.
     """
 
     system: TwoArmSystem
@@ -132,6 +138,10 @@ class LeaderReference:
     _offset: tuple[float, float] = field(init=False, repr=False)
     _angle: float = field(init=False, repr=False)
     _solution: tuple[bytes, FrameState] | None = field(init=False, repr=False, default=None)
+    #: (t, q, qd, qdd) of the latest calls in a row, newest last (at most three).
+    _recent: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = field(
+        init=False, repr=False, default_factory=list
+    )
 
     def __post_init__(self) -> None:
         leader = self.system.leader
@@ -170,18 +180,26 @@ class LeaderReference:
         pose, rate, acc = self.object_to_tool(x, xd, xdd)
         leader = self.system.leader
         known = self._solution
+        guess, start = self.q_guess, None
+        if known is None or known[0] != guess.tobytes():
+            self._recent.clear()  # q_guess was replaced: the latest solutions lead elsewhere
+        else:
+            predicted = self._predict(t)
+            guess, start = (guess, known[1]) if predicted is None else (predicted, None)
         solution = newton_ik(
             leader,
             self.system.task,
             leader.tool_frame_id,
             pose,
-            self.q_guess,
-            start=known[1] if known is not None and known[0] == self.q_guess.tobytes() else None,
+            guess,
+            start=start,
             jacobian=True,
             what=lambda: f"leader at t = {t:.3f} s",
         )
         q = self.q_guess = solution.q
         self._solution = (q.tobytes(), solution)
+        what = f"leader at t = {t:.3f} s"
+        J_inv = invert_jacobian(solution.jacobian, what)
         qd, qdd = frame_rates(
             leader,
             self.system.task,
@@ -190,6 +208,40 @@ class LeaderReference:
             solution.jacobian,
             rate,
             acc,
-            f"leader at t = {t:.3f} s",
+            what,
+            inverse=J_inv,
         )
+        # The next prediction starts from q refined by one Newton step of its residual, so
+        # that residuals left inside the tolerance do not add up along the path.
+        recent = self._recent
+        recent.append((t, q - J_inv.dot(solution.error), qd, qdd))
+        if len(recent) > 3:
+            del recent[0]
         return q, qd, qdd
+
+    def _predict(self, t: float) -> np.ndarray | None:
+        """q_db at ``t`` from the Taylor polynomial about the latest solution, if known.
+
+        With the third and fourth derivatives from divided differences of the last three
+        qdd_db, the polynomial is a fixed combination of q, qd, qdd at the latest call and
+        qdd at the two before; its weights are computed here in floats.
+        """
+        if len(self._recent) < 3:
+            return None
+        (t3, _, _, qdd3), (t2, _, _, qdd2), (t1, q1, qd1, qdd1) = self._recent
+        dt, h1, h2 = t - t1, t1 - t2, t2 - t3
+        if not (dt > 0 and h1 > 0 and h2 > 0):
+            return None
+        # jerk = (qdd1 - qdd2) / h1 at t1 - h1/2, snap = (jerk - (qdd2 - qdd3) / h2) / m:
+        # q = q1 + dt qd1 + dt^2/2 qdd1 + dt^3/6 (jerk + h1/2 snap) + dt^4/24 snap.
+        m = (h1 + h2) / 2
+        a = dt**3 / 6
+        b = a * h1 / 2 + dt**4 / 24
+        weights = [
+            1.0,
+            dt,
+            dt * dt / 2 + a / h1 + b / (h1 * m),
+            -a / h1 - b * (1 / h1 + 1 / h2) / m,
+            b / (h2 * m),
+        ]
+        return np.array(weights).dot(np.array((q1, qd1, qdd1, qdd2, qdd3)))

@@ -1,8 +1,9 @@
 """The shortcuts of the fast loop give exactly what the plain computation gives.
 
 The plant keeps the sensor kinematics of its state and integrates both arms as one model,
-the leader's reference reuses the previous IK solution's kinematics, and small matrices go
-straight to LAPACK. Each shortcut must be invisible: same numbers, bit for bit, and no
+the leader's reference reuses the previous IK solution's kinematics or predicts the next
+one, and small matrices go straight to LAPACK. Each shortcut must be invisible: the same
+numbers (bit for bit, or within the IK tolerance for the predicted IK start), and no
 stale value after the state, the parameters or the gravity change behind its back.
 """
 
@@ -21,6 +22,8 @@ from coopctrl.scenario import build_run, load_config
 
 ZERO = np.zeros(3)
 SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
+IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
+PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
 
 
 def _plant(contact: Contact, seed: int = 0) -> SimulatedPlant:
@@ -158,3 +161,36 @@ def test_after_run_helpers_are_the_per_state_calls(contact: Contact) -> None:
         H, _ = system.leader_dynamics(q_b[index], ZERO)
         np.testing.assert_array_equal(masses[index], H)
         np.testing.assert_array_equal(jacobians[index], system.tool_kinematics(q_a[index], ZERO)[1])
+
+
+def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> None:
+    # Along fig2's path: each q_db from the predicted start puts the tool on its target to
+    # the IK tolerance, agrees with a plain warm-started solve, and took one kinematics pass.
+    run = build_run(load_config("fig2"), "inverse-dynamics")
+    reference = run.controller.leader_reference
+    arm, task = reference.system.leader, reference.system.task
+    passes = {"count": 0}
+    compute = pin.computeJointJacobians
+
+    def counted(model, data, q):
+        passes["count"] += model is arm.model
+        return compute(model, data, q)
+
+    samples = 400
+    try:
+        pin.computeJointJacobians = counted
+        for k in range(samples):
+            guess = reference.q_guess.copy()
+            q, qd, qdd = reference.evaluate(k * 1e-3)
+            pin.computeJointJacobians = compute
+            target = reference.object_to_tool(*reference.object_path.evaluate(k * 1e-3))[0]
+            pin.forwardKinematics(arm.model, arm.data, q)
+            pose = task.pose(pin.updateFramePlacement(arm.model, arm.data, arm.tool_frame_id))
+            assert np.linalg.norm(pose - target) < IK_TOLERANCE
+            plain = LeaderReference(reference.system, reference.object_path, guess)
+            for got, expected in zip((q, qd, qdd), plain.evaluate(k * 1e-3), strict=True):
+                np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+            pin.computeJointJacobians = counted
+    finally:
+        pin.computeJointJacobians = compute
+    assert passes["count"] <= 1.05 * samples + 10

@@ -56,6 +56,9 @@ METRIC_SPREAD = {
     "estimate_final": 1.6e-3,
     "time_within_5_percent_s": 3.5e-3,
     "lyapunov": 9.7e-3,
+    # A share of the 10^4 samples: none moved under those changes, but a faster step that
+    # rounds differently may move a sample across the boundary (one is 1.1e-4 of it).
+    "fraction_of_time_inside": 1.1e-4,
 }
 SPREAD_FACTOR = 3.0
 EXACT = 1e-12  # relative, and absolute for the values that are rounding noise around 0
