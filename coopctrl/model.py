@@ -354,17 +354,20 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
     """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose.
 
     Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
-    skipped when a cheap bound already proves the pose regular (:mod:`coopctrl._linalg`).
+    skipped when a cheap bound already proves the pose regular, and then a small J is
+    inverted in closed form (:func:`coopctrl._linalg.regular_inverse`).
     """
     if J.shape[0] != J.shape[1]:
         raise DimensionError(f"{what}: Jacobian must be square, got shape {J.shape}")
-    if not _linalg.surely_regular(J, min_sigma):
-        sigma = np.linalg.svd(J, compute_uv=False)
-        if sigma[-1] < min_sigma * max(1.0, sigma[0]):
-            raise SingularityError(
-                f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
-                f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
-            )
+    inverse = _linalg.regular_inverse(J, min_sigma)
+    if inverse is not None:
+        return inverse
+    sigma = np.linalg.svd(J, compute_uv=False)
+    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+        raise SingularityError(
+            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+        )
     return _linalg.inv(J)
 
 

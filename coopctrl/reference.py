@@ -62,6 +62,11 @@ class CompositeSinusoid:
             constants.append((wk, term.amplitude, term.amplitude * wk, term.amplitude * wk**2))
         object.__setattr__(self, "_terms", tuple(constants))
 
+    @property
+    def constant(self) -> bool:
+        """Whether the signal holds its start value (no transfer, no sinusoids)."""
+        return self.end == self.start and not self.terms
+
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """Value, first and second time derivative at time ``t`` [s] (held after the end)."""
         T = self.duration
@@ -89,11 +94,24 @@ class TaskReference:
     """A vector signal, one :class:`CompositeSinusoid` per task coordinate."""
 
     coordinates: tuple[CompositeSinusoid, ...]
+    #: x, xd, xdd of a reference whose every coordinate is constant, else None.
+    _fixed: tuple[list[float], list[float], list[float]] | None = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        fixed = all(c.constant for c in self.coordinates)
+        values = [c.start for c in self.coordinates], [0.0] * len(self.coordinates)
+        object.__setattr__(self, "_fixed", (*values, values[1]) if fixed else None)
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x(t), xd(t), xdd(t)."""
-        x, xd, xdd = zip(*[c.evaluate(t) for c in self.coordinates], strict=True)
-        return np.array(x), np.array(xd), np.array(xdd)
+        if self._fixed is not None:
+            x, xd, xdd = np.array(self._fixed)
+        else:
+            # One array for the three rows: (dim, 3) transposed and made contiguous.
+            x, xd, xdd = np.array([c.evaluate(t) for c in self.coordinates]).T.copy()
+        return x, xd, xdd
 
 
 def task_reference(

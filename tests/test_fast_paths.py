@@ -2,8 +2,9 @@
 
 The plant keeps the sensor kinematics of its state and integrates both arms as one model,
 the leader's reference reuses the previous IK solution's kinematics or predicts the next
-one, and small matrices go straight to LAPACK. Each shortcut must be invisible: the same
-numbers (bit for bit, or within the IK tolerance for the predicted IK start), and no
+one, and small matrices go straight to LAPACK or are inverted in closed form. Each
+shortcut must be invisible: the same numbers (bit for bit, within the IK tolerance for
+the predicted IK start, within the conditioning for the closed-form inverse), and no
 stale value after the state, the parameters or the gravity change behind its back.
 """
 
@@ -22,6 +23,7 @@ from coopctrl.scenario import build_run, load_config
 
 ZERO = np.zeros(3)
 SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
+CLOSED_FORM_TOL = 1e-14  # relative error of the closed-form inverse, per unit of cond(J)
 IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
 PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
 
@@ -112,6 +114,23 @@ def test_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
         np.testing.assert_array_equal(_linalg.inv(A), np.linalg.inv(A))
     with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
         _linalg.solve(np.zeros((3, 3)), b)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
+    rng = np.random.default_rng(8)
+    inverted = 0
+    for _ in range(2000):
+        J = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-1, 1)
+        inverse = _linalg.regular_inverse(J, SINGULAR_MIN)
+        assert (inverse is not None) == _linalg.surely_regular(J, SINGULAR_MIN)
+        if inverse is None:
+            continue
+        inverted += 1
+        expected = np.linalg.inv(J)
+        error = np.abs(inverse - expected).max() / np.abs(expected).max()
+        assert error <= CLOSED_FORM_TOL * np.linalg.cond(J)
+    assert inverted > 1000
 
 
 @pytest.mark.parametrize("n", [2, 3])
