@@ -159,3 +159,53 @@ def test_divergence_is_reported_not_written_as_numbers():
     assert "diverged" in log.message or "NaN" in log.message or "deflection" in log.message
     for values in log.arrays().values():
         assert np.all(np.isfinite(values))
+
+
+@pytest.mark.parametrize("case", ["fig2", "fig2-follower"])
+def test_adaptive_update_is_eq_29_with_the_regressor_of_eq_24(case):
+    # The controller never forms W; rebuild W = blockdiag(Hbar_b^-1 W_b, K_pp J_a Hbar_a^-1
+    # W_f) from its definition and check one period's update of Phat against eq 29.
+    run = build_run(load_config(case), "adaptive-robust")
+    plant, controller = run.plant, run.controller
+    for _ in range(50):
+        out = controller.step(plant.measure())
+        plant.step(out.tau_leader, out.tau_follower, controller.period)
+    m = plant.measure()
+    before = controller.estimate
+    reference = controller.leader_reference
+    guess = reference.q_guess.copy()
+    out = controller.step(m)
+    reference.q_guess = guess  # the same IK start for the q_db below
+    q_d, _, qdd_d = reference.evaluate(m.t)
+    F_dd = controller.force_reference.evaluate(m.t)[2]
+    nominal, parameters = controller.system, controller.parameters
+    follower = controller.follower
+    J, J_inv, J_dot = follower.kinematics(m.q_follower, m.v_follower)
+    alpha = follower.joint_acceleration(J_inv, J_dot, F_dd, m.wrench_rate)
+    blocks = [
+        np.linalg.solve(
+            pin.crba(nominal.leader.model, nominal.leader.data, m.q_leader),
+            parameters.regressor("leader", nominal.leader, m.q_leader, m.v_leader, qdd_d),
+        ),
+        follower.stiffness[:, None]
+        * J.dot(
+            np.linalg.solve(
+                pin.crba(nominal.follower.model, nominal.follower.data, m.q_follower),
+                parameters.regressor(
+                    "follower", nominal.follower, m.q_follower, m.v_follower, alpha
+                ),
+            )
+        ),
+    ]
+    nb = nominal.leader.nv
+    W = np.zeros((nb + len(J), len(parameters)))
+    W[:nb, parameters.role_indices["leader"]] = blocks[0]
+    W[nb:, parameters.role_indices["follower"]] = blocks[1]
+    gains = controller.position_gains, controller.force_gains
+    mu = np.concatenate(
+        [2 * out.Y[:nb] + gains[0].K_db * out.X[:nb], 2 * out.Y[nb:] + gains[1].K_df * out.X[nb:]]
+    )
+    expected = before - controller.period * controller.law.rates * W.T.dot(mu)
+    assert len(parameters.role_indices["follower"]) == (case == "fig2-follower")
+    np.testing.assert_allclose(q_d, out.q_desired, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(controller.estimate, expected, rtol=1e-12, atol=0)

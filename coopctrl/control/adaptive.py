@@ -40,5 +40,12 @@ class AdaptiveLaw:
 
     def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
         """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""
-        self.estimate = self.estimate + dt * self.rate(W, mu)
+        return self.advance(W.T.dot(mu), dt)
+
+    def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`update` for a known W^T mu (``projected``), without W itself.
+
+        The estimate is replaced, never changed in place, so an earlier one stays valid.
+        """
+        self.estimate = self.estimate + dt * (-self.rates * projected)
         return self.estimate

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _linalg
 from ..errors import CoopCtrlError, GainError
 from ..model import TwoArmSystem
 from ..parameters import ParameterSet
@@ -144,7 +143,8 @@ class CooperativeController:
             J_inv,
             J_dot,
         )
-        estimate = self.estimate
+        # The law replaces its estimate when it updates, so this one stays as it is now.
+        estimate = self.law.estimate if self.law is not None else self.nominal_values.copy()
         if self.law is not None:
             tau_b, tau_a = self._adapt(m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a)
         return ControlOutput(
@@ -159,26 +159,34 @@ class CooperativeController:
         )
 
     def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
-        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
+        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29.
+
+        Eq 29 needs W^T mu only. Hbar is symmetric, so (Hbar_b^-1 W_b)^T mu_b is
+        W_b^T (Hbar_b^-1 mu_b) and (K_pp J_a Hbar_a^-1 W_f)^T mu_f is
+        W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed.
+        """
         delta = self.law.estimate - self.nominal_values
-        nb = self.system.leader.nv
-        W = np.zeros((nb + self.system.follower.nv, len(self.parameters)))
+        projected = np.zeros(len(self.parameters))  # W^T mu
         if self.parameters.size("leader"):
             W_b = self.parameters.regressor(
                 "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
             )
             tau_b = tau_b + W_b.dot(delta[self._leader_columns])
-            W[:nb, self._leader_columns] = _linalg.solve(self.leader.inertia(m.q_leader), W_b)
+            projected[self._leader_columns] = W_b.T.dot(
+                self.leader.inverse_inertia(m.q_leader).dot(mu_b)
+            )
         if self.parameters.size("follower"):
             alpha = self.follower.joint_acceleration(J_inv, J_dot, Fdd_d, m.wrench_rate)
             W_f = self.parameters.regressor(
                 "follower", self.system.follower, m.q_follower, m.v_follower, alpha
             )
             tau_a = tau_a + W_f.dot(delta[self._follower_columns])
-            W[nb:, self._follower_columns] = self.follower.stiffness[:, None] * J.dot(
-                _linalg.solve(self.follower.inertia(m.q_follower), W_f)
+            projected[self._follower_columns] = W_f.T.dot(
+                self.follower.inverse_inertia(m.q_follower).dot(
+                    J.T.dot(self.follower.stiffness * mu_f)
+                )
             )
-        self.law.update(W, np.concatenate([mu_b, mu_f]), self.period)
+        self.law.advance(projected, self.period)
         return tau_b, tau_a
 
 

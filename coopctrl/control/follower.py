@@ -75,3 +75,7 @@ class FollowerForceControl:
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_a(q), the known estimate of the inertia of arm a."""
         return pin.crba(self.arm.model, self.arm.data, q)
+
+    def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
+        """Hbar_a(q)^-1, by Pinocchio's inverse-inertia algorithm (symmetric)."""
+        return pin.computeMinverse(self.arm.model, self.arm.data, q)

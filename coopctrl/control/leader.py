@@ -47,3 +47,7 @@ class LeaderPositionControl:
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_b*(q), the known estimate of the inertia of arm b with the object."""
         return pin.crba(self.arm.model, self.arm.data, q)
+
+    def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
+        """Hbar_b*(q)^-1, by Pinocchio's inverse-inertia algorithm (symmetric)."""
+        return pin.computeMinverse(self.arm.model, self.arm.data, q)

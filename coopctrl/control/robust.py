@@ -28,4 +28,4 @@ def robust_bound(gains: RobustGains, X: np.ndarray, Y: np.ndarray) -> float:
 
 def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray:
     """U of eq 31 for one arm: a unit vector against mu, scaled by rho, linear inside eps."""
-    return -rho * mu / max(_norm(mu), gains.eps)
+    return (-rho / max(_norm(mu), gains.eps)) * mu
