@@ -92,15 +92,20 @@ def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str,
 
 
 def floor_calls(run) -> Callable[[], None]:
-    """One period of the Pinocchio calls a full step needs, and nothing else.
+    """One period of exactly the Pinocchio calls a full step makes, and nothing else.
 
-    Controller (on its nominal models): the leader's IK (two Newton steps from the last
-    solution, whose kinematics are known: two Jacobians of the tool) and joint rates (one
-    Jacobian time variation), the follower's J_a and Jdot_a, RNEA for eq 7 and eq 18, the
-    regressor W_b (RNEA at qdd_db, the object's body regressor and Jacobian) and Hbar_b*^-1.
-    Plant: four RK4 evaluations, each the two sensor frames' placements and Jacobians and
-    ABA, on one model holding both arms; the last evaluation's kinematics double as the
-    next measurement. Arrays are preallocated; the state does not move.
+    Controller (on its nominal models): the leader reference's IK check at the predicted
+    start (one Jacobian pass, the tool's placement and Jacobian; the start meets the
+    tolerance in all but about 0.4 % of the periods, which take one Newton step more) and
+    its joint rates (one Jacobian time variation, the tool's Jdot); the follower's J_a
+    and Jdot_a (one time-variation pass); RNEA for eq 7 and eq 18; the regressor W_b
+    (RNEA at qdd_db, a Jacobian pass, the object's body regressor and Jacobian) and
+    Hbar_b*^-1 (computeMinverse). Plant, on one model holding both arms: ABA for each of
+    the four RK4 stages, and the sensor at three inner stages and at the new state (one
+    Jacobian pass, the two sensor frames' placements and Jacobians each); the first
+    stage and the next measurement reuse the sensor at the state. Reading a placement's
+    matrix (SE3.homogeneous) is not counted. Arrays are preallocated; the state does not
+    move.
     """
     nominal, truth = run.controller.system, run.plant.system
     lm, ld = nominal.leader.model, nominal.leader.data
@@ -115,9 +120,9 @@ def floor_calls(run) -> Callable[[], None]:
     q, v, tau = np.concatenate([q_b, q_a]), np.concatenate([v_b, v_a]), np.zeros(cm.nv)
 
     def period() -> None:
-        for _ in range(2):
-            pin.computeJointJacobians(lm, ld, q_b)
-            pin.getFrameJacobian(lm, ld, leader_tool, _LWA)
+        pin.computeJointJacobians(lm, ld, q_b)
+        pin.updateFramePlacement(lm, ld, leader_tool)
+        pin.getFrameJacobian(lm, ld, leader_tool, _LWA)
         pin.computeJointJacobiansTimeVariation(lm, ld, q_b, v_b)
         pin.getFrameJacobianTimeVariation(lm, ld, leader_tool, _LWA)
         pin.computeJointJacobiansTimeVariation(fm, fd, q_a, v_a)
@@ -126,13 +131,16 @@ def floor_calls(run) -> Callable[[], None]:
         pin.rnea(lm, ld, q_b, v_b, a_b)
         pin.rnea(fm, fd, q_a, v_a, a_a)
         pin.rnea(lm, ld, q_b, v_b, a_b)
+        pin.computeJointJacobians(lm, ld, q_b)
         pin.frameBodyRegressor(lm, ld, object_frame)
-        pin.computeFrameJacobian(lm, ld, q_b, object_frame, _LOCAL)
+        pin.getFrameJacobian(lm, ld, object_frame, _LOCAL)
         pin.computeMinverse(lm, ld, q_b)
         for _ in range(4):
             pin.computeJointJacobians(cm, cd, q)
-            pin.getFrameJacobian(cm, cd, both.contact_frame_id, _LWA)
+            pin.updateFramePlacement(cm, cd, both.tool_frame_id)
+            pin.updateFramePlacement(cm, cd, both.contact_frame_id)
             pin.getFrameJacobian(cm, cd, both.tool_frame_id, _LWA)
+            pin.getFrameJacobian(cm, cd, both.contact_frame_id, _LWA)
             pin.aba(cm, cd, q, v, tau)
 
     return period

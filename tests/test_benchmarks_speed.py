@@ -64,3 +64,56 @@ def test_compare_prints_the_change(quick, capsys) -> None:
     printed = capsys.readouterr().out
     assert "controller_step" in printed and "step_over_floor" in printed
     assert "1.000" in printed  # a run against itself changes by a factor 1
+
+
+def _count_pinocchio_calls(monkeypatch, run_calls) -> dict[str, float]:
+    """Pinocchio calls made by ``run_calls()``, by function name."""
+    import collections
+
+    import pinocchio as pin
+
+    counts: collections.Counter = collections.Counter()
+    for name in dir(pin):
+        function = getattr(pin, name)
+        if name.startswith("_") or not name[0].islower() or not callable(function):
+            continue
+        if isinstance(function, type):
+            continue
+
+        def counted(*args, _name=name, _function=function, **kwargs):
+            counts[_name] += 1
+            return _function(*args, **kwargs)
+
+        monkeypatch.setattr(pin, name, counted)
+    run_calls()
+    monkeypatch.undo()
+    return dict(counts)
+
+
+def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None:
+    # The floor's docstring lists them; this keeps that list true of the loop.
+    spec = importlib.util.spec_from_file_location("speed", SCRIPT)
+    speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(speed)
+    from coopctrl.scenario import build_run, load_config
+
+    config = load_config(speed.CASE)
+    run = build_run(config, speed.CONTROLLER)
+    plant, controller = run.plant, run.controller
+    for _ in range(20):
+        out = controller.step(plant.measure())
+        plant.step(out.tau_leader, out.tau_follower, controller.period)
+    periods = 200
+
+    def loop() -> None:
+        for _ in range(periods):
+            out = controller.step(plant.measure())
+            plant.step(out.tau_leader, out.tau_follower, controller.period)
+
+    floor = speed.floor_calls(build_run(config, speed.CONTROLLER))
+    in_loop = _count_pinocchio_calls(monkeypatch, loop)
+    in_floor = _count_pinocchio_calls(monkeypatch, floor)
+    assert set(in_loop) == set(in_floor)
+    for name, count in in_floor.items():
+        # An IK start that misses the tolerance costs one Newton step (a few periods in 1000).
+        assert count * periods <= in_loop[name] <= count * periods * 1.02 + 2, name
