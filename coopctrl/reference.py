@@ -69,24 +69,67 @@ class CompositeSinusoid:
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """Value, first and second time derivative at time ``t`` [s] (held after the end)."""
+        # math's sin and cos round as numpy's do for float64 scalars.
+        return self._signal(t, min(max(t, 0.0), self.duration), t <= self.duration, math)
+
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`evaluate` at each of ``times`` (one array per derivative)."""
+        times = np.asarray(times, dtype=float)
+        return self._signal(times, np.clip(times, 0.0, self.duration), times <= self.duration, np)
+
+    def _signal(self, t, tau, running, functions):
+        """The formula of the module docstring, for a time or an array of times.
+
+        ``tau`` is ``t`` held within [0, duration], ``running`` whether ``t`` is before the
+        end (the transfer's rates vanish after it), ``functions`` math or numpy.
+        """
         T = self.duration
-        tau = min(max(t, 0.0), T)
         delta, w, delta_w = self._transfer
-        # math's sin and cos round exactly as numpy's do for float64.
-        sine = math.sin(w * tau)
+        sine = functions.sin(w * tau)
         value = self.start + delta * (tau / T - sine / _TWO_PI)
-        if t > T:
-            rate = acceleration = 0.0
-        else:
-            rate = delta * (1 - math.cos(w * tau)) / T
-            acceleration = delta_w * sine / T
+        rate = delta * (1 - functions.cos(w * tau)) / T * running
+        acceleration = delta_w * sine / T * running
         for wk, amplitude, amplitude_wk, amplitude_wk2 in self._terms:
             angle = wk * t
-            cosine = math.cos(angle)
-            value += amplitude * (1 - cosine)
-            rate += amplitude_wk * math.sin(angle)
-            acceleration += amplitude_wk2 * cosine
+            cosine = functions.cos(angle)
+            value = value + amplitude * (1 - cosine)
+            rate = rate + amplitude_wk * functions.sin(angle)
+            acceleration = acceleration + amplitude_wk2 * cosine
         return value, rate, acceleration
+
+
+class SampleTable:
+    """Values of a function of time computed ahead on the caller's sampling grid.
+
+    A caller that evaluates at t, t + period, (t + period) + period, ... (the plant's own
+    clock) gets each value from a batch computed at those exact times; any other time is
+    not in the table and the caller computes it on its own. ``compute`` maps an array of
+    times to a list of rows, one per time.
+    """
+
+    def __init__(self, compute, size: int = 256) -> None:
+        self.compute = compute
+        self.size = size
+        self.period: float | None = None
+        self._index: dict[float, int] = {}
+        self._rows: list = []
+        self._last: float | None = None
+
+    def get(self, t: float):
+        """The row at ``t`` if the table holds it or ``t`` continues the grid, else None."""
+        index = self._index.get(t)
+        if index is None:
+            last, self._last = self._last, t
+            if self.period is None or last is None or last + self.period != t:
+                return None
+            times = [t]
+            for _ in range(self.size - 1):
+                times.append(times[-1] + self.period)
+            self._index = {time: i for i, time in enumerate(times)}
+            self._rows = self.compute(np.array(times))
+            index = 0
+        self._last = t
+        return self._rows[index]
 
 
 @dataclass(frozen=True)
@@ -98,20 +141,37 @@ class TaskReference:
     _fixed: tuple[list[float], list[float], list[float]] | None = field(
         init=False, repr=False, compare=False
     )
+    _table: SampleTable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         fixed = all(c.constant for c in self.coordinates)
         values = [c.start for c in self.coordinates], [0.0] * len(self.coordinates)
         object.__setattr__(self, "_fixed", (*values, values[1]) if fixed else None)
+        object.__setattr__(self, "_table", SampleTable(self._rows))
+
+    def sample_every(self, period: float | None) -> None:
+        """Expect calls at t, t + period, ...: their values are then computed in batches."""
+        self._table.period = period
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x(t), xd(t), xdd(t)."""
         if self._fixed is not None:
-            x, xd, xdd = np.array(self._fixed)
+            rows = self._fixed
         else:
-            # One array for the three rows: (dim, 3) transposed and made contiguous.
-            x, xd, xdd = np.array([c.evaluate(t) for c in self.coordinates]).T.copy()
+            rows = self._table.get(t)
+            if rows is None:
+                rows = list(zip(*[c.evaluate(t) for c in self.coordinates], strict=True))
+        x, xd, xdd = np.array(rows)
         return x, xd, xdd
+
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, xd, xdd at each of ``times``: three arrays of shape (len(times), dim)."""
+        x, xd, xdd = zip(*[c.evaluate_many(times) for c in self.coordinates], strict=True)
+        return np.array(x).T, np.array(xd).T, np.array(xdd).T
+
+    def _rows(self, times: np.ndarray) -> list:
+        x, xd, xdd = self.evaluate_many(times)
+        return np.stack((x, xd, xdd), axis=1).tolist()
 
 
 def task_reference(
@@ -156,6 +216,8 @@ class LeaderReference:
     _offset: tuple[float, float] = field(init=False, repr=False)
     _angle: float = field(init=False, repr=False)
     _solution: tuple[bytes, FrameState] | None = field(init=False, repr=False, default=None)
+    #: The tool's pose, rate and acceleration, computed ahead on the caller's grid.
+    _motions: SampleTable = field(init=False, repr=False)
     #: (t, q, qd, qdd) of the latest calls in a row, newest last (at most three).
     _recent: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = field(
         init=False, repr=False, default_factory=list
@@ -173,6 +235,14 @@ class LeaderReference:
         self._offset = (offset[0], offset[1])
         rotation = self._tool_in_object.rotation
         self._angle = float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+        self._motions = SampleTable(self._tool_rows)
+
+    def sample_every(self, period: float | None) -> None:
+        """Expect calls at t, t + period, ...: the tool's motion is then computed in batches.
+
+        Only the path is batched; the inverse kinematics stay one call at a time.
+        """
+        self._motions.period = period
 
     def object_to_tool(
         self, x: np.ndarray, xd: np.ndarray, xdd: np.ndarray
@@ -182,20 +252,33 @@ class LeaderReference:
         Planar rigid-body kinematics: p_t = p_o + R(phi) r, so
         pd_t = pd_o + phid S r_w and pdd_t = pdd_o + phidd S r_w - phid^2 r_w, S = rot(90 deg).
         """
+        pose, rate, acc = self._tool_motion(x.tolist(), xd.tolist(), xdd.tolist(), math)
+        return np.array(pose), np.array(rate), np.array(acc)
+
+    def _tool_motion(self, x, xd, xdd, functions):
+        """:meth:`object_to_tool` on three floats each (``math``) or three arrays (numpy)."""
         o0, o1 = self._offset
-        (x0, x1, x2), (xd0, xd1, xd2), (xdd0, xdd1, xdd2) = x.tolist(), xd.tolist(), xdd.tolist()
-        c, s = math.cos(x2), math.sin(x2)
+        (x0, x1, x2), (xd0, xd1, xd2), (xdd0, xdd1, xdd2) = x, xd, xdd
+        c, s = functions.cos(x2), functions.sin(x2)
         r0, r1 = c * o0 - s * o1, s * o0 + c * o1  # r_w; S r_w = (-r1, r0)
         spin = xd2**2
-        pose = np.array([x0 + r0, x1 + r1, x2 + self._angle])
-        rate = np.array([xd0 + xd2 * -r1, xd1 + xd2 * r0, xd2])
-        acc = np.array([xdd0 + xdd2 * -r1 - spin * r0, xdd1 + xdd2 * r0 - spin * r1, xdd2])
+        pose = [x0 + r0, x1 + r1, x2 + self._angle]
+        rate = [xd0 + xd2 * -r1, xd1 + xd2 * r0, xd2]
+        acc = [xdd0 + xdd2 * -r1 - spin * r0, xdd1 + xdd2 * r0 - spin * r1, xdd2]
         return pose, rate, acc
+
+    def _tool_rows(self, times: np.ndarray) -> np.ndarray:
+        """(pose, rate, acc) of the tool at each of ``times``: shape (len(times), 3, 3)."""
+        x, xd, xdd = self.object_path.evaluate_many(times)
+        motion = self._tool_motion(x.T, xd.T, xdd.T, np)
+        return np.array(motion).transpose(2, 0, 1).copy()
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_db, qd_db, qdd_db at time ``t``."""
-        x, xd, xdd = self.object_path.evaluate(t)
-        pose, rate, acc = self.object_to_tool(x, xd, xdd)
+        motion = self._motions.get(t)
+        if motion is None:
+            motion = self.object_to_tool(*self.object_path.evaluate(t))
+        pose, rate, acc = motion
         leader = self.system.leader
         known = self._solution
         guess, start = self.q_guess, None

@@ -25,6 +25,7 @@ ZERO = np.zeros(3)
 SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
 CLOSED_FORM_TOL = 1e-14  # relative error of the closed-form inverse, per unit of cond(J)
 IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
+SAMPLED_RTOL = 1e-15  # a path computed in a batch (numpy) against one time (math)
 PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
 
 
@@ -213,3 +214,27 @@ def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> Non
     finally:
         pin.computeJointJacobians = compute
     assert passes["count"] <= 1.05 * samples + 10
+
+
+def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
+    # The controller's period makes both references compute the path ahead on the plant's
+    # clock; a time off that clock, or after a jump, is computed on its own.
+    run = build_run(load_config("fig3"), "inverse-dynamics")
+    period = run.controller.period
+    path = run.controller.leader_reference.object_path
+    times, t = [], 0.0
+    for _ in range(600):
+        times.append(t)
+        t += period
+    times += [0.6005, 0.6005 + period, 0.7]
+    single = LeaderReference(run.controller.system, path, run.controller.leader_reference.q_guess)
+    sampled = LeaderReference(run.controller.system, path, single.q_guess.copy())
+    sampled.sample_every(period)
+    many = path.evaluate_many(np.array(times))
+    for index, t in enumerate(times):
+        x_single = path.evaluate(t)
+        for rows, value in zip(many, x_single, strict=True):
+            np.testing.assert_allclose(rows[index], value, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)
+        for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
+            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+    assert len(sampled._motions._index) == sampled._motions.size  # the grid was used
