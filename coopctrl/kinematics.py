@@ -19,6 +19,8 @@ from .errors import ReachabilityError
 from .model import Arm, TwoArmSystem, invert_jacobian
 from .taskspace import TaskSpace
 
+_TWO_PI = 2 * math.pi
+
 
 class FrameState(NamedTuple):
     """A frame's task pose and task Jacobian at joint positions ``q``."""
@@ -79,8 +81,7 @@ def newton_ik(
     carries the residual ``error`` (below ``tolerance`` in norm).
     """
     model, data = arm.model, arm.data
-    identity = _linalg.identity(arm.nv)
-    goal = np.asarray(target, dtype=float).tolist()
+    goal = (target if isinstance(target, np.ndarray) else np.asarray(target, dtype=float)).tolist()
     pose, J = (start.pose, start.jacobian) if start is not None else (None, None)
     for _ in range(max_iterations):
         if pose is None:
@@ -88,7 +89,7 @@ def newton_ik(
             pose, J = task.pose(pin.updateFramePlacement(model, data, frame)), None
         offsets = [value - aim for value, aim in zip(pose.tolist(), goal, strict=True)]
         # The last task coordinate of the planar space is an angle: wrap it.
-        offsets[-1] = (offsets[-1] + np.pi) % (2 * np.pi) - np.pi
+        offsets[-1] = (offsets[-1] + math.pi) % _TWO_PI - math.pi
         error = np.array(offsets)
         squared = error.dot(error)
         if math.sqrt(squared) < tolerance:
@@ -98,7 +99,8 @@ def newton_ik(
         if J is None:
             J = task.jacobian(model, data, frame)
         damping = 1e-10 + 1e-3 * min(1.0, float(squared))
-        q = q - _linalg.solve(J.T.dot(J) + damping * identity, J.T.dot(error))
+        normal = J.T.dot(J) + damping * _linalg.identity(arm.nv)
+        q = q - _linalg.solve(normal, J.T.dot(error))
         pose = None
     raise ReachabilityError(
         f"{what()}: inverse kinematics did not reach pose {np.round(target, 6).tolist()}"

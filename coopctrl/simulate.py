@@ -43,6 +43,23 @@ class Trajectory:
             column[row] = value
         self.size = row + 1
 
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Make one column per vector signal of ``values``, all views of one array.
+
+        Returns that array (rows x total width), so that a loop can write a whole row
+        with one call; the columns fill as it does.
+        """
+        widths = [np.size(value) for value in values.values()]
+        packed = np.zeros((self.rows, sum(widths)))
+        start = 0
+        for (key, value), width in zip(values.items(), widths, strict=True):
+            column = packed[:, start : start + width].reshape((self.rows, *np.shape(value)))
+            if not np.shares_memory(column, packed):  # pragma: no cover - numpy made a copy
+                raise RuntimeError(f"log column '{key}' is not a view of the packed rows")
+            self.columns[key] = column
+            start += width
+        return packed
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Every signal, trimmed to the rows written."""
         return {key: value[: self.size] for key, value in self.columns.items()}
@@ -128,9 +145,8 @@ class TruthMonitor:
         return values
 
 
-#: What the loop logs each period, in this order (see :func:`simulate`).
+#: The vectors the loop logs each period besides t, in this order (see :func:`simulate`).
 LOGGED = (
-    "t",
     "q_leader",
     "v_leader",
     "q_follower",
@@ -169,7 +185,8 @@ def simulate(
     monitor = TruthMonitor(plant, controller)
     log = Trajectory(steps)
     system = plant.system
-    columns: list[np.ndarray] = []
+    times = log.columns["t"] = np.zeros(steps)
+    packed = None
     for k in range(steps):
         m = plant.measure()
         try:
@@ -179,7 +196,6 @@ def simulate(
             log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
             break
         row = (
-            m.t,
             m.q_leader,
             m.v_leader,
             m.q_follower,
@@ -196,13 +212,11 @@ def simulate(
             out.U,
             out.estimate,
         )
-        if columns:
-            for column, value in zip(columns, row, strict=True):
-                column[k] = value
-            log.size = k + 1
-        else:
-            log.record(k, **dict(zip(LOGGED, row, strict=True)))
-            columns = [log.columns[name] for name in LOGGED]
+        if packed is None:
+            packed = log.pack(dict(zip(LOGGED, row, strict=True)))
+        times[k] = m.t
+        np.concatenate(row, out=packed[k])
+        log.size = k + 1
         try:
             plant.step(out.tau_leader, out.tau_follower, period)
         except DivergenceError as error:

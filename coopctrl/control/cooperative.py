@@ -121,8 +121,9 @@ class CooperativeController:
         F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
         E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
         E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
-        mu_b = 2 * E_dot + self.position_gains.K_db * E
-        mu_f = 2 * E_f_dot + self.force_gains.K_df * E_f
+        # 2 Y + C X; x + x is 2 x exactly, without a scalar-by-array product.
+        mu_b = E_dot + E_dot + self.position_gains.K_db * E
+        mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
         if self.robust:
             U_b = robust_control(
                 self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot)
