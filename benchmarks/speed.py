@@ -36,7 +36,6 @@ from coopctrl.scenario import apply_overrides, build_run, load_config
 CASE = "fig2"
 CONTROLLER = "adaptive-robust"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_LOCAL = pin.ReferenceFrame.LOCAL
 
 
 def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
@@ -98,20 +97,18 @@ def floor_calls(run) -> Callable[[], None]:
     start (one Jacobian pass, the tool's placement and Jacobian; the start meets the
     tolerance in all but about 0.4 % of the periods, which take one Newton step more) and
     its joint rates (one Jacobian time variation, the tool's Jdot); the follower's J_a
-    and Jdot_a (one time-variation pass); RNEA for eq 7 and eq 18; the regressor W_b
-    (RNEA at qdd_db, a Jacobian pass, the object's body regressor and Jacobian) and
-    Hbar_b*^-1 (computeMinverse). Plant, on one model holding both arms: ABA for each of
-    the four RK4 stages, and the sensor at three inner stages and at the new state (one
-    Jacobian pass, the two sensor frames' placements and Jacobians each); the first
-    stage and the next measurement reuse the sensor at the state. Reading a placement's
-    matrix (SE3.homogeneous) is not counted. Arrays are preallocated; the state does not
-    move.
+    and Jdot_a (one time-variation pass); RNEA for eq 7 and eq 18; the regressor W_b (the
+    joint torque regressor at qdd_db) and Hbar_b*^-1 (computeMinverse). Plant, on one
+    model holding both arms: ABA for each of the four RK4 stages, and the sensor at three
+    inner stages and at the new state (one Jacobian pass, the two sensor frames'
+    placements and Jacobians each); the first stage and the next measurement reuse the
+    sensor at the state. Reading a placement's matrix (SE3.homogeneous) is not counted.
+    Arrays are preallocated; the state does not move.
     """
     nominal, truth = run.controller.system, run.plant.system
     lm, ld = nominal.leader.model, nominal.leader.data
     fm, fd = nominal.follower.model, nominal.follower.data
     leader_tool, follower_tool = nominal.leader.tool_frame_id, nominal.follower.tool_frame_id
-    object_frame = nominal.object_frame_id
     both = truth.combined()
     cm, cd = both.model, both.model.createData()
     q_b, v_b = run.plant.q_leader.copy(), run.plant.v_leader.copy()
@@ -130,10 +127,7 @@ def floor_calls(run) -> Callable[[], None]:
         pin.getFrameJacobianTimeVariation(fm, fd, follower_tool, _LWA)
         pin.rnea(lm, ld, q_b, v_b, a_b)
         pin.rnea(fm, fd, q_a, v_a, a_a)
-        pin.rnea(lm, ld, q_b, v_b, a_b)
-        pin.computeJointJacobians(lm, ld, q_b)
-        pin.frameBodyRegressor(lm, ld, object_frame)
-        pin.getFrameJacobian(lm, ld, object_frame, _LOCAL)
+        pin.computeJointTorqueRegressor(lm, ld, q_b, v_b, a_b)
         pin.computeMinverse(lm, ld, q_b)
         for _ in range(4):
             pin.computeJointJacobians(cm, cd, q)

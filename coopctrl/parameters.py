@@ -11,8 +11,11 @@ for the carried object, ``object.kind`` (``object.mass``, ``object.Izz``). Kinds
 
 In either description the torque is linear in the chosen parameters, so for the selected
 parameters p the inverse dynamics are ``tau(q, v, a) = W(q, v, a) p + (rest)``. Each body's
-part is ``J_body^T Y_body B`` with Pinocchio's body regressor Y (``frameBodyRegressor``)
-and a constant 10 x k matrix B from the chosen description.
+part is ``Y_j A B``: Pinocchio's joint torque regressor Y_j of the joint j that carries the
+body (``computeJointTorqueRegressor``, one call for every joint), the constant 10 x 10 map
+A from the body's dynamic parameters in its own frame to those it adds to joint j (linear,
+from the body's fixed placement on the joint), and a constant 10 x k matrix B from the
+chosen description.
 """
 
 from __future__ import annotations
@@ -30,7 +33,6 @@ from .model import Arm, TwoArmSystem
 KINDS = ("mass", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 _INERTIA_INDEX = {"Ixx": 4, "Ixy": 5, "Iyy": 6, "Ixz": 7, "Iyz": 8, "Izz": 9}
 _FIRST_MOMENTS = ("mx", "my", "mz")
-_LOCAL = pin.ReferenceFrame.LOCAL
 
 
 @dataclass(frozen=True)
@@ -142,8 +144,9 @@ class ParameterSet:
             )
             for p in self.parameters
         }
-        # Per role: list of (frame id, 10 x k matrix B, column indices in the role's block).
-        self._blocks: dict[str, list[tuple[int, np.ndarray, np.ndarray]]] = {}
+        # Per role: list of (the joint's columns of the joint torque regressor, 10 x k
+        # matrix A B, column indices in the role's block).
+        self._blocks: dict[str, list[tuple[slice, np.ndarray, np.ndarray]]] = {}
         for role in ("leader", "follower"):
             arm = system.arm(role)
             blocks = []
@@ -154,7 +157,12 @@ class ParameterSet:
                 B = np.column_stack(
                     [_column(selected[j].kind, arm.bodies[body].inertia, standard) for j in columns]
                 )
-                blocks.append((arm.bodies[body].frame_id, B, np.array(columns, dtype=int)))
+                joint = arm.bodies[body].joint_id
+                placement = arm.model.frames[arm.bodies[body].frame_id].placement
+                regressor_columns = slice(10 * (joint - 1), 10 * joint)
+                blocks.append(
+                    (regressor_columns, _placement_map(placement).dot(B), np.array(columns))
+                )
             self._blocks[role] = blocks
         # Roles whose parameters all sit on one body, in order: W is that body's block.
         self._one_block = {
@@ -202,19 +210,38 @@ class ParameterSet:
         blocks = self._blocks[role]
         if not blocks:
             return np.zeros((arm.nv, 0))
-        model, data = arm.model, arm.data
-        pin.rnea(model, data, q, v, a)
-        pin.computeJointJacobians(model, data, q)
+        Y = pin.computeJointTorqueRegressor(arm.model, arm.data, q, v, a)
         if self._one_block[role]:
-            frame, B, _ = blocks[0]
-            Y = pin.frameBodyRegressor(model, data, frame)
-            return pin.getFrameJacobian(model, data, frame, _LOCAL).T.dot(Y.dot(B))
+            joint_columns, AB, _ = blocks[0]
+            return Y[:, joint_columns].dot(AB)
         W = np.zeros((arm.nv, self.size(role)))
-        for frame, B, columns in blocks:
-            Y = pin.frameBodyRegressor(model, data, frame)
-            J = pin.getFrameJacobian(model, data, frame, _LOCAL)
-            W[:, columns] = J.T.dot(Y.dot(B))
+        for joint_columns, AB, columns in blocks:
+            W[:, columns] = Y[:, joint_columns].dot(AB)
         return W
+
+
+def _placement_map(placement: pin.SE3) -> np.ndarray:
+    """A: the dynamic parameters that a body at ``placement`` in its joint's frame adds to
+    the joint's, from the body's own (in its frame), as ``A @ pi_body``.
+
+    The map is linear in pi_body (the m, m c and I about the origin of Pinocchio's
+    parameter vector transform linearly under a fixed placement), so its columns are the
+    images of a unit mass at the origin and of that mass plus each unit parameter.
+    """
+    unit = np.zeros(10)
+    unit[0] = 1.0
+
+    def placed(parameters: np.ndarray) -> np.ndarray:
+        inertia = pin.Inertia.FromDynamicParameters(parameters)
+        return placement.act(inertia).toDynamicParameters()
+
+    A = np.empty((10, 10))
+    A[:, 0] = placed(unit)
+    for index in range(1, 10):
+        shifted = unit.copy()
+        shifted[index] = 1.0
+        A[:, index] = placed(shifted) - A[:, 0]
+    return A
 
 
 def set_parameters(system: TwoArmSystem, values: dict[str, float]) -> None:
