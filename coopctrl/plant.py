@@ -125,6 +125,7 @@ class SimulatedPlant:
     #: (model, data, tool frame, contact frame, task) of the combined model, for the loop.
     _frames: tuple = field(init=False, repr=False)
     _stages: np.ndarray = field(init=False, repr=False)  # RK4 stage derivatives, row each
+    _stored: np.ndarray | None = field(init=False, repr=False, default=None)  # see _current
     _revision: tuple[int, int] = field(init=False, repr=False)
     _sensed: tuple[bytes, _Sensor] | None = field(init=False, repr=False, default=None)
     _disturbed: dict[float, np.ndarray] = field(init=False, repr=False, default_factory=dict)
@@ -160,8 +161,25 @@ class SimulatedPlant:
 
     @property
     def state(self) -> np.ndarray:
-        """State vector [q_b, q_a, v_b, v_a]."""
+        """State vector [q_b, q_a, v_b, v_a] (a new array)."""
         return np.concatenate([self.q_leader, self.q_follower, self.v_leader, self.v_follower])
+
+    def _current(self) -> np.ndarray:
+        """The state vector, without a copy while q and v are the views a step left.
+
+        A step stores its result and sets q_leader ... v_follower to views of it, so a
+        change made in place shows in it; an attribute given another array gets a copy.
+        """
+        state = self._stored
+        if (
+            state is not None
+            and self.q_leader.base is state
+            and self.q_follower.base is state
+            and self.v_leader.base is state
+            and self.v_follower.base is state
+        ):
+            return state
+        return self.state
 
     def _split(self, state: np.ndarray) -> tuple[np.ndarray, ...]:
         nb, na = self.system.leader.nv, self.system.follower.nv
@@ -264,7 +282,7 @@ class SimulatedPlant:
 
     def measure(self) -> Measurement:
         """Joint states, sensor wrench F_a and its rate at the current time."""
-        state = self.state
+        state = self._current()
         sensed = self._sense(state)
         return Measurement(
             self.time,
@@ -293,7 +311,7 @@ class SimulatedPlant:
         n = self._both.model.nq
         acceleration = self._acceleration
         k1, k2, k3, k4 = stages = self._stages
-        state, t = self.state, self.time
+        state, t = self._current(), self.time
         for _ in range(self.substeps):
             # Classic RK4; each row of ``stages`` is one stage's d(state)/dt = [v, qdd].
             # The first stage's kinematics are those of the state (kept by _sense).
@@ -325,8 +343,9 @@ class SimulatedPlant:
                 f"t = {t:.4f} s: a joint speed reached {speed:.3g} rad/s"
                 f" (limit {self.max_speed:g}); the closed loop diverged"
             )
-        self.q_leader, self.q_follower = q_b.copy(), q_a.copy()
-        self.v_leader, self.v_follower = v_b.copy(), v_a.copy()
+        # Views of the new state (see _current); no one else holds it.
+        self._stored = state
+        self.q_leader, self.q_follower, self.v_leader, self.v_follower = q_b, q_a, v_b, v_a
         self.time = t
         deflection = max(map(abs, (self._sense(state).wrench / self.stiffness).tolist()))
         if deflection > self.max_deflection:

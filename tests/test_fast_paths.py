@@ -59,13 +59,24 @@ def _assert_same_measurement(plant: SimulatedPlant) -> None:
         np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
 
 
-def test_measurement_follows_a_state_changed_in_place_or_replaced(contact: Contact) -> None:
+@pytest.mark.parametrize("steps", [0, 2])
+def test_measurement_follows_a_state_changed_in_place_or_replaced(
+    contact: Contact, steps: int
+) -> None:
+    # After a step, q and v are views of the plant's stored state: a change in place
+    # must show, as must an attribute replaced; the state vector handed out is a copy.
     plant = _plant(contact)
+    for _ in range(steps):
+        plant.step(ZERO, ZERO, 1e-3)
     plant.measure()
     plant.v_leader[0] += 0.5  # in place: same array object
     _assert_same_measurement(plant)
     plant.q_follower = plant.q_follower + 1e-3  # replaced
     _assert_same_measurement(plant)
+    plant.step(ZERO, ZERO, 1e-3)
+    plant.state[:] = 0.0
+    _assert_same_measurement(plant)
+    assert np.any(plant.q_leader != 0.0)
 
 
 def test_derivative_follows_inertia_and_gravity_changed_after_construction(
