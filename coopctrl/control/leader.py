@@ -42,7 +42,7 @@ class LeaderPositionControl:
     ) -> np.ndarray:
         """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration."""
         command = qdd_d - self.gains.K_db * E_dot - self.gains.K_pb * E + U
-        return pin.rnea(self.arm.model, self.arm.data, q, v, command).copy()
+        return pin.rnea(self.arm.model, self.arm.data, q, v, command)  # a new array
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_b*(q), the known estimate of the inertia of arm b with the object."""
