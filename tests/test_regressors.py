@@ -133,3 +133,29 @@ def test_regressor_of_a_role_without_parameters_is_empty() -> None:
     parameters = ParameterSet(system, ["object.mass"])
     W = parameters.regressor("follower", system.follower, np.zeros(3), np.zeros(3), np.zeros(3))
     assert W.shape == (3, 0)
+
+
+@pytest.mark.parametrize("robot", ["planar_3dof", "ur5", "panda"])
+def test_joint_regressor_with_the_placement_map_is_the_body_regressor(robot: str) -> None:
+    # W = Y_joint A B (coopctrl.parameters) against J_body^T Y_body B, body by body, on the
+    # paper's arm and on spatial 6- and 7-joint arms (B = identity: all ten parameters).
+    from coopctrl.model import _bodies
+    from coopctrl.parameters import _placement_map
+    from coopctrl.robots import load_model, resolve
+
+    model = load_model(resolve(robot))
+    data, other = model.createData(), model.createData()
+    rng = np.random.default_rng(9)
+    for _ in range(3):
+        q = rng.uniform(-np.pi, np.pi, model.nv)
+        v, a = rng.normal(0.0, 1.5, model.nv), rng.normal(0.0, 3.0, model.nv)
+        Y = pin.computeJointTorqueRegressor(model, data, q, v, a)
+        pin.rnea(model, other, q, v, a)
+        pin.computeJointJacobians(model, other, q)
+        for body in _bodies(model).values():
+            joint, placement = body.joint_id, model.frames[body.frame_id].placement
+            expected = pin.getFrameJacobian(
+                model, other, body.frame_id, pin.ReferenceFrame.LOCAL
+            ).T.dot(pin.frameBodyRegressor(model, other, body.frame_id))
+            got = Y[:, 10 * (joint - 1) : 10 * joint].dot(_placement_map(placement))
+            np.testing.assert_allclose(got, expected, rtol=0, atol=REGRESSOR_TOL, err_msg=body.name)
