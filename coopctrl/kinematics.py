@@ -20,6 +20,7 @@ from .model import Arm, TwoArmSystem, invert_jacobian
 from .taskspace import TaskSpace
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_TWO_PI = 2 * math.pi
 
 
 class FrameState(NamedTuple):
@@ -28,6 +29,8 @@ class FrameState(NamedTuple):
     q: np.ndarray
     pose: np.ndarray
     jacobian: np.ndarray
+    #: pose - target (wrapped) when the state is an IK solution (:func:`newton_ik`).
+    error: np.ndarray | None = None
 
 
 def solve_ik(
@@ -87,11 +90,11 @@ def newton_ik(
 
     ``start``, the frame state at ``q`` if the caller knows it (the previous solution of a
     path), saves the first kinematics pass. With ``jacobian`` the returned state carries
-    the Jacobian at the solution (for :func:`frame_rates`), else ``None``.
+    the Jacobian at the solution (for :func:`frame_rates`), else ``None``; it always
+    carries the residual ``error`` (below ``tolerance`` in norm).
     """
     model, data = arm.model, arm.data
-    identity = _linalg.identity(arm.nv)
-    goal = np.asarray(target, dtype=float).tolist()
+    goal = (target if isinstance(target, np.ndarray) else np.asarray(target, dtype=float)).tolist()
     pose, J = (start.pose, start.jacobian) if start is not None else (None, None)
     for _ in range(max_iterations):
         if pose is None:
@@ -99,17 +102,18 @@ def newton_ik(
             pose, J = task.pose(pin.updateFramePlacement(model, data, frame)), None
         offsets = [value - aim for value, aim in zip(pose.tolist(), goal, strict=True)]
         # The last task coordinate of the planar space is an angle: wrap it.
-        offsets[-1] = (offsets[-1] + np.pi) % (2 * np.pi) - np.pi
+        offsets[-1] = (offsets[-1] + math.pi) % _TWO_PI - math.pi
         error = np.array(offsets)
         squared = error.dot(error)
         if math.sqrt(squared) < tolerance:
             if jacobian and J is None:
                 J = task.jacobian(model, data, frame)
-            return FrameState(q, pose, J)
+            return FrameState(q, pose, J, error)
         if J is None:
             J = task.jacobian(model, data, frame)
         damping = 1e-10 + 1e-3 * min(1.0, float(squared))
-        q = q - _linalg.solve(J.T.dot(J) + damping * identity, J.T.dot(error))
+        normal = J.T.dot(J) + damping * _linalg.identity(arm.nv)
+        q = q - _linalg.solve(normal, J.T.dot(error))
         pose = None
     raise ReachabilityError(
         f"{what()}: inverse kinematics did not reach pose {np.round(target, 6).tolist()}"
@@ -142,9 +146,14 @@ def frame_rates(
     xd: np.ndarray,
     xdd: np.ndarray,
     what: str,
+    *,
+    inverse: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``."""
-    J_inv = invert_jacobian(J, what)
+    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``.
+
+    ``inverse``, J^-1 from :func:`~coopctrl.model.invert_jacobian` if the caller has it.
+    """
+    J_inv = invert_jacobian(J, what) if inverse is None else inverse
     qd = J_inv.dot(xd)
     pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
     J_dot = task.jacobian_dot(arm.model, arm.data, frame)

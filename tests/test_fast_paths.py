@@ -1,8 +1,10 @@
 """The shortcuts of the fast loop give exactly what the plain computation gives.
 
 The plant keeps the sensor kinematics of its state and integrates both arms as one model,
-the leader's reference reuses the previous IK solution's kinematics, and small matrices go
-straight to LAPACK. Each shortcut must be invisible: same numbers, bit for bit, and no
+the leader's reference reuses the previous IK solution's kinematics or predicts the next
+one, and small matrices go straight to LAPACK or are inverted in closed form. Each
+shortcut must be invisible: the same numbers (bit for bit, within the IK tolerance for
+the predicted IK start, within the conditioning for the closed-form inverse), and no
 stale value after the state, the parameters or the gravity change behind its back.
 """
 
@@ -21,6 +23,10 @@ from coopctrl.scenario import build_run, load_config
 
 ZERO = np.zeros(3)
 SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
+CLOSED_FORM_TOL = 1e-14  # relative error of the closed-form inverse, per unit of cond(J)
+IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
+SAMPLED_RTOL = 1e-15  # a path computed in a batch (numpy) against one time (math)
+PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
 
 
 def _plant(contact: Contact, seed: int = 0) -> SimulatedPlant:
@@ -53,13 +59,24 @@ def _assert_same_measurement(plant: SimulatedPlant) -> None:
         np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
 
 
-def test_measurement_follows_a_state_changed_in_place_or_replaced(contact: Contact) -> None:
+@pytest.mark.parametrize("steps", [0, 2])
+def test_measurement_follows_a_state_changed_in_place_or_replaced(
+    contact: Contact, steps: int
+) -> None:
+    # After a step, q and v are views of the plant's stored state: a change in place
+    # must show, as must an attribute replaced; the state vector handed out is a copy.
     plant = _plant(contact)
+    for _ in range(steps):
+        plant.step(ZERO, ZERO, 1e-3)
     plant.measure()
     plant.v_leader[0] += 0.5  # in place: same array object
     _assert_same_measurement(plant)
     plant.q_follower = plant.q_follower + 1e-3  # replaced
     _assert_same_measurement(plant)
+    plant.step(ZERO, ZERO, 1e-3)
+    plant.state[:] = 0.0
+    _assert_same_measurement(plant)
+    assert np.any(plant.q_leader != 0.0)
 
 
 def test_derivative_follows_inertia_and_gravity_changed_after_construction(
@@ -112,6 +129,23 @@ def test_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
 
 
 @pytest.mark.parametrize("n", [2, 3])
+def test_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
+    rng = np.random.default_rng(8)
+    inverted = 0
+    for _ in range(2000):
+        J = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-1, 1)
+        inverse = _linalg.regular_inverse(J, SINGULAR_MIN)
+        assert (inverse is not None) == _linalg.surely_regular(J, SINGULAR_MIN)
+        if inverse is None:
+            continue
+        inverted += 1
+        expected = np.linalg.inv(J)
+        error = np.abs(inverse - expected).max() / np.abs(expected).max()
+        assert error <= CLOSED_FORM_TOL * np.linalg.cond(J)
+    assert inverted > 1000
+
+
+@pytest.mark.parametrize("n", [2, 3])
 def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
     rng = np.random.default_rng(6)
     for scale in (1e-3, 1.0, 1e3):
@@ -158,3 +192,60 @@ def test_after_run_helpers_are_the_per_state_calls(contact: Contact) -> None:
         H, _ = system.leader_dynamics(q_b[index], ZERO)
         np.testing.assert_array_equal(masses[index], H)
         np.testing.assert_array_equal(jacobians[index], system.tool_kinematics(q_a[index], ZERO)[1])
+
+
+def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> None:
+    # Along fig2's path: each q_db from the predicted start puts the tool on its target to
+    # the IK tolerance, agrees with a plain warm-started solve, and took one kinematics pass.
+    run = build_run(load_config("fig2"), "inverse-dynamics")
+    reference = run.controller.leader_reference
+    arm, task = reference.system.leader, reference.system.task
+    passes = {"count": 0}
+    compute = pin.computeJointJacobians
+
+    def counted(model, data, q):
+        passes["count"] += model is arm.model
+        return compute(model, data, q)
+
+    samples = 400
+    try:
+        pin.computeJointJacobians = counted
+        for k in range(samples):
+            guess = reference.q_guess.copy()
+            q, qd, qdd = reference.evaluate(k * 1e-3)
+            pin.computeJointJacobians = compute
+            target = reference.object_to_tool(*reference.object_path.evaluate(k * 1e-3))[0]
+            pin.forwardKinematics(arm.model, arm.data, q)
+            pose = task.pose(pin.updateFramePlacement(arm.model, arm.data, arm.tool_frame_id))
+            assert np.linalg.norm(pose - target) < IK_TOLERANCE
+            plain = LeaderReference(reference.system, reference.object_path, guess)
+            for got, expected in zip((q, qd, qdd), plain.evaluate(k * 1e-3), strict=True):
+                np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+            pin.computeJointJacobians = counted
+    finally:
+        pin.computeJointJacobians = compute
+    assert passes["count"] <= 1.05 * samples + 10
+
+
+def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
+    # The controller's period makes both references compute the path ahead on the plant's
+    # clock; a time off that clock, or after a jump, is computed on its own.
+    run = build_run(load_config("fig3"), "inverse-dynamics")
+    period = run.controller.period
+    path = run.controller.leader_reference.object_path
+    times, t = [], 0.0
+    for _ in range(600):
+        times.append(t)
+        t += period
+    times += [0.6005, 0.6005 + period, 0.7]
+    single = LeaderReference(run.controller.system, path, run.controller.leader_reference.q_guess)
+    sampled = LeaderReference(run.controller.system, path, single.q_guess.copy())
+    sampled.sample_every(period)
+    many = path.evaluate_many(np.array(times))
+    for index, t in enumerate(times):
+        x_single = path.evaluate(t)
+        for rows, value in zip(many, x_single, strict=True):
+            np.testing.assert_allclose(rows[index], value, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)
+        for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
+            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+    assert len(sampled._motions._index) == sampled._motions.size  # the grid was used

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _linalg
 from ..errors import CoopCtrlError, GainError
 from ..model import TwoArmSystem
 from ..parameters import ParameterSet
@@ -90,6 +89,10 @@ class CooperativeController:
         self.leader_reference = leader_reference
         self.force_reference = force_reference
         self.period = float(period)
+        # The loop samples both references on the plant's clock: let them compute ahead.
+        for reference in (leader_reference, force_reference):
+            if hasattr(reference, "sample_every"):
+                reference.sample_every(self.period)
         self.adaptive = adaptive
         self.robust = robust
         self.position_gains = position_gains or PositionGains()
@@ -127,8 +130,9 @@ class CooperativeController:
         F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
         E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
         E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
-        mu_b = 2 * E_dot + self.position_gains.K_db * E
-        mu_f = 2 * E_f_dot + self.force_gains.K_df * E_f
+        # 2 Y + C X; x + x is 2 x exactly, without a scalar-by-array product.
+        mu_b = E_dot + E_dot + self.position_gains.K_db * E
+        mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
         if self.robust:
             U_b = robust_control(
                 self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot)
@@ -153,7 +157,8 @@ class CooperativeController:
             J_inv,
             J_dot,
         )
-        estimate = self.estimate
+        # The law replaces its estimate when it updates, so this one stays as it is now.
+        estimate = self.law.estimate if self.law is not None else self.nominal_values.copy()
         if self.law is not None:
             tau_b, tau_a = self._adapt(m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a)
         return ControlOutput(
@@ -168,17 +173,23 @@ class CooperativeController:
         )
 
     def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
-        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
+        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29.
+
+        Eq 29 needs W^T mu only. Hbar is symmetric, so (Hbar_b^-1 W_b)^T mu_b is
+        W_b^T (Hbar_b^-1 mu_b) and (K_pp J_a Hbar_a^-1 W_f)^T mu_f is
+        W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed.
+        """
         delta = self.law.estimate - self.nominal_values
-        nb = self.system.leader.nv
-        # Rows: the leader's joints, then the follower's task coordinates (eq 24).
-        W = np.zeros((nb + self.system.task.dim, len(self.parameters)))
+        # W^T mu; W's rows are the leader's joints, then the follower's task coordinates.
+        projected = np.zeros(len(self.parameters))
         if self.parameters.size("leader"):
             W_b = self.parameters.regressor(
                 "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
             )
             tau_b = tau_b + W_b.dot(delta[self._leader_columns])
-            W[:nb, self._leader_columns] = _linalg.solve(self.leader.inertia(m.q_leader), W_b)
+            projected[self._leader_columns] = W_b.T.dot(
+                self.leader.inverse_inertia(m.q_leader).dot(mu_b)
+            )
         if self.parameters.size("follower"):
             alpha = self.follower.joint_acceleration(
                 J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
@@ -187,10 +198,12 @@ class CooperativeController:
                 "follower", self.system.follower, m.q_follower, m.v_follower, alpha
             )
             tau_a = tau_a + W_f.dot(delta[self._follower_columns])
-            W[nb:, self._follower_columns] = self.follower.stiffness[:, None] * J.dot(
-                _linalg.solve(self.follower.inertia(m.q_follower), W_f)
+            projected[self._follower_columns] = W_f.T.dot(
+                self.follower.inverse_inertia(m.q_follower).dot(
+                    J.T.dot(self.follower.stiffness * mu_f)
+                )
             )
-        self.law.update(W, np.concatenate([mu_b, mu_f]), self.period)
+        self.law.advance(projected, self.period)
         return tau_b, tau_a
 
 
