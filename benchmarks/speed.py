@@ -95,7 +95,7 @@ def floor_calls(run) -> Callable[[], None]:
 
     Controller (on its nominal models): the leader reference's IK check at the predicted
     start (one Jacobian pass, the tool's placement and Jacobian; the start meets the
-    tolerance in all but about 0.4 % of the periods, which take one Newton step more) and
+    tolerance in all but about 1 period in 10^4, which takes one Newton step more) and
     its joint rates (one Jacobian time variation, the tool's Jdot); the follower's J_a
     and Jdot_a (one time-variation pass); RNEA for eq 7 and eq 18; the regressor W_b (the
     joint torque regressor at qdd_db) and Hbar_b*^-1 (computeMinverse). Plant, on one

@@ -25,6 +25,11 @@ from .kinematics import FrameState, frame_rates, newton_ik
 from .model import TwoArmSystem, invert_jacobian
 
 _TWO_PI = 2 * np.pi
+#: Weights of qdd at t1, t1 - h, t1 - 2h, t1 - 3h in q(t1 + h) - q1 - h qd1, over h^2:
+#: the explicit four-point Stormer formula (exact when qdd is a cubic in t).
+_STORMER = (323 / 360, -11 / 15, 53 / 120, -19 / 180)
+#: How even (relative to the step) the last times must be for the prediction.
+_EVEN_GRID = 1e-9
 
 
 @dataclass(frozen=True)
@@ -201,12 +206,12 @@ class LeaderReference:
     The object's frame follows ``object_path``; the leader's tool (welded to the grasp) is
     placed accordingly. IK is warm-started from the previous call, and reuses that call's
     kinematics at the solution while ``q_guess`` is still that solution. After three
-    calls in a row it starts instead from the Taylor polynomial of q_db to fourth order
-    about the last solution: qd_db and qdd_db there are exact (from the path's rates), the
-    third and fourth derivatives are differences of the last three qdd_db. That start
-    is within about 1e-14 of the solution, so it usually meets the IK tolerance (1e-12)
-    as it is; the IK checks it and iterates if not, so every q_db returned meets the
-    tolerance whatever the start.
+    calls in a row on an even time grid it starts instead from q_db predicted by the
+    four-point Stormer formula: q and qd at the last call and qdd at the last four, which
+    are exact (from the path's rates), give q at the next time exactly for a cubic qdd.
+    That start is within about 1e-15 of the solution, so it meets the IK tolerance
+    (1e-12) as it is; the IK checks it and iterates if not, so every q_db returned meets
+    the tolerance whatever the start.
     """
 
     system: TwoArmSystem
@@ -218,7 +223,7 @@ class LeaderReference:
     _solution: tuple[bytes, FrameState] | None = field(init=False, repr=False, default=None)
     #: The tool's pose, rate and acceleration, computed ahead on the caller's grid.
     _motions: SampleTable = field(init=False, repr=False)
-    #: (t, q, qd, qdd) of the latest calls in a row, newest last (at most three).
+    #: (t, q, qd, qdd) of the latest calls in a row, newest last (at most four).
     _recent: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = field(
         init=False, repr=False, default_factory=list
     )
@@ -316,33 +321,30 @@ class LeaderReference:
         # that residuals left inside the tolerance do not add up along the path.
         recent = self._recent
         recent.append((t, q - J_inv.dot(solution.error), qd, qdd))
-        if len(recent) > 3:
+        if len(recent) > len(_STORMER):
             del recent[0]
         return q, qd, qdd
 
     def _predict(self, t: float) -> np.ndarray | None:
-        """q_db at ``t`` from the Taylor polynomial about the latest solution, if known.
+        """q_db at ``t`` from the latest solutions, if they lie on an even grid ending at t.
 
-        With the third and fourth derivatives from divided differences of the last three
-        qdd_db, the polynomial is a fixed combination of q, qd, qdd at the latest call and
-        qdd at the two before; its weights are computed here in floats.
+        q(t1 + h) = q1 + h qd1 + h^2 (w1 qdd1 + w2 qdd2 + w3 qdd3 + w4 qdd4), qdd_i at
+        t1 - (i - 1) h: the double integral of the cubic through the four qdd.
         """
-        if len(self._recent) < 3:
+        recent = self._recent
+        if len(recent) < len(_STORMER):
             return None
-        (t3, _, _, qdd3), (t2, _, _, qdd2), (t1, q1, qd1, qdd1) = self._recent
-        dt, h1, h2 = t - t1, t1 - t2, t2 - t3
-        if not (dt > 0 and h1 > 0 and h2 > 0):
+        (t4, _, _, qdd4), (t3, _, _, qdd3), (t2, _, _, qdd2), (t1, q1, qd1, qdd1) = recent
+        h = t - t1
+        allowed = _EVEN_GRID * h
+        if not (
+            h > 0
+            and abs(t1 - t2 - h) <= allowed
+            and abs(t2 - t3 - h) <= allowed
+            and abs(t3 - t4 - h) <= allowed
+        ):
             return None
-        # jerk = (qdd1 - qdd2) / h1 at t1 - h1/2, snap = (jerk - (qdd2 - qdd3) / h2) / m:
-        # q = q1 + dt qd1 + dt^2/2 qdd1 + dt^3/6 (jerk + h1/2 snap) + dt^4/24 snap.
-        m = (h1 + h2) / 2
-        a = dt**3 / 6
-        b = a * h1 / 2 + dt**4 / 24
-        weights = [
-            1.0,
-            dt,
-            dt * dt / 2 + a / h1 + b / (h1 * m),
-            -a / h1 - b * (1 / h1 + 1 / h2) / m,
-            b / (h2 * m),
-        ]
-        return np.array(weights).dot(np.array((q1, qd1, qdd1, qdd2, qdd3)))
+        h2 = h * h
+        w1, w2, w3, w4 = _STORMER
+        weights = np.array([1.0, h, h2 * w1, h2 * w2, h2 * w3, h2 * w4])
+        return weights.dot(np.array((q1, qd1, qdd1, qdd2, qdd3, qdd4)))

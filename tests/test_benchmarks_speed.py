@@ -115,5 +115,5 @@ def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None
     in_floor = _count_pinocchio_calls(monkeypatch, floor)
     assert set(in_loop) == set(in_floor)
     for name, count in in_floor.items():
-        # An IK start that misses the tolerance costs one Newton step (a few periods in 1000).
+        # An IK start that misses the tolerance costs one Newton step (about 1 period in 10^4).
         assert count * periods <= in_loop[name] <= count * periods * 1.02 + 2, name

@@ -107,8 +107,18 @@ def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> Simulat
     )
 
 
+@pytest.mark.parametrize("warmed", [False, True], ids=["cold", "warmed"])
 @pytest.mark.parametrize("case", CASES)
-def test_one_period_from_every_recorded_state_matches(case):
+def test_one_period_from_every_recorded_state_matches(case, warmed):
+    """One loop period from each recorded state gives the recorded outputs to 1e-9.
+
+    ``cold``: the controller starts from the recorded state alone. The leader reference
+    then solves its IK by Newton steps from the recorded warm start. ``warmed``: it is
+    first asked for the three periods before (on the plant's clock, from the recorded
+    warm start), as the loop asks it, so that the period under test takes the loop's own
+    path: the IK started from the predicted q_db, the path taken from the batch computed
+    ahead.
+    """
     recorded = np.load(DATA / "regression_steps.npz")
     steps = {
         key.split("/", 1)[1]: recorded[key] for key in recorded.files if key.startswith(f"{case}/")
@@ -120,14 +130,22 @@ def test_one_period_from_every_recorded_state_matches(case):
     truth = run.plant.system.copy()  # before any parameter change
     controller, period = run.controller, run.controller.period
     parameters = controller.parameters
+    clock = [0.0]  # the plant's clock: t += period, once per period
+    for _ in range(int(steps["k"][-1])):
+        clock.append(clock[-1] + period)
     worst: dict[str, float] = {}
     for index in range(count):
+        k = int(steps["k"][index])
+        assert clock[k] == steps["in/t"][index]
         plant = _replay_plant(run.plant, truth, steps, index)
         np.testing.assert_array_equal(
             parameters.values(plant.system), steps["in/true_parameters"][index]
         )
         controller.law.estimate = steps["in/estimate"][index].copy()
         controller.leader_reference.q_guess = steps["in/q_guess"][index].copy()
+        if warmed and k >= 3:
+            for before in clock[k - 3 : k]:
+                controller.leader_reference.evaluate(before)
         m = plant.measure()
         out = controller.step(m)
         got = {
