@@ -5,18 +5,24 @@ The closed loop amplifies last-bit differences tenfold every 0.13 s or so: movin
 joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
 some logged signal differ by more than 1e-9 from 0.905 s on in fig2 and from 0.879 s on
 in fig3. A faster step that merely orders its floating-point operations differently does
-the same, so the result is held to the old code in three ways:
+the same (the fast path passes 1e-9 at 0.904 s and 0.879 s against the old code's every
+period), so the result is held to the old code in three ways:
 
 - the whole trajectory, to 1e-9, up to :data:`HORIZON` (well inside those 0.88 s);
 - one period from each of 503 recorded states per case (every 20th period of the full
   10 s, and the periods around fig3's parameter step): from the complete state going in
   (time, q and v of both arms, Phat, the leader reference's IK warm start, the true
   parameters), one step of the loop must give the recorded torques, controller outputs,
-  estimate update and plant state to 1e-9. Nothing is amplified over one period, so
-  this holds every term of the step to the old code over the whole run;
+  estimate update and plant state, and the mean rates of state and estimate over the
+  period, to 1e-9, both cold and with the reference warmed up as in the loop. Nothing is
+  amplified over one period, so this holds every term of the step to the old code over
+  the whole run;
 - the metrics of the 10 s runs, within what a one-ulp change of the start or of the true
   mass or Izz already does to them (measured by measure_horizon.py --metrics; see
   :data:`METRIC_SPREAD`).
+
+A relative change of 1e-7 in one term (K_pb of eq 7, the plant's J^T F_a, the adaptive
+rates) fails the one-period test; 1e-2 of K_pb also fails the metrics of fig2.
 """
 
 from __future__ import annotations
