@@ -255,8 +255,7 @@ class SimulatedPlant:
         ``sensed`` is the sensor at ``q`` if known; the combined model must be fresh.
         """
         wrench, relative = sensed if sensed is not None else self._kinematics(q)
-        model, data = self._frames[:2]
-        return pin.aba(model, data, q, v, torque - relative.T.dot(wrench))
+        return pin.aba(self._both.model, self._data, q, v, torque - relative.T.dot(wrench))
 
     def _held(self, tau: np.ndarray, t: float) -> np.ndarray:
         """The joint torques at time ``t``: the controller's ``tau`` plus the disturbance."""
@@ -307,6 +306,8 @@ class SimulatedPlant:
         self._refresh()
         h = duration / self.substeps
         half = h / 2
+        # The stage steps as 0-d arrays: a 0-d array times a vector costs less than a float.
+        step_half, step_full = np.array(half), np.array(h)
         weights = np.array([h / 6, h / 3, h / 3, h / 6])
         n = self._both.model.nq
         acceleration = self._acceleration
@@ -318,13 +319,13 @@ class SimulatedPlant:
             held, held_mid = self._held(tau, t), self._held(tau, t + half)
             v = k1[:n] = state[n:]
             k1[n:] = acceleration(state[:n], v, held, self._sense(state))
-            x = state + half * k1
+            x = state + step_half * k1
             v = k2[:n] = x[n:]
             k2[n:] = acceleration(x[:n], v, held_mid)
-            x = state + half * k2
+            x = state + step_half * k2
             v = k3[:n] = x[n:]
             k3[n:] = acceleration(x[:n], v, held_mid)
-            x = state + h * k3
+            x = state + step_full * k3
             v = k4[:n] = x[n:]
             k4[n:] = acceleration(x[:n], v, self._held(tau, t + h))
             state = state + weights.dot(stages)
