@@ -6,11 +6,12 @@ Run from the repository root:
 
 In one run it measures the median and p95 of one controller step, one plant step (RK4,
 one control period) and one full step (measure + controller + plant); the "floor", the
-bare Pinocchio calls one full step needs on preallocated arrays, timed in the same loop
+bare Pinocchio calls one full step makes on preallocated arrays, timed in the same loop
 right after each step; the wall time of the whole case through
-``coopctrl.simulate.simulate``; the logging calls that ``simulate`` makes beside the loop;
-and the peak memory. Ratios (step / floor, simulated / wall time) come from the same run,
-since the machine is shared and noisy.
+``coopctrl.simulate.simulate``; what ``simulate`` computes beside the loop for its log
+(per period; the object's pose and eq 34 after the run, in batches); and the peak memory.
+Ratios (step / floor, simulated / wall time) come from the same run, since the machine is
+shared and noisy.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
 ``--quick`` (few iterations, a 0.2 s case) only checks that the script runs.
 """
@@ -141,30 +142,44 @@ def floor_calls(run) -> Callable[[], None]:
 
 
 def time_logging(config: dict, calls: int) -> dict[str, dict[str, float]]:
-    """Per-call times of what ``simulate`` computes beside the loop for its log."""
+    """Per-period times of what ``simulate`` computes beside the loop for its log.
+
+    ``true_parameters`` runs every period; the object's pose and eq 34 are computed after
+    the run from the logged joint positions, in batches: their times here are those of a
+    batch of ``calls`` logged periods (eq 34 on every tenth of them), per period.
+    """
     run = build_run(config, CONTROLLER)
     plant = run.plant
-    for _ in range(20):
+    rows_b, rows_a = [], []
+    monitor = simulate_module.TruthMonitor(plant, run.controller)
+    monitor.true_parameters(0)
+    for _ in range(calls):
         out = run.controller.step(plant.measure())
         plant.step(out.tau_leader, out.tau_follower, run.controller.period)
-    functions = {"object_pose": lambda: plant.system.object_pose(plant.q_leader)}
-    monitor_class = getattr(simulate_module, "TruthMonitor", None)
-    if monitor_class is not None:
-        monitor = monitor_class(plant, run.controller)
-        for name in ("true_parameters", "eq34"):
-            if hasattr(monitor, name):
-                functions[name] = getattr(monitor, name)
+        rows_b.append(plant.q_leader.copy())
+        rows_a.append(plant.q_follower.copy())
+    q_b, q_a = np.array(rows_b), np.array(rows_a)
     clock = time.perf_counter_ns
     results = {}
-    for name, function in functions.items():
-        samples = []
-        for k in range(calls + calls // 10):
+    samples = []
+    for k in range(calls + calls // 10):
+        t0 = clock()
+        monitor.true_parameters(k)
+        t1 = clock()
+        if k >= calls // 10:
+            samples.append(t1 - t0)
+    results["true_parameters"] = _stats(samples)
+    for name, batch in (
+        ("object_pose", lambda: plant.system.object_poses(q_b)),
+        ("eq34", lambda: monitor.eq34_rows(q_b, q_a)),
+    ):
+        batch()
+        per_period = []
+        for _ in range(5):
             t0 = clock()
-            function()
-            t1 = clock()
-            if k >= calls // 10:
-                samples.append(t1 - t0)
-        results[name] = _stats(samples)
+            batch()
+            per_period.append((clock() - t0) / calls)
+        results[name] = _stats(per_period)
     return results
 
 
