@@ -119,9 +119,15 @@ class SampleTable:
         self._index: dict[float, int] = {}
         self._rows: list = []
         self._last: float | None = None
+        self._source: object = None
 
-    def get(self, t: float):
-        """The row at ``t`` if the table holds it or ``t`` continues the grid, else None."""
+    def get(self, t: float, source: object = None):
+        """The row at ``t`` if the table holds it or ``t`` continues the grid, else None.
+
+        ``source``, what the rows are computed from: another object empties the table.
+        """
+        if source is not self._source:
+            self._index, self._rows, self._last, self._source = {}, [], None, source
         index = self._index.get(t)
         if index is None:
             last, self._last = self._last, t
@@ -280,7 +286,7 @@ class LeaderReference:
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_db, qd_db, qdd_db at time ``t``."""
-        motion = self._motions.get(t)
+        motion = self._motions.get(t, self.object_path)
         if motion is None:
             motion = self.object_to_tool(*self.object_path.evaluate(t))
         pose, rate, acc = motion

@@ -18,7 +18,7 @@ from conftest import STIFFNESS, Contact, make_system
 from coopctrl import _linalg
 from coopctrl.model import invert_jacobian
 from coopctrl.plant import SimulatedPlant
-from coopctrl.reference import LeaderReference
+from coopctrl.reference import CompositeSinusoid, LeaderReference, TaskReference
 from coopctrl.scenario import build_run, load_config
 
 ZERO = np.zeros(3)
@@ -249,3 +249,14 @@ def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
         for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
             np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
     assert len(sampled._motions._index) == sampled._motions.size  # the grid was used
+    # A new path replaces the batch computed from the old one (ask for times it holds).
+    held = sorted(sampled._motions._index)[5:8]
+    moved = TaskReference(
+        tuple(
+            CompositeSinusoid(c.start, c.end + 0.01, c.duration, c.terms) for c in path.coordinates
+        )
+    )
+    sampled.object_path = single.object_path = moved
+    for t in held:
+        for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
+            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
