@@ -5,18 +5,24 @@ The closed loop amplifies last-bit differences tenfold every 0.13 s or so: movin
 joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
 some logged signal differ by more than 1e-9 from 0.905 s on in fig2 and from 0.879 s on
 in fig3. A faster step that merely orders its floating-point operations differently does
-the same, so the result is held to the old code in three ways:
+the same (the fast path passes 1e-9 at 0.904 s and 0.879 s against the old code's every
+period), so the result is held to the old code in three ways:
 
 - the whole trajectory, to 1e-9, up to :data:`HORIZON` (well inside those 0.88 s);
 - one period from each of 503 recorded states per case (every 20th period of the full
   10 s, and the periods around fig3's parameter step): from the complete state going in
   (time, q and v of both arms, Phat, the leader reference's IK warm start, the true
   parameters), one step of the loop must give the recorded torques, controller outputs,
-  estimate update and plant state to 1e-9. Nothing is amplified over one period, so
-  this holds every term of the step to the old code over the whole run;
+  estimate update and plant state, and the mean rates of state and estimate over the
+  period, to 1e-9, both cold and with the reference warmed up as in the loop. Nothing is
+  amplified over one period, so this holds every term of the step to the old code over
+  the whole run;
 - the metrics of the 10 s runs, within what a one-ulp change of the start or of the true
   mass or Izz already does to them (measured by measure_horizon.py --metrics; see
   :data:`METRIC_SPREAD`).
+
+A relative change of 1e-7 in one term (K_pb of eq 7, the plant's J^T F_a, the adaptive
+rates) fails the one-period test; 1e-2 of K_pb also fails the metrics of fig2.
 """
 
 from __future__ import annotations
@@ -107,8 +113,18 @@ def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> Simulat
     )
 
 
+@pytest.mark.parametrize("warmed", [False, True], ids=["cold", "warmed"])
 @pytest.mark.parametrize("case", CASES)
-def test_one_period_from_every_recorded_state_matches(case):
+def test_one_period_from_every_recorded_state_matches(case, warmed):
+    """One loop period from each recorded state gives the recorded outputs to 1e-9.
+
+    ``cold``: the controller starts from the recorded state alone. The leader reference
+    then solves its IK by Newton steps from the recorded warm start. ``warmed``: it is
+    first asked for the three periods before (on the plant's clock, from the recorded
+    warm start), as the loop asks it, so that the period under test takes the loop's own
+    path: the IK started from the predicted q_db, the path taken from the batch computed
+    ahead.
+    """
     recorded = np.load(DATA / "regression_steps.npz")
     steps = {
         key.split("/", 1)[1]: recorded[key] for key in recorded.files if key.startswith(f"{case}/")
@@ -120,14 +136,22 @@ def test_one_period_from_every_recorded_state_matches(case):
     truth = run.plant.system.copy()  # before any parameter change
     controller, period = run.controller, run.controller.period
     parameters = controller.parameters
+    clock = [0.0]  # the plant's clock: t += period, once per period
+    for _ in range(int(steps["k"][-1])):
+        clock.append(clock[-1] + period)
     worst: dict[str, float] = {}
     for index in range(count):
+        k = int(steps["k"][index])
+        assert clock[k] == steps["in/t"][index]
         plant = _replay_plant(run.plant, truth, steps, index)
         np.testing.assert_array_equal(
             parameters.values(plant.system), steps["in/true_parameters"][index]
         )
         controller.law.estimate = steps["in/estimate"][index].copy()
         controller.leader_reference.q_guess = steps["in/q_guess"][index].copy()
+        if warmed and k >= 3:
+            for before in clock[k - 3 : k]:
+                controller.leader_reference.evaluate(before)
         m = plant.measure()
         out = controller.step(m)
         got = {
