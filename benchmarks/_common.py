@@ -236,3 +236,22 @@ def format_changes(old: dict[str, Any], new: dict[str, Any], *, rtol: float = 1e
 
 def _number(value: float | None) -> str:
     return "-" if value is None else f"{value:.4g}"
+
+
+def readme_region_text(readme: Path, start: str, end: str) -> str:
+    """The text of ``readme`` between the markers ``start`` and ``end`` (newlines trimmed)."""
+    text = readme.read_text()
+    first, last = text.find(start), text.find(end)
+    if first < 0 or last < first:
+        raise SystemExit(f"{readme}: markers {start} ... {end} not found")
+    return text[first + len(start) : last].strip("\n")
+
+
+def write_readme_region(readme: Path, start: str, end: str, region: str) -> None:
+    """Replace what ``readme`` holds between the markers with ``region``; say if it changed."""
+    old = readme_region_text(readme, start, end)
+    head, _, rest = readme.read_text().partition(start)
+    _, _, tail = rest.partition(end)
+    readme.write_text(f"{head}{start}\n{region}\n{end}{tail}")
+    state = "unchanged" if old == region else "updated"
+    print(f"README region {state} -> {readme}", file=sys.stderr)

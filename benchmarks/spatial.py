@@ -41,10 +41,12 @@ from _common import (
     load_json,
     machine,
     parallel_map,
+    readme_region_text,
     run,
     save_json,
     scenario_sha256,
     summarize,
+    write_readme_region,
 )
 
 from coopctrl.control import CONTROLLERS
@@ -231,21 +233,12 @@ def readme_region(data: dict[str, Any]) -> str:
 
 def readme_current(readme: Path = README) -> str:
     """The text between README's markers (without the newlines next to them)."""
-    text = readme.read_text()
-    start, end = text.find(MARKER_START), text.find(MARKER_END)
-    if start < 0 or end < start:
-        raise SystemExit(f"{readme}: markers {MARKER_START} ... {MARKER_END} not found")
-    return text[start + len(MARKER_START) : end].strip("\n")
+    return readme_region_text(readme, MARKER_START, MARKER_END)
 
 
 def update_readme(region: str, readme: Path = README) -> None:
     """Replace what README holds between the markers with ``region``."""
-    text = readme.read_text()
-    readme_current(readme)
-    head, _, rest = text.partition(MARKER_START)
-    _, _, tail = rest.partition(MARKER_END)
-    readme.write_text(f"{head}{MARKER_START}\n{region}\n{MARKER_END}{tail}")
-    print(f"README region written -> {readme}", file=sys.stderr)
+    write_readme_region(readme, MARKER_START, MARKER_END, region)
 
 
 def _comparable(data: dict[str, Any]) -> dict[str, Any]:

@@ -211,6 +211,15 @@ def task_reference(
     )
 
 
+def tool_in_object(system: TwoArmSystem) -> pin.SE3:
+    """The leader's tool frame in the object's frame (fixed: the object is welded on)."""
+    leader = system.leader
+    pin.forwardKinematics(leader.model, leader.data, pin.neutral(leader.model))
+    pin.updateFramePlacements(leader.model, leader.data)
+    world_object = leader.data.oMf[system.object_frame_id]
+    return world_object.actInv(leader.data.oMf[leader.tool_frame_id])
+
+
 @dataclass
 class LeaderReference:
     """q_db(t), qd_db(t), qdd_db(t) for the leader from the object's desired pose.
@@ -241,12 +250,7 @@ class LeaderReference:
     )
 
     def __post_init__(self) -> None:
-        leader = self.system.leader
-        pin.forwardKinematics(leader.model, leader.data, pin.neutral(leader.model))
-        pin.updateFramePlacements(leader.model, leader.data)
-        world_object = leader.data.oMf[self.system.object_frame_id]
-        world_tool = leader.data.oMf[leader.tool_frame_id]
-        self._tool_in_object = world_object.actInv(world_tool)
+        self._tool_in_object = tool_in_object(self.system)
         self.q_guess = np.array(self.q_guess, dtype=float)
         offset = self._tool_in_object.translation[:2].tolist()
         self._offset = (offset[0], offset[1])
@@ -439,14 +443,9 @@ class SpatialLeaderReference:
     _free: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        leader = self.system.leader
-        pin.forwardKinematics(leader.model, leader.data, pin.neutral(leader.model))
-        pin.updateFramePlacements(leader.model, leader.data)
-        world_object = leader.data.oMf[self.system.object_frame_id]
-        world_tool = leader.data.oMf[leader.tool_frame_id]
-        self._tool_in_object = world_object.actInv(world_tool)
+        self._tool_in_object = tool_in_object(self.system)
         self.q_guess = np.array(self.q_guess, dtype=float)
-        self._free = free_joints(leader, self.held_joints, self.system.task.dim)
+        self._free = free_joints(self.system.leader, self.held_joints, self.system.task.dim)
 
     @property
     def free(self) -> np.ndarray:
