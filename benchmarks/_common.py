@@ -6,6 +6,7 @@ folder is on ``sys.path`` when they run, as in mink's ``benchmarks/common.py``).
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import math
@@ -255,3 +256,28 @@ def write_readme_region(readme: Path, start: str, end: str, region: str) -> None
     readme.write_text(f"{head}{start}\n{region}\n{end}{tail}")
     state = "unchanged" if old == region else "updated"
     print(f"README region {state} -> {readme}", file=sys.stderr)
+
+
+def results_parser(description: str, quick_help: str) -> argparse.ArgumentParser:
+    """The options every benchmark script takes: --save, --load, --compare, --quick, --jobs."""
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--save", type=Path, help="write the results to this JSON file")
+    parser.add_argument("--load", type=Path, help="read results from this JSON file, no run")
+    parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    return parser
+
+
+def provenance(data: dict[str, Any], runs: str) -> str:
+    """README's line saying how a results file was measured; ``runs`` describes the runs."""
+    host = data["machine"]
+    return (
+        f"Measured with `{data['command']}` ({len(data['runs'])} {runs}, 1 kHz control,"
+        f" {data['jobs']} worker processes, {data['timing']['wall_s']:.0f} s wall) on"
+        f" {host['cpu']} ({host['cores']} cores), Python {host['python']}, Pinocchio"
+        f" {host['pinocchio']}, coopctrl at {host['commit']}"
+        f"{' with uncommitted changes' if host['dirty'] else ''}."
+    )

@@ -44,7 +44,9 @@ from _common import (
     load_json,
     machine,
     parallel_map,
+    provenance,
     readme_region_text,
+    results_parser,
     run,
     save_json,
     scenario_sha256,
@@ -175,16 +177,7 @@ def format_table(data: dict[str, Any]) -> str:
 
 def readme_region(data: dict[str, Any]) -> str:
     """What README holds between the markers: one provenance line, a blank line, the table."""
-    host = data["machine"]
-    timing = data["timing"]
-    line = (
-        f"Measured with `{data['command']}` ({len(data['runs'])} runs of the shipped"
-        f" scenarios, 1 kHz control, {data['jobs']} worker processes, {timing['wall_s']:.0f} s"
-        f" wall) on {host['cpu']} ({host['cores']} cores), Python {host['python']},"
-        f" Pinocchio {host['pinocchio']}, coopctrl at {host['commit']}"
-        f"{' with uncommitted changes' if host['dirty'] else ''}."
-    )
-    return f"{line}\n\n{format_table(data)}"
+    return f"{provenance(data, 'runs of the shipped scenarios')}\n\n{format_table(data)}"
 
 
 def readme_current(readme: Path = README) -> str:
@@ -206,14 +199,7 @@ def _comparable(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--save", type=Path, help="write the results to this JSON file")
-    parser.add_argument("--load", type=Path, help="read results from this JSON file, no run")
-    parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
-    parser.add_argument("--quick", action="store_true", help="0.3 s smoke run (numbers moot)")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser = results_parser(__doc__, "0.3 s smoke run (numbers moot)")
     parser.add_argument("--markdown", action="store_true", help="print README's region only")
     parser.add_argument(
         "--update-readme", action="store_true", help="write the table into README.md"

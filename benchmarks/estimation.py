@@ -54,6 +54,7 @@ from _common import (
     load_json,
     machine,
     parallel_map,
+    results_parser,
     run,
     save_json,
     scenario_sha256,
@@ -695,14 +696,7 @@ def _comparable(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--save", type=Path, help="write the results to this JSON file")
-    parser.add_argument("--load", type=Path, help="read results from this JSON file, no run")
-    parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
-    parser.add_argument("--quick", action="store_true", help="tiny 0.3 s grid (numbers moot)")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser = results_parser(__doc__, "tiny 0.3 s grid (numbers moot)")
     parser.add_argument("--out", type=Path, help="write the PNG figures into this folder")
     return parser
 

@@ -25,7 +25,6 @@ A full run is 8 simulations of 10 s.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
@@ -41,7 +40,9 @@ from _common import (
     load_json,
     machine,
     parallel_map,
+    provenance,
     readme_region_text,
+    results_parser,
     run,
     save_json,
     scenario_sha256,
@@ -220,15 +221,7 @@ def format_table(data: dict[str, Any]) -> str:
 
 def readme_region(data: dict[str, Any]) -> str:
     """What README holds between the markers: one provenance line, a blank line, the table."""
-    host = data["machine"]
-    line = (
-        f"Measured with `{data['command']}` ({len(data['runs'])} runs of 10 s, 1 kHz control,"
-        f" {data['jobs']} worker processes, {data['timing']['wall_s']:.0f} s wall) on"
-        f" {host['cpu']} ({host['cores']} cores), Python {host['python']}, Pinocchio"
-        f" {host['pinocchio']}, coopctrl at {host['commit']}"
-        f"{' with uncommitted changes' if host['dirty'] else ''}."
-    )
-    return f"{line}\n\n{format_table(data)}"
+    return f"{provenance(data, 'runs of 10 s')}\n\n{format_table(data)}"
 
 
 def readme_current(readme: Path = README) -> str:
@@ -248,14 +241,7 @@ def _comparable(data: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--save", type=Path, help="write the results to this JSON file")
-    parser.add_argument("--load", type=Path, help="read results from this JSON file, no run")
-    parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
-    parser.add_argument("--quick", action="store_true", help="first 0.3 s only (numbers moot)")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser = results_parser(__doc__, "first 0.3 s only (numbers moot)")
     parser.add_argument("--markdown", action="store_true", help="print README's region only")
     parser.add_argument("--update-readme", action="store_true", help="write the table into README")
     args = parser.parse_args(argv)

@@ -7,6 +7,7 @@ mapped exactly through the task Jacobian: qd = J^-1 xd, qdd = J^-1 (xdd - Jdot q
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -50,23 +51,14 @@ def solve_ik(
     ``target`` is task coordinates in the plane and an SE3 placement in space (see
     :meth:`~coopctrl.taskspace.TaskSpace.displaced`).
     """
-    arm = system.arm(role)
-    if system.task.nonlinear_rate:
-        return newton_ik_spatial(
-            arm,
-            frame,
-            target,
-            np.array(q0, dtype=float),
-            tolerance=tolerance,
-            max_iterations=max_iterations,
-            what=lambda: what or role,
-        ).q
-    return newton_ik(
+    arm, task = system.arm(role), system.task
+    # In space the target is a placement and the error the SO(3) log (newton_ik_spatial).
+    solve = newton_ik_spatial if task.nonlinear_rate else functools.partial(newton_ik, task=task)
+    return solve(
         arm,
-        system.task,
-        frame,
-        target,
-        np.array(q0, dtype=float),
+        frame=frame,
+        target=target,
+        q=np.array(q0, dtype=float),
         tolerance=tolerance,
         max_iterations=max_iterations,
         what=lambda: what or role,
