@@ -1,0 +1,71 @@
+"""Build coopctrl's compiled loop, ``coopctrl/_loop.cpp``, against Pinocchio's headers.
+
+Everything else about the package is in ``pyproject.toml``. The headers come from its
+build requirements: ``libpinocchio``, ``cmeel-boost`` and ``cmeel-eigen`` are cmeel
+wheels, which install C++ headers into ``<site-packages>/cmeel.prefix/include``.
+Pinocchio is used header-only (no library is linked), so the extension does not depend
+on the version of ``pin`` installed beside it at run time.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+from pybind11.setup_helpers import Pybind11Extension, build_ext
+from setuptools import setup
+from setuptools.command.build_py import build_py
+
+HERE = Path(__file__).resolve().parent
+#: What Pinocchio's own CMake configuration asks of every user of its headers.
+PINOCCHIO_DEFINES = [
+    ("BOOST_MPL_LIMIT_LIST_SIZE", "30"),
+    ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+    ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None),
+    ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
+]
+
+
+def header_dir(relative: str) -> str:
+    """The ``cmeel.prefix/include`` folder on sys.path that holds ``relative``."""
+    for entry in sys.path:
+        include = Path(entry) / "cmeel.prefix" / "include"
+        if (include / relative).exists():
+            return str(include)
+    raise RuntimeError(
+        f"coopctrl's build needs {relative} in cmeel.prefix/include on sys.path; pip installs"
+        " it from the build requirements of pyproject.toml (libpinocchio, cmeel-boost,"
+        " cmeel-eigen)"
+    )
+
+
+class BuildPy(build_py):
+    """Also put the top-level ``urdf/`` folder into the package, as ``coopctrl/urdf``."""
+
+    def run(self) -> None:
+        super().run()
+        target = Path(self.build_lib) / "coopctrl" / "urdf"
+        shutil.copytree(HERE / "urdf", target, dirs_exist_ok=True)
+
+
+includes = sorted(
+    {
+        header_dir("pinocchio/multibody.hpp"),
+        header_dir("boost/variant.hpp"),
+        header_dir("eigen3/Eigen"),
+    }
+)
+setup(
+    ext_modules=[
+        Pybind11Extension(
+            "coopctrl._loop",
+            ["coopctrl/_loop.cpp"],
+            include_dirs=[*includes, *(str(Path(d) / "eigen3") for d in includes)],
+            define_macros=PINOCCHIO_DEFINES,
+            cxx_std=17,
+            extra_compile_args=["-O2", "-g0"],
+        )
+    ],
+    cmdclass={"build_ext": build_ext, "build_py": BuildPy},
+)
