@@ -355,26 +355,34 @@ class SimulatedPlant:
         self._apply_changes()
 
     def _set_state(self, state: np.ndarray, t: float) -> None:
-        q_b, q_a, v_b, v_a = self._split(state)
         # The dot product is finite only if every entry is; else look closer.
         if not math.isfinite(state.dot(state)) and not np.all(np.isfinite(state)):
             raise DivergenceError(f"t = {t:.4f} s: the plant state became NaN or infinite")
-        speed = max(map(abs, state[q_b.size + q_a.size :].tolist()))
+        speed = max(map(abs, state[self._both.model.nq :].tolist()))
         if speed > self.max_speed:
             raise DivergenceError(
                 f"t = {t:.4f} s: a joint speed reached {speed:.3g} rad/s"
                 f" (limit {self.max_speed:g}); the closed loop diverged"
             )
-        # Views of the new state (see _current); no one else holds it.
-        self._stored = state
-        self.q_leader, self.q_follower, self.v_leader, self.v_follower = q_b, q_a, v_b, v_a
-        self.time = t
+        self.adopt(state, t)
         deflection = max(map(abs, (self._sense(state).wrench / self.stiffness).tolist()))
         if deflection > self.max_deflection:
             raise DivergenceError(
                 f"t = {t:.4f} s: the sensor deflection reached {deflection:.3g}"
                 f" (limit {self.max_deflection:g}); the arms lost contact or crushed the object"
             )
+
+    def adopt(self, state: np.ndarray, t: float) -> None:
+        """Take ``state`` = [q_b, q_a, v_b, v_a] and time ``t`` as the plant's, unchecked.
+
+        For a loop that integrated this plant elsewhere (:mod:`coopctrl.compiled`) and
+        checked each state as :meth:`step` does. ``state`` is kept, not copied.
+        """
+        q_b, q_a, v_b, v_a = self._split(state)
+        # Views of the new state (see _current); no one else holds it.
+        self._stored = state
+        self.q_leader, self.q_follower, self.v_leader, self.v_follower = q_b, q_a, v_b, v_a
+        self.time = t
 
     def _apply_changes(self) -> None:
         while self._pending and self._pending[0].t <= self.time + 1e-12:

@@ -1,0 +1,379 @@
+"""The closed loop compiled: plant, leader reference and controller in C++ on Pinocchio.
+
+:func:`coopctrl.simulate.simulate` runs a loop here when it can (``engine="auto"``, the
+default): the paper's planar case, square arms, and the library's own plant, references
+and controller classes. ``coopctrl/_loop.cpp`` mirrors, line for line, the Python modules
+that specify it (:mod:`coopctrl.plant`, :mod:`coopctrl.reference`,
+:mod:`coopctrl.control`): those stay the reference implementation and the tests hold the
+two to 1e-9 (``tests/test_compiled.py``, ``tests/test_regression.py``). Pinocchio still
+supplies every model quantity: the models are rebuilt in C++ from the Python models'
+joints, placements and inertias (:func:`arm_model`).
+
+What is computed ahead, on the plant's own clock, in Python: the leader tool's motion and
+F_da (batched, as the Python loop batches them) and the disturbance at the start and the
+middle of each RK4 step. A parameter change ends a stretch of the compiled loop; the
+truth is changed in Python and the new inertias are handed to the compiled plant.
+
+Anything else (the spatial task space, redundant arms, a subclassed plant or controller)
+runs in Python; :func:`unsupported` says why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .control.adaptive import AdaptiveLaw
+from .control.cooperative import CooperativeController
+from .control.follower import FollowerForceControl
+from .control.leader import LeaderPositionControl
+from .errors import CoopCtrlError, ReachabilityError, StateError
+from .plant import SimulatedPlant
+from .reference import LeaderReference, TaskReference
+from .taskspace import PlanarTaskSpace
+
+try:
+    from . import _loop
+except ImportError as error:  # pragma: no cover - a checkout that was not installed
+    _loop = None
+    _IMPORT_ERROR = (
+        f"the compiled loop is not built ({error}); install coopctrl with pip (pip install -e .)"
+    )
+else:
+    _IMPORT_ERROR = ""
+
+#: Engines of :func:`coopctrl.simulate.simulate`.
+ENGINES = ("auto", "compiled", "python")
+#: Joints the compiled models take (Pinocchio's short names).
+JOINT_TYPES = frozenset(
+    {
+        "JointModelRX",
+        "JointModelRY",
+        "JointModelRZ",
+        "JointModelRevoluteUnaligned",
+        "JointModelPX",
+        "JointModelPY",
+        "JointModelPZ",
+        "JointModelPrismaticUnaligned",
+    }
+)
+_UNALIGNED = ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned")
+#: Failure codes of ``_loop.Loop.run`` (see ``Failure`` in _loop.cpp).
+_DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = 1, 2, 3, 4
+#: Columns of a log row besides the parameter vectors (simulate.LOGGED: 6 measured
+#: vectors of 3, then after the true parameters 4 vectors of 3 and X, Y, U of 6).
+_FIXED_COLUMNS = 48
+
+
+def available() -> bool:
+    """Whether the compiled loop was built with this installation."""
+    return _loop is not None
+
+
+def unsupported(plant: object, controller: object) -> str | None:
+    """Why the compiled loop cannot run this plant and controller, or None if it can."""
+    if _loop is None:
+        return _IMPORT_ERROR
+    for value, kind, what in (
+        (plant, SimulatedPlant, "the plant"),
+        (controller, CooperativeController, "the controller"),
+    ):
+        if type(value) is not kind:
+            return f"{what} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
+    for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
+        if type(system.task) is not PlanarTaskSpace:
+            return f"the {whose}'s task space is {system.task.name}; the compiled loop is planar"
+    checks = (
+        (getattr(controller, "leader", None), LeaderPositionControl, "the leader's control"),
+        (getattr(controller, "follower", None), FollowerForceControl, "the follower's control"),
+        (getattr(controller, "leader_reference", None), LeaderReference, "the leader reference"),
+        (getattr(controller, "force_reference", None), TaskReference, "the force reference"),
+    )
+    for value, kind, what in checks:
+        if type(value) is not kind:
+            return f"{what} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
+    if controller.law is not None and type(controller.law) is not AdaptiveLaw:
+        return f"the adaptive law is a {type(controller.law).__name__}, not coopctrl's AdaptiveLaw"
+    for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
+        for arm in (system.leader, system.follower):
+            if arm.nv != system.task.dim:
+                return (
+                    f"the {whose}'s {arm.name} has {arm.nv} joints; the compiled loop takes"
+                    f" square arms ({system.task.dim} joints)"
+                )
+            reason = _model_unsupported(arm.model)
+            if reason:
+                return f"the {whose}'s {arm.name}: {reason}"
+    return None
+
+
+def _model_unsupported(model: pin.Model) -> str | None:
+    for index in range(1, model.njoints):
+        name = model.joints[index].shortname()
+        if name not in JOINT_TYPES:
+            return (
+                f"joint '{model.names[index]}' is a {name}; the compiled loop takes revolute"
+                " and prismatic joints"
+            )
+    if model.nq != model.nv:  # pragma: no cover - one-DOF joints have nq = nv
+        return f"nq = {model.nq} differs from nv = {model.nv}"
+    return None
+
+
+def joint_inertias(model: pin.Model) -> np.ndarray:
+    """Each joint's inertia as mass, lever (3), inertia about the COM (xx, xy, yy, xz, yz, zz)."""
+    rows = np.empty((model.njoints - 1, 10))
+    for index in range(1, model.njoints):
+        inertia = model.inertias[index]
+        rotational = inertia.inertia
+        rows[index - 1, 0] = inertia.mass
+        rows[index - 1, 1:4] = inertia.lever
+        rows[index - 1, 4:] = rotational[(0, 0, 1, 0, 1, 2), (0, 1, 1, 2, 2, 2)]
+    return rows
+
+
+def arm_model(model: pin.Model, frames: Sequence[int]):
+    """The compiled twin of ``model`` (``_loop.ArmModel``), with ``frames`` in that order.
+
+    Joints, their placements, inertias and armature and the gravity are copied; of the
+    frames only those named (their parent joint and placement). ``frame_index(k)`` of the
+    result is the twin's index of ``frames[k]``.
+    """
+    if _loop is None:
+        raise CoopCtrlError(_IMPORT_ERROR)
+    reason = _model_unsupported(model)
+    if reason:
+        raise CoopCtrlError(f"model '{model.name or 'unnamed'}': {reason}")
+    types, parents, axes, placements = [], [], [], []
+    for index in range(1, model.njoints):
+        joint = model.joints[index]
+        name = joint.shortname()
+        types.append(name)
+        parents.append(int(model.parents[index]))
+        axes.append(np.asarray(joint.extract().axis) if name in _UNALIGNED else np.zeros(3))
+        placements.append(model.jointPlacements[index].homogeneous)
+    described = [
+        (int(model.frames[f].parentJoint), model.frames[f].placement.homogeneous) for f in frames
+    ]
+    return _loop.ArmModel(
+        types,
+        parents,
+        np.array(axes).reshape(-1, 3),
+        np.array(placements).reshape(-1, 4, 4),
+        joint_inertias(model),
+        np.asarray(model.armature, dtype=float),
+        np.asarray(model.gravity.linear, dtype=float),
+        described,
+    )
+
+
+def _blocks(controller: CooperativeController, role: str) -> list:
+    """The ParameterSet's regressor blocks of ``role``: (joint, A B, columns)."""
+    return [
+        (joint_columns.start // 10 + 1, np.ascontiguousarray(AB), [int(c) for c in columns])
+        for joint_columns, AB, columns in controller.parameters._blocks[role]
+    ]
+
+
+def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
+    robust = controller.robust
+    law = controller.law
+    settings = {
+        "sensor_stiffness": plant.stiffness,
+        "substeps": int(plant.substeps),
+        "max_speed": float(plant.max_speed),
+        "max_deflection": float(plant.max_deflection),
+        "stiffness": controller.follower.stiffness,
+        "K_db": controller.position_gains.K_db,
+        "K_pb": controller.position_gains.K_pb,
+        "K_df": controller.force_gains.K_df,
+        "K_pf": controller.force_gains.K_pf,
+        "adaptive": bool(controller.adaptive),
+        "robust": bool(robust),
+        "period": controller.period,
+        "nominal": controller.nominal_values,
+        "law": law is not None,
+        "rates": law.rates if law is not None else np.zeros(0),
+        "estimate": law.estimate if law is not None else np.zeros(0),
+        "blocks_leader": _blocks(controller, "leader"),
+        "blocks_follower": _blocks(controller, "follower"),
+        "leader_columns": controller.parameters.role_indices["leader"].tolist(),
+        "follower_columns": controller.parameters.role_indices["follower"].tolist(),
+    }
+    if robust:
+        for key, gains in (
+            ("robust_leader", controller.robust_leader),
+            ("robust_follower", controller.robust_follower),
+        ):
+            settings[key] = [gains.eps, gains.b1, gains.b2, gains.b3]
+    return settings
+
+
+def _clock(start: float, step: float, count: int) -> np.ndarray:
+    """start, start + step, (start + step) + step, ...: the plant's clock, ``count`` times."""
+    times = [start]
+    t = start
+    for _ in range(count - 1):
+        t += step
+        times.append(t)
+    return np.array(times)
+
+
+def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
+    """[D_b, D_a] at each RK4 step's start (and the last end) and middle, or empty arrays."""
+    if plant.disturbance is None:
+        return np.zeros(0), np.zeros(0)
+
+    def rows(times: np.ndarray) -> np.ndarray:
+        many = getattr(plant.disturbance, "many", None)
+        if many is not None:
+            return np.ascontiguousarray(many(times), dtype=float)
+        return np.array([np.concatenate(plant.disturbance(t)) for t in times.tolist()])
+
+    mids = np.array([t + half for t in starts[:-1].tolist()])
+    return rows(starts), rows(mids)
+
+
+def _reference_state(loop, reference: LeaderReference) -> None:
+    """Continue the compiled reference from the Python one's state."""
+    known = reference._solution
+    if known is None or known[0] != reference.q_guess.tobytes():
+        loop.set_reference(reference.q_guess, True)
+        return
+    solution = known[1]
+    history = np.array(
+        [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in reference._recent]
+    ).reshape(-1, 10)
+    loop.set_reference_history(solution.q, solution.pose, solution.jacobian, history)
+
+
+@dataclass
+class Prepared:
+    """A compiled loop set up for a run (:func:`prepare`): what :func:`run` drives."""
+
+    loop: object  # _loop.Loop
+    combined: object  # _loop.ArmModel of the plant (both arms), for new inertias
+    packed: np.ndarray  # the log's rows (Trajectory.pack)
+    times: np.ndarray  # start of each period on the plant's clock
+    ends: np.ndarray  # end of each period
+
+
+def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int, log) -> Prepared:
+    """Build the compiled twins of the models and loop, and their inputs for ``steps`` periods.
+
+    ``log`` (a :class:`~coopctrl.simulate.Trajectory`) gets its columns; the loop starts
+    from the plant's state and time, Phat and the leader reference's state.
+    """
+    reason = unsupported(plant, controller)
+    if reason:
+        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
+    from .simulate import LOGGED
+
+    plant._refresh()
+    both, nominal = plant._both, controller.system
+    combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
+    leader = arm_model(nominal.leader.model, [nominal.leader.tool_frame_id])
+    follower = arm_model(nominal.follower.model, [nominal.follower.tool_frame_id])
+    loop = _loop.Loop(
+        combined,
+        combined.frame_index(0),
+        combined.frame_index(1),
+        leader,
+        leader.frame_index(0),
+        follower,
+        follower.frame_index(0),
+        _settings(plant, controller),
+    )
+    loop.set_state(np.ascontiguousarray(plant.state), plant.time)
+    _reference_state(loop, controller.leader_reference)
+
+    # The inputs, on the plant's clock: substep starts, then the periods' starts and ends.
+    substeps, period = plant.substeps, controller.period
+    h = period / substeps
+    starts = _clock(plant.time, h, steps * substeps + 1)
+    times, ends = starts[:-1:substeps], starts[substeps::substeps]
+    motion = controller.leader_reference._tool_rows(times).reshape(steps, 9)
+    x, xd, xdd = controller.force_reference.evaluate_many(times)
+    force = np.ascontiguousarray(np.hstack((x, xd, xdd)))
+    at, mid = _disturbances(plant, starts, h / 2)
+    loop.set_inputs(np.ascontiguousarray(motion), force, at, mid)
+
+    p = len(controller.parameters)
+    sizes = {name: 3 for name in LOGGED}
+    sizes.update(true_parameters=p, estimate=p, X=6, Y=6, U=6)
+    packed = log.pack({name: np.zeros(sizes[name]) for name in LOGGED})
+    if packed.shape[1] != _FIXED_COLUMNS + 2 * p:  # pragma: no cover - LOGGED changed
+        raise RuntimeError("simulate.LOGGED no longer matches the compiled loop's rows")
+    log.columns["t"][:steps] = times
+    return Prepared(loop, combined, packed, times, ends)
+
+
+def run(
+    plant: SimulatedPlant,
+    controller: CooperativeController,
+    steps: int,
+    log,
+    monitor,
+    progress: Callable[[float], None] | None = None,
+) -> None:
+    """The loop of :func:`coopctrl.simulate.simulate` for ``steps`` periods, compiled.
+
+    Fills ``log`` (a :class:`~coopctrl.simulate.Trajectory`) as the Python loop does, and
+    leaves the plant, the controller's estimate and the leader reference where the run
+    ended. Raises what the Python loop raises (:class:`StateError`,
+    :class:`ReachabilityError`); a divergence is logged.
+    """
+    prepared = prepare(plant, controller, steps, log)
+    loop, truth = prepared.loop, log.columns["true_parameters"]
+    k = 0
+    while k < steps:
+        _apply_due_changes(plant, prepared.combined)
+        end = steps
+        pending = plant._pending
+        if pending:
+            # The change applies after the first period that ends at or after its time.
+            end = min(end, int(np.searchsorted(prepared.ends + 1e-12, pending[0].t)) + 1)
+        if progress is not None:
+            end = min(end, (k // 500 + 1) * 500)
+        done, failure, message = loop.run(k, end, prepared.packed)
+        truth[k : k + done] = monitor.true_parameters(k)
+        k += done
+        log.size = k
+        if failure:
+            _hand_back(loop, plant, controller)
+            if failure == _STATE:
+                raise StateError(message)
+            if failure == _REACHABILITY:
+                raise ReachabilityError(message)
+            log.diverged, log.message = True, message
+            return
+        plant.time = loop.time
+        if progress is not None:
+            progress(float(prepared.times[k - 1]))
+    _apply_due_changes(plant, prepared.combined)
+    _hand_back(loop, plant, controller)
+
+
+def _apply_due_changes(plant: SimulatedPlant, combined) -> None:
+    """What the plant does after each step: apply the changes that are due, and hand the
+    compiled plant the new inertias."""
+    revision = plant.system.revision
+    plant._apply_changes()
+    if plant.system.revision != revision:
+        plant._refresh()
+        combined.set_inertias(joint_inertias(plant._both.model))
+
+
+def _hand_back(loop, plant: SimulatedPlant, controller: CooperativeController) -> None:
+    """Leave the Python objects where the compiled run ended."""
+    plant.adopt(loop.state(), loop.time)
+    plant._sensed = None
+    if controller.law is not None:
+        controller.law.estimate = loop.estimate()
+    reference = controller.leader_reference
+    reference.q_guess = loop.reference_guess()
+    reference._solution = None
+    reference._recent.clear()
