@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from .compiled import ENGINES
 from .control import CONTROLLERS
 from .errors import CoopCtrlError
 from .runio import write_json
@@ -51,6 +52,14 @@ def _parser() -> argparse.ArgumentParser:
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
     reproduce.add_argument("--quiet", action="store_true", help="no progress line")
+    for command in (run, reproduce):
+        command.add_argument(
+            "--engine",
+            default="auto",
+            choices=list(ENGINES),
+            help="the compiled loop (planar, square arms), the Python one, or the compiled one"
+            " where it applies (auto, the default)",
+        )
     bounds = commands.add_parser(
         "bounds", help="estimate b1..b3 of eq 33 and check eq 34 along a scenario's motion"
     )
@@ -72,13 +81,15 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run_one(config, controller: str, out: Path, quiet: bool, until: float | None = None) -> dict:
+def _run_one(
+    config, controller: str, out: Path, quiet: bool, until: float | None = None, engine="auto"
+) -> dict:
     from .experiment import execute
     from .simulate import print_progress
 
     label = f"{config.get('name', 'scenario')}/{controller}"
     progress = None if quiet else print_progress(label)
-    metrics = execute(config, controller, out, progress=progress, duration=until)
+    metrics = execute(config, controller, out, progress=progress, duration=until, engine=engine)
     if not quiet:
         sys.stderr.write("\n")
     return metrics
@@ -138,7 +149,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         out = args.out / str(config.get("name", Path(args.scenario).stem)) / args.controller
         if args.until is not None and not args.until > 0:
             raise CoopCtrlError(f"--until must be > 0 s, got {args.until}")
-        metrics = _run_one(config, args.controller, out, args.quiet, args.until)
+        metrics = _run_one(config, args.controller, out, args.quiet, args.until, args.engine)
         print(_summary_line(metrics))
         if "path_check" in metrics:
             print(_path_line(metrics["path_check"]))
@@ -158,7 +169,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             config = load_config(case)
             for controller in REPRODUCE_CONTROLLERS:
                 out = args.out / case / controller
-                metrics = _run_one(config, controller, out, args.quiet)
+                metrics = _run_one(config, controller, out, args.quiet, engine=args.engine)
                 summary.setdefault(case, {})[controller] = metrics
                 diverged |= bool(metrics.get("diverged"))
                 print(_summary_line(metrics))

@@ -24,11 +24,13 @@ def execute(
     progress: Callable[[float], None] | None = None,
     figures: bool = True,
     duration: float | None = None,
+    engine: str = "auto",
 ) -> dict[str, Any]:
     """Simulate ``config`` with ``controller_name``; write to ``out`` if given; return metrics.
 
     ``duration`` [s] stops the run early: the first seconds of the scenario's motion
     (whereas ``--set duration=...`` makes the whole motion happen in that time).
+    ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`); the metrics say which ran.
     """
     run = build_run(config, controller_name)
     if duration is not None and not duration >= run.controller.period:
@@ -37,7 +39,11 @@ def execute(
             f" got {duration!r} s"
         )
     log = simulate(
-        run.plant, run.controller, run.duration if duration is None else duration, progress=progress
+        run.plant,
+        run.controller,
+        run.duration if duration is None else duration,
+        progress=progress,
+        engine=engine,
     )
     signals = log.arrays()
     if len(signals.get("t", ())):
@@ -59,12 +65,14 @@ def execute(
         metrics["eq34_warning"] = log.eq34_warning
     metrics["scenario"] = run.name
     metrics["controller"] = controller_name
+    metrics["engine"] = log.engine
     if log.diverged:
         metrics["message"] = log.message
     if out is not None:
         info = {
             "scenario": config,
             "controller": controller_name,
+            "engine": log.engine,
             "diverged": log.diverged,
             "message": log.message,
             "control_period": run.controller.period,

@@ -325,9 +325,25 @@ def _disturbance(config: dict[str, Any], nb: int, na: int):
             raise ScenarioError(f"{key}.torque must have {size} entries, got {torque.shape}")
         pulses.append((arm, start, end, torque))
 
-    def disturbance(t: float) -> tuple[np.ndarray, np.ndarray]:
-        d_b, d_a = np.zeros(nb), np.zeros(na)
-        for arm, start, end, torque in pulses:
+    windows = [(start, end, arm) for arm, start, end, _ in pulses]
+    return (PulseDisturbance(tuple(pulses), nb, na) if pulses else None), windows
+
+
+@dataclass(frozen=True)
+class PulseDisturbance:
+    """Half-sine torque pulses: D(t) = sin(pi (t - start) / (end - start)) torque in [start, end).
+
+    ``pulses`` are (arm, start, end, torque) with arm ``leader`` or ``follower``.
+    """
+
+    pulses: tuple[tuple[str, float, float, np.ndarray], ...]
+    nb: int
+    na: int
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(D_b(t), D_a(t))."""
+        d_b, d_a = np.zeros(self.nb), np.zeros(self.na)
+        for arm, start, end, torque in self.pulses:
             if start <= t < end:
                 shape = math.sin(math.pi * (t - start) / (end - start))
                 if arm == "leader":
@@ -336,8 +352,16 @@ def _disturbance(config: dict[str, Any], nb: int, na: int):
                     d_a = d_a + shape * torque
         return d_b, d_a
 
-    windows = [(start, end, arm) for arm, start, end, _ in pulses]
-    return (disturbance if pulses else None), windows
+    def many(self, times: np.ndarray) -> np.ndarray:
+        """[D_b, D_a] at each of ``times``: one row each (the same sums as a call)."""
+        times = np.asarray(times, dtype=float)
+        rows = np.zeros((len(times), self.nb + self.na))
+        for arm, start, end, torque in self.pulses:
+            inside = (start <= times) & (times < end)
+            shape = np.sin(np.pi * (times[inside] - start) / (end - start))
+            columns = slice(0, self.nb) if arm == "leader" else slice(self.nb, None)
+            rows[inside, columns] = rows[inside, columns] + shape[:, None] * torque
+        return rows
 
 
 def build_run(

@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import compiled
 from .control import CooperativeController
-from .errors import DivergenceError, GainError, SingularityError
+from .errors import CoopCtrlError, DivergenceError, GainError, SingularityError
 from .model import TwoArmSystem
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
@@ -32,6 +33,8 @@ class Trajectory:
     diverged: bool = False
     message: str = ""
     eq34_warning: str = ""
+    #: Which loop ran: "compiled" (:mod:`coopctrl.compiled`) or "python".
+    engine: str = "python"
 
     def record(self, row: int, **values) -> None:
         """Write one row of every signal (arrays are made on the first row)."""
@@ -173,21 +176,40 @@ def simulate(
     duration: float,
     *,
     progress: Callable[[float], None] | None = None,
+    engine: str = "auto",
 ) -> Trajectory:
     """Run the loop for ``duration`` seconds at the controller's period.
 
     On divergence the run stops; the trajectory holds what was logged before, with
     ``diverged`` set and ``message`` saying when and why. Quantities that depend on the
     logged states alone (the object's pose, condition eq 34) are computed after the run.
+
+    ``engine``: ``"compiled"`` runs the loop of :mod:`coopctrl.compiled` (C++ on
+    Pinocchio; the planar case with square arms and coopctrl's own classes), ``"python"``
+    the loop below, ``"auto"`` the compiled one where it applies. Both give the same
+    trajectory to 1e-9; :attr:`Trajectory.engine` says which ran.
     """
     if not duration > 0:
         raise GainError(f"duration must be > 0 s, got {duration!r}")
+    if engine not in compiled.ENGINES:
+        raise CoopCtrlError(
+            f"unknown engine {engine!r}; choose one of {', '.join(compiled.ENGINES)}"
+        )
     period = controller.period
     steps = round(duration / period)
     monitor = TruthMonitor(plant, controller)
     log = Trajectory(steps)
     system = plant.system
     times = log.columns["t"] = np.zeros(steps)
+    reason = compiled.unsupported(plant, controller) if engine != "python" else "not asked for"
+    if reason is None:
+        log.engine = "compiled"
+        compiled.run(plant, controller, steps, log, monitor, progress)
+        if log.size:
+            _after_run(log, monitor, system)
+        return log
+    if engine == "compiled":
+        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
     packed = None
     for k in range(steps):
         m = plant.measure()
