@@ -41,6 +41,8 @@ from coopctrl.simulate import simulate
 DATA = Path(__file__).parent / "data"
 CASES = ("fig2", "fig3")
 CONTROLLER = "adaptive-robust"
+#: Both loops are held to the recording: the Python one and the compiled one (_loop.cpp).
+ENGINES = ("python", "compiled")
 TOLERANCE = 1e-9  # absolute, on every recorded signal
 HORIZON = 0.5  # [s] of the whole-trajectory check (a one-ulp change passes 1e-9 at 0.88 s)
 TIME_TOLERANCE = 1e-12  # [s] on the plant's clock after one period
@@ -72,14 +74,19 @@ EXACT = 1e-12  # relative, and absolute for the values that are rounding noise a
 DERIVED = ("relative_error_final",)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
-def test_trajectory_matches_recorded_samples_up_to_the_horizon(case):
+def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
     recorded = np.load(DATA / "regression_samples.npz")
     t = recorded[f"{case}/t"]
     kept = t <= HORIZON + 1e-9
     run = build_run(load_config(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
-    log = simulate(run.plant, run.controller, float(t[kept][-1]) + run.controller.period).arrays()
+    log = simulate(
+        run.plant, run.controller, float(t[kept][-1]) + run.controller.period, engine=engine
+    )
+    assert log.engine == engine
+    log = log.arrays()
     np.testing.assert_allclose(log["t"][::every], t[kept], atol=TIME_TOLERANCE)
     # Every signal the recorder kept (tests/data/record_regression.py names them).
     signals = [key.split("/", 1)[1] for key in recorded.files if key.startswith(f"{case}/")]
@@ -113,9 +120,37 @@ def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> Simulat
     )
 
 
+def _period_python(plant: SimulatedPlant, controller) -> dict:
+    """One period of the Python loop: what it logs, and the state it leaves."""
+    m = plant.measure()
+    out = controller.step(m)
+    logged = {
+        "wrench": m.wrench,
+        "wrench_rate": m.wrench_rate,
+        **{name: getattr(out, name) for name in _OUTPUTS},
+        "estimate_before": out.estimate,
+    }
+    plant.step(out.tau_leader, out.tau_follower, controller.period)
+    return logged
+
+
+def _period_compiled(plant: SimulatedPlant, controller) -> dict:
+    """One period of the compiled loop, through simulate (which hands its state back)."""
+    log = simulate(plant, controller, controller.period, engine="compiled")
+    assert log.size == 1 and not log.diverged
+    row = {name: column[0] for name, column in log.columns.items()}
+    logged = {name: row[name] for name in ("wrench", "wrench_rate", *_OUTPUTS)}
+    logged["estimate_before"] = row["estimate"]
+    return logged
+
+
+_PERIOD = {"python": _period_python, "compiled": _period_compiled}
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("warmed", [False, True], ids=["cold", "warmed"])
 @pytest.mark.parametrize("case", CASES)
-def test_one_period_from_every_recorded_state_matches(case, warmed):
+def test_one_period_from_every_recorded_state_matches(case, warmed, engine):
     """One loop period from each recorded state gives the recorded outputs to 1e-9.
 
     ``cold``: the controller starts from the recorded state alone. The leader reference
@@ -152,17 +187,10 @@ def test_one_period_from_every_recorded_state_matches(case, warmed):
         if warmed and k >= 3:
             for before in clock[k - 3 : k]:
                 controller.leader_reference.evaluate(before)
-        m = plant.measure()
-        out = controller.step(m)
-        got = {
-            "wrench": m.wrench,
-            "wrench_rate": m.wrench_rate,
-            **{name: getattr(out, name) for name in _OUTPUTS},
-            "estimate": controller.estimate,
-            "q_guess": controller.leader_reference.q_guess,
-        }
-        np.testing.assert_array_equal(out.estimate, steps["in/estimate"][index])
-        plant.step(out.tau_leader, out.tau_follower, period)
+        got = _PERIOD[engine](plant, controller)
+        np.testing.assert_array_equal(got.pop("estimate_before"), steps["in/estimate"][index])
+        got["estimate"] = controller.estimate
+        got["q_guess"] = controller.leader_reference.q_guess
         after = plant.measure()
         got.update(
             {
@@ -177,8 +205,10 @@ def test_one_period_from_every_recorded_state_matches(case, warmed):
         )
         assert abs(plant.time - steps["out/t"][index]) <= TIME_TOLERANCE
         for name, value in got.items():
-            difference = float(np.max(np.abs(value - steps[f"out/{name}"][index])))
-            worst[name] = max(worst.get(name, 0.0), difference)
+            difference = np.abs(value - steps[f"out/{name}"][index])
+            if name == "U" and engine == "compiled":
+                difference = difference / _robust_gains(controller, steps, index)
+            worst[name] = max(worst.get(name, 0.0), float(np.max(difference)))
         # One period moves the state and Phat by only period x their rates: compare the
         # mean rates too, so that a change of a force in the plant or of the adaptive law
         # shows at the same 1e-9.
@@ -191,6 +221,27 @@ def test_one_period_from_every_recorded_state_matches(case, warmed):
     assert set(worst) == recorded_outputs | {f"{name} rate" for name in (*_STATE, "estimate")}
     failing = {name: value for name, value in worst.items() if not value <= TOLERANCE}
     assert not failing, f"{case}: largest one-period differences beyond {TOLERANCE:g}: {failing}"
+
+
+def _robust_gains(controller, steps, index: int) -> np.ndarray:
+    """Per entry of U, max(1, rho / max(|mu|, eps)) of its arm at recorded ``index``.
+
+    U = -rho mu / max(|mu|, eps) (eq 31) turns a difference in mu into one that many times
+    larger. The compiled loop rounds differently from numpy (whose small products use FMA
+    kernels), so its U is held to 1e-9 times this gain: what a Y within 1e-9 allows.
+    """
+    X, Y = steps["out/X"][index], steps["out/Y"][index]
+    nb = controller.system.leader.nv
+    arms = (
+        (slice(0, nb), controller.robust_leader, controller.position_gains.K_db),
+        (slice(nb, None), controller.robust_follower, controller.force_gains.K_df),
+    )
+    gains = np.ones(len(X))
+    for rows, robust, damping in arms:
+        mu = 2 * Y[rows] + damping * X[rows]
+        rho = robust.b1 + robust.b2 * np.linalg.norm(X[rows]) + robust.b3 * np.linalg.norm(Y[rows])
+        gains[rows] = max(1.0, rho / max(float(np.linalg.norm(mu)), robust.eps))
+    return gains
 
 
 _OUTPUTS = ("tau_leader", "tau_follower", "q_desired", "wrench_desired", "X", "Y", "U")
@@ -217,10 +268,13 @@ def _tolerance(name: str) -> float:
     return EXACT
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
-def test_ten_second_metrics_match_the_recorded_ones(case):
+def test_ten_second_metrics_match_the_recorded_ones(case, engine):
     recorded = _flatten(json.loads((DATA / "regression_metrics.json").read_text())[case])
-    got = _flatten(execute(load_config(case), CONTROLLER, figures=False))
+    metrics = execute(load_config(case), CONTROLLER, figures=False, engine=engine)
+    assert metrics["engine"] == engine
+    got = _flatten(metrics)
     # Metrics added since the recording (the path check of issue 6) are not compared.
     assert set(recorded) <= set(got)
     for name, expected in recorded.items():

@@ -1,0 +1,208 @@
+"""The compiled loop (coopctrl/_loop.cpp) against the Python modules that specify it.
+
+tests/test_regression.py holds both loops to the recording made before any speed work;
+here the compiled one is compared with the Python one directly: its Pinocchio twins of the
+models, every controller, a divergence, a parameter change, bad states, and handing a run
+from one loop to the other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from coopctrl import compiled
+from coopctrl.control import CooperativeController
+from coopctrl.errors import CoopCtrlError, StateError
+from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.simulate import simulate
+
+TOLERANCE = 1e-9
+#: The robust controllers amplify round-off tenfold every ~0.13 s (test_regression.py):
+#: whole trajectories are compared up to here.
+HORIZON = 0.5
+
+
+def test_the_compiled_loop_is_built():
+    # The project's own install (pyproject.toml + setup.py) must build it: a silent
+    # fallback to Python would hide a broken build.
+    assert compiled.available()
+
+
+def _random_states(model: pin.Model, count: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        yield rng.uniform(-2, 2, model.nq), rng.uniform(-2, 2, model.nv), rng.normal(size=model.nv)
+
+
+def _assert_twin(model: pin.Model, frames: list[int]) -> None:
+    twin = compiled.arm_model(model, frames)
+    data = model.createData()
+    assert twin.nv == model.nv and twin.njoints == model.njoints
+    for q, v, a in _random_states(model, 20):
+        np.testing.assert_allclose(twin.rnea(q, v, a), pin.rnea(model, data, q, v, a), atol=1e-11)
+        np.testing.assert_allclose(twin.aba(q, v, a), pin.aba(model, data, q, v, a), atol=1e-10)
+        for k, frame in enumerate(frames):
+            placement, jacobian = twin.frame_kinematics(k, q)
+            pin.computeJointJacobians(model, data, q)
+            expected = pin.updateFramePlacement(model, data, frame)
+            np.testing.assert_allclose(placement, expected.homogeneous, atol=1e-13)
+            np.testing.assert_allclose(
+                jacobian,
+                pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED),
+                atol=1e-13,
+            )
+
+
+def test_twins_of_the_paper_models_match_pinocchio():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    both = run.plant.system.combined()
+    _assert_twin(both.model, [both.tool_frame_id, both.contact_frame_id])
+    leader = run.controller.system.leader  # with the object folded in
+    _assert_twin(leader.model, [leader.tool_frame_id])
+
+
+def test_twin_of_unaligned_and_prismatic_joints_matches_pinocchio():
+    model = pin.Model()
+    rng = np.random.default_rng(3)
+    joints = [
+        pin.JointModelRevoluteUnaligned(*(np.array([1.0, 2.0, 2.0]) / 3)),
+        pin.JointModelPY(),
+        pin.JointModelPrismaticUnaligned(*(np.array([0.0, 0.6, 0.8]))),
+        pin.JointModelRX(),
+    ]
+    parent = 0
+    for index, joint in enumerate(joints):
+        placement = pin.SE3(pin.rpy.rpyToMatrix(*rng.normal(size=3)), rng.normal(size=3))
+        parent = model.addJoint(parent, joint, placement, f"j{index}")
+        model.appendBodyToJoint(parent, pin.Inertia.Random(), pin.SE3.Identity())
+    model.armature[:] = [0.1, 0.0, 0.2, 0.05]
+    tool = model.addFrame(
+        pin.Frame("tool", parent, pin.SE3(np.eye(3), np.array([0.1, 0.2, 0.3])), pin.OP_FRAME)
+    )
+    _assert_twin(model, [tool])
+
+
+def test_a_joint_it_does_not_take_is_refused_by_name():
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    with pytest.raises(CoopCtrlError, match=r"ball.*JointModelSpherical"):
+        compiled.arm_model(model, [])
+
+
+def _both(case: str, controller: str, duration: float, overrides=()):
+    config = apply_overrides(load_config(case), list(overrides))
+    logs = {}
+    for engine in ("python", "compiled"):
+        run = build_run(config, controller)
+        log = simulate(run.plant, run.controller, duration, engine=engine)
+        assert log.engine == engine
+        logs[engine] = log
+    return logs["python"], logs["compiled"]
+
+
+def _assert_same(python, compiled_log, tolerance=TOLERANCE):
+    assert python.size == compiled_log.size
+    a, b = python.arrays(), compiled_log.arrays()
+    assert set(a) == set(b)
+    for name in a:
+        np.testing.assert_allclose(b[name], a[name], rtol=0, atol=tolerance, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    "controller", ["inverse-dynamics", "adaptive", "robust", "adaptive-robust"]
+)
+@pytest.mark.parametrize("case", ["fig2", "fig3"])
+def test_both_loops_give_the_same_trajectory(case, controller):
+    python, compiled_log = _both(case, controller, HORIZON)
+    assert not python.diverged
+    _assert_same(python, compiled_log)
+
+
+def test_a_divergence_stops_both_loops_at_the_same_period_with_the_same_message():
+    # The adaptive law alone loses fig3 (the paper's panels need the robust term too).
+    python, compiled_log = _both("fig3", "adaptive", 10.0)
+    assert python.diverged and compiled_log.diverged
+    assert compiled_log.message == python.message
+    assert "sensor deflection" in python.message
+    # Without the robust term nothing amplifies round-off: the whole run agrees.
+    _assert_same(python, compiled_log, tolerance=1e-6)
+
+
+def test_a_parameter_change_reaches_the_compiled_plant():
+    # fig3's step of the true mass and inertia, moved early so that the run is short.
+    python, compiled_log = _both("fig3", "inverse-dynamics", 0.4, ["object.step.t=0.2"])
+    truth = compiled_log.arrays()["true_parameters"]
+    t = compiled_log.arrays()["t"]
+    changed = np.flatnonzero(np.any(truth != truth[0], axis=1))
+    # Applied at the end of the period that ends at 0.2 s: the row at 0.2 s has it.
+    assert changed.size and t[changed[0]] == pytest.approx(0.2, abs=1e-9)
+    _assert_same(python, compiled_log)
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_a_measurement_that_is_not_finite_is_a_state_error(engine):
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    run.plant.v_follower[1] = np.nan
+    with pytest.raises(StateError, match="v_follower"):
+        simulate(run.plant, run.controller, 0.01, engine=engine)
+
+
+def test_a_run_can_go_on_in_the_other_loop():
+    # The compiled loop hands back the plant's state and time, Phat and the reference's
+    # warm start, so that the Python loop continues the same run.
+    config = load_config("fig2")
+    whole = build_run(config, "adaptive-robust")
+    reference = simulate(whole.plant, whole.controller, 0.4, engine="python").arrays()
+    split = build_run(config, "adaptive-robust")
+    first = simulate(split.plant, split.controller, 0.2, engine="compiled")
+    assert split.plant.time == pytest.approx(0.2, abs=1e-12)
+    second = simulate(split.plant, split.controller, 0.2, engine="python")
+    for name in ("q_leader", "v_follower", "wrench", "estimate", "tau_follower"):
+        joined = np.concatenate([first.arrays()[name], second.arrays()[name]])
+        np.testing.assert_allclose(joined, reference[name], rtol=0, atol=TOLERANCE, err_msg=name)
+
+
+def test_what_it_cannot_run_goes_to_python_with_the_reason():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+
+    class Mine(CooperativeController):
+        """A researcher's variant: it must run as written, in Python."""
+
+    mine = Mine.__new__(Mine)
+    mine.__dict__.update(run.controller.__dict__)
+    reason = compiled.unsupported(run.plant, mine)
+    assert "Mine" in reason
+    with pytest.raises(CoopCtrlError, match=r"cannot run this case: the controller is a Mine"):
+        simulate(run.plant, mine, 0.01, engine="compiled")
+    assert simulate(run.plant, mine, 0.01).engine == "python"
+
+
+def test_the_spatial_case_runs_in_python():
+    run = build_run(apply_overrides(load_config("ur5_box"), ["duration=0.2"]), "adaptive-robust")
+    assert "spatial" in compiled.unsupported(run.plant, run.controller)
+    assert simulate(run.plant, run.controller, 0.01).engine == "python"
+
+
+def test_an_unknown_engine_is_refused():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    with pytest.raises(CoopCtrlError, match=r"unknown engine 'fast'.*auto, compiled, python"):
+        simulate(run.plant, run.controller, 0.01, engine="fast")
+
+
+def test_the_scenario_disturbance_in_batches_is_the_same_as_one_at_a_time():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    disturbance = run.plant.disturbance
+    times = np.linspace(0.0, 10.0, 4001)
+    rows = disturbance.many(times)
+    single = np.array([np.concatenate(disturbance(t)) for t in times])
+    assert np.any(single != 0)
+    np.testing.assert_allclose(rows, single, rtol=1e-15, atol=1e-15)
+
+
+def test_progress_is_reported():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    seen = []
+    simulate(run.plant, run.controller, 1.2, progress=seen.append, engine="compiled")
+    assert len(seen) >= 2 and seen == sorted(seen) and seen[-1] <= 1.2
