@@ -12,6 +12,10 @@ right after each step; the wall time of the whole case through
 (per period; the object's pose and eq 34 after the run, in batches); and the peak memory.
 Ratios (step / floor, simulated / wall time) come from the same run, since the machine is
 shared and noisy.
+The same is measured for the compiled loop (``coopctrl/_loop.cpp``, the default engine of
+this case): its step on its own clock (measure + controller, plant), one period called
+from Python, its floor (the same Pinocchio calls made from C++, interleaved likewise) and
+the case's wall time; the two loops' case times come from the same run, interleaved.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
 ``--quick`` (few iterations, a 0.2 s case) only checks that the script runs.
 """
@@ -32,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 import coopctrl.simulate as simulate_module
+from coopctrl import compiled
 from coopctrl.scenario import apply_overrides, build_run, load_config
 
 CASE = "fig2"
@@ -53,6 +58,42 @@ def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
 def _config(quick: bool) -> dict:
     config = load_config(CASE)
     return apply_overrides(config, ["duration=0.2"]) if quick else config
+
+
+def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
+    """Per-period times of the compiled loop and of its floor, interleaved period by period.
+
+    ``controller_step`` (measure + controller) and ``plant_step`` are read by the loop's
+    own clock; ``call`` is one period called from Python (``Loop.run`` for one period:
+    what a Python program stepping it pays); ``floor`` is one run of the Pinocchio calls
+    of one period made from C++ (``Loop.floor_calls``) right after.
+    """
+    run = build_run(config, CONTROLLER)
+    steps = warmup + iterations
+    log = simulate_module.Trajectory(steps)
+    log.columns["t"] = np.zeros(steps)
+    prepared = compiled.prepare(run.plant, run.controller, steps, log)
+    loop, packed = prepared.loop, prepared.packed
+    clocks = np.zeros((steps, 2))
+    clock = time.perf_counter_ns
+    calls, floor = [], []
+    for k in range(steps):
+        t0 = clock()
+        _, failure, message = loop.run(k, k + 1, packed, clocks)
+        t1 = clock()
+        if failure:
+            raise RuntimeError(f"the {CASE} case diverged in the compiled loop: {message}")
+        floor.append(float(loop.floor_calls(1)[0]))
+        calls.append(t1 - t0)
+    kept = slice(warmup, None)
+    control, plant = clocks[kept, 0], clocks[kept, 1]
+    return {
+        "controller_step": _stats(control),
+        "plant_step": _stats(plant),
+        "full_step": _stats(control + plant),
+        "call": _stats(calls[kept]),
+        "floor": _stats(floor[kept]),
+    }
 
 
 def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
@@ -183,19 +224,43 @@ def time_logging(config: dict, calls: int) -> dict[str, dict[str, float]]:
     return results
 
 
-def time_case(config: dict, repeats: int) -> dict[str, float]:
+def time_cases(config: dict, repeats: int) -> dict[str, dict[str, float]]:
+    """:func:`time_case` of both engines, their repeats interleaved (same machine state)."""
+    walls: dict[str, list] = {"python": [], "compiled": []}
+    builds: dict[str, list] = {"python": [], "compiled": []}
+    runs = {}
+    for _ in range(repeats):
+        for engine in walls:
+            build, wall, runs[engine] = _run_case(config, engine)
+            builds[engine].append(build)
+            walls[engine].append(wall)
+    return {engine: _case(runs[engine], builds[engine], walls[engine]) for engine in walls}
+
+
+def _run_case(config: dict, engine: str):
+    t0 = time.perf_counter_ns()
+    run = build_run(config, CONTROLLER)
+    t1 = time.perf_counter_ns()
+    log = simulate_module.simulate(run.plant, run.controller, run.duration, engine=engine)
+    t2 = time.perf_counter_ns()
+    if log.diverged:
+        raise RuntimeError(f"the {CASE} case diverged: {log.message}")
+    if log.engine != engine:
+        raise RuntimeError(f"asked for the {engine} loop, {log.engine} ran")
+    return t1 - t0, t2 - t1, run
+
+
+def time_case(config: dict, repeats: int, engine: str = "python") -> dict[str, float]:
     """Wall time of the whole case: build_run, then simulate (median over ``repeats``)."""
     builds, walls = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter_ns()
-        run = build_run(config, CONTROLLER)
-        t1 = time.perf_counter_ns()
-        log = simulate_module.simulate(run.plant, run.controller, run.duration)
-        t2 = time.perf_counter_ns()
-        if log.diverged:
-            raise RuntimeError(f"the {CASE} case diverged: {log.message}")
-        builds.append(t1 - t0)
-        walls.append(t2 - t1)
+        build, wall, run = _run_case(config, engine)
+        builds.append(build)
+        walls.append(wall)
+    return _case(run, builds, walls)
+
+
+def _case(run, builds: list, walls: list) -> dict[str, float]:
     duration = float(run.duration)
     wall = float(np.median(walls)) * 1e-9
     steps = round(duration / run.controller.period)
@@ -210,11 +275,14 @@ def time_case(config: dict, repeats: int) -> dict[str, float]:
     }
 
 
-def peak_memory(config: dict) -> dict[str, float]:
-    """Peak Python allocations of one run (tracemalloc) and the process's peak RSS."""
+def peak_memory(config: dict, engine: str = "python") -> dict[str, float]:
+    """Peak Python allocations of one run (tracemalloc) and the process's peak RSS.
+
+    tracemalloc sees numpy's buffers (the log among them), not C++'s own allocations.
+    """
     tracemalloc.start()
     run = build_run(config, CONTROLLER)
-    simulate_module.simulate(run.plant, run.controller, run.duration)
+    simulate_module.simulate(run.plant, run.controller, run.duration, engine=engine)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     maxrss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # [KiB] on Linux
@@ -226,10 +294,15 @@ def measure_all(quick: bool) -> dict:
     config = _config(quick)
     warmup, iterations = (20, 100) if quick else (300, 3000)
     loop = time_loop(config, warmup, iterations)
+    fast = time_compiled(config, warmup, iterations)
     logging = time_logging(config, 50 if quick else 2000)
-    case = time_case(config, 1 if quick else 3)
+    cases = time_cases(config, 1 if quick else 3)
+    case = cases["python"]
+    # Compiled first: the process's peak RSS only grows.
+    fast_memory = peak_memory(config, "compiled")
     memory = peak_memory(config)
     full = loop["full_step"]["median_ns"]
+    fast_full = fast["full_step"]["median_ns"]
     return {
         "meta": {
             "case": CASE,
@@ -252,6 +325,18 @@ def measure_all(quick: bool) -> dict:
             "loop_overhead_ns": case["per_period_ns"] - loop["full_step"]["mean_ns"],
         },
         "memory": memory,
+        "compiled": {
+            "timings": fast,
+            "case": cases["compiled"],
+            "ratios": {
+                "step_over_floor": fast_full / fast["floor"]["median_ns"],
+                "call_over_floor": fast["call"]["median_ns"] / fast["floor"]["median_ns"],
+                "step_over_python_floor": fast_full / loop["floor"]["median_ns"],
+                "sim_over_wall": cases["compiled"]["sim_over_wall"],
+                "case_speedup_over_python": case["wall_time_s"] / cases["compiled"]["wall_time_s"],
+            },
+            "memory": fast_memory,
+        },
     }
 
 
@@ -277,6 +362,27 @@ def print_table(results: dict) -> None:
         f"memory: tracemalloc peak {memory['tracemalloc_peak_mib']:.1f} MiB,"
         f" max RSS {memory['maxrss_mib']:.1f} MiB"
     )
+    fast = results.get("compiled")
+    if fast is None:
+        return
+    print()
+    print(f"compiled loop {'per period':20s} {'median':>12s} {'p95':>12s}")
+    for name, value in fast["timings"].items():
+        print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
+    case, ratios, memory = fast["case"], fast["ratios"], fast["memory"]
+    print(
+        f"case: {case['sim_time_s']:g} s simulated in {case['wall_time_s']:.3f} s wall"
+        f" (build {case['build_time_s']:.3f} s), {_us(case['per_period_ns']).strip()} per period"
+    )
+    print(f"sim / wall    {ratios['sim_over_wall']:8.2f}")
+    print(f"step / floor  {ratios['step_over_floor']:8.2f}  (its floor: the same calls from C++)")
+    print(f"call / floor  {ratios['call_over_floor']:8.2f}  (one period called from Python)")
+    print(f"step / Python floor {ratios['step_over_python_floor']:8.2f}")
+    print(f"case speed-up over the Python loop {ratios['case_speedup_over_python']:8.2f}")
+    print(
+        f"memory: tracemalloc peak {memory['tracemalloc_peak_mib']:.1f} MiB,"
+        f" max RSS {memory['maxrss_mib']:.1f} MiB"
+    )
 
 
 def print_comparison(old: dict, new: dict) -> None:
@@ -293,6 +399,14 @@ def print_comparison(old: dict, new: dict) -> None:
     for name in ("sim_over_wall", "step_over_floor"):
         before, after = old["ratios"][name], new["ratios"][name]
         print(f"{name:34s} {before:12.2f} {after:12.2f} {after / before:8.3f}")
+    if "compiled" in old and "compiled" in new:
+        for name, value in new["compiled"]["timings"].items():
+            if name in old["compiled"]["timings"]:
+                before, after = old["compiled"]["timings"][name]["median_ns"], value["median_ns"]
+                print(f"{'compiled ' + name:34s} {_us(before)} {_us(after)} {after / before:8.3f}")
+        for name in ("sim_over_wall", "step_over_floor"):
+            before, after = old["compiled"]["ratios"][name], new["compiled"]["ratios"][name]
+            print(f"{'compiled ' + name:34s} {before:12.2f} {after:12.2f} {after / before:8.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,12 +47,26 @@ def test_quick_run_saves_every_measurement(quick) -> None:
     assert results["case"]["sim_time_s"] == pytest.approx(0.2)
     assert {"step_over_floor", "sim_over_wall", "loop_overhead_ns"} <= set(results["ratios"])
     assert {"tracemalloc_peak_mib", "maxrss_mib"} <= set(results["memory"])
+    fast = results["compiled"]
+    assert set(fast["timings"]) >= {"controller_step", "plant_step", "full_step", "call", "floor"}
+    for name, stats in fast["timings"].items():
+        assert set(stats) >= STATS and stats["n"] > 0, name
+    assert expected_case <= set(fast["case"])
+    assert fast["case"]["sim_time_s"] == pytest.approx(0.2)
+    assert {
+        "step_over_floor",
+        "call_over_floor",
+        "step_over_python_floor",
+        "sim_over_wall",
+        "case_speedup_over_python",
+    } <= set(fast["ratios"])
 
 
 def test_quick_run_prints_the_table(quick) -> None:
     _, table = quick
     for label in ("controller_step", "plant_step", "floor", "sim / wall", "step / floor"):
         assert label in table
+    assert "compiled loop" in table and "call / floor" in table
 
 
 def test_compare_prints_the_change(quick, capsys) -> None:
@@ -63,6 +77,7 @@ def test_compare_prints_the_change(quick, capsys) -> None:
     speed.print_comparison(results, results)
     printed = capsys.readouterr().out
     assert "controller_step" in printed and "step_over_floor" in printed
+    assert "compiled full_step" in printed
     assert "1.000" in printed  # a run against itself changes by a factor 1
 
 
