@@ -152,7 +152,7 @@ def test_committed_estimation_results_match_the_shipped_scenarios(quick_controll
     data = json.loads(path.read_text())
     rerun = (
         "rerun `.venv/bin/python benchmarks/estimation.py --save"
-        " benchmarks/results/estimation.json --out benchmarks/results` (about 8 minutes)"
+        " benchmarks/results/estimation.json --out benchmarks/results` (about 70 s)"
     )
     assert not data["quick"], f"{path} holds a --quick run; {rerun}"
     assert data["scenario_sha256"] == quick_controllers["scenario_sha256"], (
