@@ -91,8 +91,8 @@ def test_a_joint_it_does_not_take_is_refused_by_name():
         compiled.arm_model(model, [])
 
 
-def _both(case: str, controller: str, duration: float, overrides=()):
-    config = apply_overrides(load_config(case), list(overrides))
+def _both(case: str, controller: str, duration: float, overrides=(), config=None):
+    config = apply_overrides(config or load_config(case), list(overrides))
     logs = {}
     for engine in ("python", "compiled"):
         run = build_run(config, controller)
@@ -118,6 +118,19 @@ def test_both_loops_give_the_same_trajectory(case, controller):
     python, compiled_log = _both(case, controller, HORIZON)
     assert not python.diverged
     _assert_same(python, compiled_log)
+
+
+def test_both_loops_agree_with_several_rk4_steps_per_period():
+    # Two RK4 steps per period, across fig2's first disturbance pulse (2.0-2.5 s, moved
+    # to the start here): the disturbance is read at each substep's start and middle.
+    config = load_config("fig2")
+    config["disturbance"][0].update(start=0.05, end=0.25)
+    python, compiled_log = _both("fig2", "adaptive-robust", 0.3, ["plant_substeps=2"], config)
+    _assert_same(python, compiled_log)
+    # The pulse moved the leader off its reference: it was felt.
+    quiet = _both("fig2", "adaptive-robust", 0.3, ["plant_substeps=2"])[1]
+    moved = np.abs(compiled_log.arrays()["X"] - quiet.arrays()["X"]).max()
+    assert moved > 1e-6
 
 
 def test_a_divergence_stops_both_loops_at_the_same_period_with_the_same_message():
