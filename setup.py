@@ -65,6 +65,9 @@ setup(
             define_macros=PINOCCHIO_DEFINES,
             cxx_std=17,
             extra_compile_args=["-O2", "-g0"],
+            # Without a C++17 compiler the install goes on without it: coopctrl then runs
+            # the Python loop and says so (coopctrl.compiled). CI requires it to be built.
+            optional=True,
         )
     ],
     cmdclass={"build_ext": build_ext, "build_py": BuildPy},

@@ -20,6 +20,7 @@ runs in Python; :func:`unsupported` says why.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -37,13 +38,26 @@ from .taskspace import PlanarTaskSpace
 
 try:
     from . import _loop
-except ImportError as error:  # pragma: no cover - a checkout that was not installed
+except ImportError as error:  # pragma: no cover - built without a C++ compiler
     _loop = None
     _IMPORT_ERROR = (
-        f"the compiled loop is not built ({error}); install coopctrl with pip (pip install -e .)"
+        f"the compiled loop is not built ({error}); reinstall coopctrl with a C++17 compiler"
+        " (pip install -e .)"
     )
 else:
     _IMPORT_ERROR = ""
+#: What :func:`unsupported` says when the extension was not built.
+NOT_BUILT = _IMPORT_ERROR or None
+_warned = False
+
+
+def warn_not_built() -> None:
+    """Warn once per process that the Python loop runs because the extension is missing."""
+    global _warned
+    if not _warned:
+        _warned = True
+        warnings.warn(f"{_IMPORT_ERROR}; running the Python loop", RuntimeWarning, stacklevel=3)
+
 
 #: Engines of :func:`coopctrl.simulate.simulate`.
 ENGINES = ("auto", "compiled", "python")

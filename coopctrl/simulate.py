@@ -202,6 +202,8 @@ def simulate(
     system = plant.system
     times = log.columns["t"] = np.zeros(steps)
     reason = compiled.unsupported(plant, controller) if engine != "python" else "not asked for"
+    if engine == "auto" and reason == compiled.NOT_BUILT:
+        compiled.warn_not_built()
     if reason is None:
         log.engine = "compiled"
         compiled.run(plant, controller, steps, log, monitor, progress)
