@@ -46,8 +46,6 @@ except ImportError as error:  # pragma: no cover - built without a C++ compiler
     )
 else:
     _IMPORT_ERROR = ""
-#: What :func:`unsupported` says when the extension was not built.
-NOT_BUILT = _IMPORT_ERROR or None
 _warned = False
 
 

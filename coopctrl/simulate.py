@@ -202,7 +202,7 @@ def simulate(
     system = plant.system
     times = log.columns["t"] = np.zeros(steps)
     reason = compiled.unsupported(plant, controller) if engine != "python" else "not asked for"
-    if engine == "auto" and reason == compiled.NOT_BUILT:
+    if engine == "auto" and not compiled.available():
         compiled.warn_not_built()
     if reason is None:
         log.engine = "compiled"

@@ -223,12 +223,18 @@ def test_progress_is_reported():
     assert len(seen) >= 2 and seen == sorted(seen) and seen[-1] <= 1.2
 
 
+def test_a_case_it_runs_warns_nothing():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert simulate(run.plant, run.controller, 0.01).engine == "compiled"
+
+
 def test_without_the_extension_auto_warns_once_and_runs_python(monkeypatch):
     # What an install without a C++ compiler gets (setup.py builds the extension optionally).
     message = "the compiled loop is not built (no module); reinstall coopctrl"
     monkeypatch.setattr(compiled, "_loop", None)
     monkeypatch.setattr(compiled, "_IMPORT_ERROR", message)
-    monkeypatch.setattr(compiled, "NOT_BUILT", message)
     monkeypatch.setattr(compiled, "_warned", False)
     run = build_run(load_config("fig2"), "adaptive-robust")
     with pytest.warns(RuntimeWarning, match="not built.*running the Python loop"):
