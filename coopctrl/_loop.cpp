@@ -34,6 +34,7 @@
 #include <Eigen/SVD>
 
 #include <algorithm>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstdarg>
@@ -128,8 +129,7 @@ namespace coopctrl
     kDivergence = 1,   // DivergenceError from the plant (logged, the run stops)
     kSingularity = 2,  // SingularityError in the controller (logged, the run stops)
     kState = 3,        // StateError: a measurement is not finite (raised)
-    kReachability = 4, // ReachabilityError: the leader's IK failed (raised)
-    kControlDivergence = 5 // DivergenceError in the controller (logged, the run stops)
+    kReachability = 4  // ReachabilityError: the leader's IK failed (raised)
   };
 
   struct Stop
@@ -156,6 +156,23 @@ namespace coopctrl
       text += format(pattern, x[i]);
       if (i + 1 < n)
         text += ", ";
+    }
+    return text + "]";
+  }
+
+  /// A list as Python prints ``np.round(x, 6).tolist()``: shortest round-trip floats.
+  std::string rounded_text(const double * x, int n)
+  {
+    std::string text = "[";
+    for (int i = 0; i < n; ++i)
+    {
+      char buffer[64];
+      const double value = std::round(x[i] * 1e6) / 1e6 + 0.0; // + 0.0: no "-0"
+      const std::to_chars_result done = std::to_chars(buffer, buffer + sizeof(buffer), value);
+      std::string number(buffer, done.ptr);
+      if (number.find_first_of(".en") == std::string::npos)
+        number += ".0";
+      text += number + (i + 1 < n ? ", " : "");
     }
     return text + "]";
   }
@@ -546,7 +563,7 @@ namespace coopctrl
     Vec3 q_guess;
     // The last solution's pose and Jacobian, valid while q_guess is that solution.
     bool known = false;
-    Vec3 known_pose;
+    Vec3 known_pose, known_error;
     Mat3 known_jacobian;
     std::deque<Recent> recent;
     Mat6X full;
@@ -637,10 +654,11 @@ namespace coopctrl
           format(
             "leader at t = %.3f s: inverse kinematics did not reach pose %s (residual %.3g after"
             " %d iterations)",
-            t, vector_text(goal.data(), 3).c_str(), norm(error), max_iterations)};
+            t, rounded_text(goal.data(), 3).c_str(), norm(error), max_iterations)};
       q_guess = q;
       known = true;
       known_pose = pose;
+      known_error = error;
       known_jacobian = J;
       const Mat3 J_inv = invert_jacobian(J, [t] { return format("leader at t = %.3f s", t); });
       // frame_rates: qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd).
@@ -949,7 +967,11 @@ namespace coopctrl
     /// Continue the reference from the Python reference's state: its last solution (q,
     /// pose, Jacobian) and its latest (t, q, qd, qdd) rows, oldest first.
     void set_reference_history(
-      const Array & q, const Array & pose, const Array & jacobian, const Array & history)
+      const Array & q,
+      const Array & pose,
+      const Array & jacobian,
+      const Array & error,
+      const Array & history)
     {
       LeaderReference & r = controller.reference;
       const double * x = data_of(q, 3, "q");
@@ -957,6 +979,8 @@ namespace coopctrl
       const double * J = data_of(jacobian, 9, "jacobian");
       r.q_guess = Vec3(x[0], x[1], x[2]);
       r.known_pose = Vec3(p[0], p[1], p[2]);
+      const double * e = data_of(error, 3, "error");
+      r.known_error = Vec3(e[0], e[1], e[2]);
       r.known_jacobian = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(J);
       r.known = true;
       r.recent.clear();
@@ -966,13 +990,29 @@ namespace coopctrl
           Recent{h[0], Vec3(h[1], h[2], h[3]), Vec3(h[4], h[5], h[6]), Vec3(h[7], h[8], h[9])});
     }
 
-    Array reference_guess() const
+    /// The reference's state for the Python one: (q_guess, whether the last solution is
+    /// known, its pose, Jacobian and residual, and the latest (t, q, qd, qdd) rows).
+    py::tuple reference_state() const
     {
-      Array out(3);
-      std::copy(
-        controller.reference.q_guess.data(), controller.reference.q_guess.data() + 3,
-        out.mutable_data());
-      return out;
+      const LeaderReference & r = controller.reference;
+      auto copy = [](const double * x, py::ssize_t n) {
+        Array out(n);
+        std::copy(x, x + n, out.mutable_data());
+        return out;
+      };
+      const Eigen::Matrix<double, 3, 3, Eigen::RowMajor> J = r.known_jacobian;
+      Array history(std::vector<py::ssize_t>{(py::ssize_t)r.recent.size(), 10});
+      double * h = history.mutable_data();
+      for (const Recent & row : r.recent)
+      {
+        *h++ = row.t;
+        for (const Vec3 * v : {&row.q, &row.qd, &row.qdd})
+          for (int i = 0; i < 3; ++i)
+            *h++ = (*v)[i];
+      }
+      return py::make_tuple(
+        copy(r.q_guess.data(), 3), r.known, copy(r.known_pose.data(), 3), copy(J.data(), 9),
+        copy(r.known_error.data(), 3), history);
     }
 
     Array estimate() const
@@ -1218,7 +1258,7 @@ PYBIND11_MODULE(_loop, m)
     .def_property_readonly("time", &Loop::time)
     .def("set_reference", &Loop::set_reference)
     .def("set_reference_history", &Loop::set_reference_history)
-    .def("reference_guess", &Loop::reference_guess)
+    .def("reference_state", &Loop::reference_state)
     .def("estimate", &Loop::estimate)
     .def("set_inputs", &Loop::set_inputs)
     .def(

@@ -31,7 +31,9 @@ from .control.adaptive import AdaptiveLaw
 from .control.cooperative import CooperativeController
 from .control.follower import FollowerForceControl
 from .control.leader import LeaderPositionControl
-from .errors import CoopCtrlError, ReachabilityError, StateError
+from .errors import CoopCtrlError, DimensionError, ReachabilityError, StateError
+from .kinematics import FrameState
+from .parameters import ParameterSet
 from .plant import SimulatedPlant
 from .reference import LeaderReference, TaskReference
 from .taskspace import PlanarTaskSpace
@@ -109,6 +111,13 @@ def unsupported(plant: object, controller: object) -> str | None:
             return f"{what} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
     if controller.law is not None and type(controller.law) is not AdaptiveLaw:
         return f"the adaptive law is a {type(controller.law).__name__}, not coopctrl's AdaptiveLaw"
+    if type(controller.parameters) is not ParameterSet:
+        return f"the parameters are a {type(controller.parameters).__name__}, not a ParameterSet"
+    path = controller.leader_reference.object_path
+    if type(path) is not TaskReference:
+        return f"the object's path is a {type(path).__name__}, not coopctrl's TaskReference"
+    if controller.leader_reference.system is not controller.system:
+        return "the leader reference solves its IK on another model than the controller's"
     for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
         for arm in (system.leader, system.follower):
             if arm.nv != system.task.dim:
@@ -238,12 +247,20 @@ def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
     """[D_b, D_a] at each RK4 step's start (and the last end) and middle, or empty arrays."""
     if plant.disturbance is None:
         return np.zeros(0), np.zeros(0)
+    width = plant.system.leader.nv + plant.system.follower.nv
 
     def rows(times: np.ndarray) -> np.ndarray:
         many = getattr(plant.disturbance, "many", None)
-        if many is not None:
-            return np.ascontiguousarray(many(times), dtype=float)
-        return np.array([np.concatenate(plant.disturbance(t)) for t in times.tolist()])
+        if many is None:
+            values = [np.concatenate(plant.disturbance(t)) for t in times.tolist()]
+            return np.array(values).reshape(len(times), -1)
+        values = np.ascontiguousarray(many(times), dtype=float)
+        if values.shape != (len(times), width):
+            raise DimensionError(
+                f"disturbance.many(times) must give one row of {width} torques [D_b, D_a]"
+                f" per time, got shape {values.shape} for {len(times)} times"
+            )
+        return values
 
     mids = np.array([t + half for t in starts[:-1].tolist()])
     return rows(starts), rows(mids)
@@ -259,7 +276,9 @@ def _reference_state(loop, reference: LeaderReference) -> None:
     history = np.array(
         [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in reference._recent]
     ).reshape(-1, 10)
-    loop.set_reference_history(solution.q, solution.pose, solution.jacobian, history)
+    loop.set_reference_history(
+        solution.q, solution.pose, solution.jacobian, solution.error, history
+    )
 
 
 @dataclass
@@ -341,32 +360,35 @@ def run(
     prepared = prepare(plant, controller, steps, log)
     loop, truth = prepared.loop, log.columns["true_parameters"]
     k = 0
-    while k < steps:
-        _apply_due_changes(plant, prepared.combined)
-        end = steps
-        pending = plant._pending
-        if pending:
-            # The change applies after the first period that ends at or after its time.
-            end = min(end, int(np.searchsorted(prepared.ends + 1e-12, pending[0].t)) + 1)
-        if progress is not None:
-            end = min(end, (k // 500 + 1) * 500)
-        done, failure, message = loop.run(k, end, prepared.packed)
-        truth[k : k + done] = monitor.true_parameters(k)
-        k += done
-        log.size = k
-        if failure:
-            _hand_back(loop, plant, controller)
+    try:
+        while k < steps:
+            end = steps
+            pending = plant._pending
+            if pending:
+                # The change applies after the first period that ends at or after its time.
+                end = min(end, int(np.searchsorted(prepared.ends + 1e-12, pending[0].t)) + 1)
+                end = max(end, k + 1)
+            if progress is not None:
+                end = min(end, (k // 500 + 1) * 500)
+            done, failure, message = loop.run(k, end, prepared.packed)
+            if done:
+                truth[k : k + done] = monitor.true_parameters(k)
+            k += done
+            log.size = k
             if failure == _STATE:
                 raise StateError(message)
             if failure == _REACHABILITY:
                 raise ReachabilityError(message)
-            log.diverged, log.message = True, message
-            return
-        plant.time = loop.time
-        if progress is not None:
-            progress(float(prepared.times[k - 1]))
-    _apply_due_changes(plant, prepared.combined)
-    _hand_back(loop, plant, controller)
+            if failure:
+                log.diverged, log.message = True, message
+                return
+            # What the plant does at the end of each step: apply the changes now due.
+            plant.time = loop.time
+            _apply_due_changes(plant, prepared.combined)
+            if progress is not None:
+                progress(float(prepared.times[k - 1]))
+    finally:
+        _hand_back(loop, plant, controller)
 
 
 def _apply_due_changes(plant: SimulatedPlant, combined) -> None:
@@ -380,12 +402,18 @@ def _apply_due_changes(plant: SimulatedPlant, combined) -> None:
 
 
 def _hand_back(loop, plant: SimulatedPlant, controller: CooperativeController) -> None:
-    """Leave the Python objects where the compiled run ended."""
+    """Leave the Python objects where the compiled run ended: the plant's state and time,
+    Phat, and the leader reference's warm start (its last solution and latest rows)."""
     plant.adopt(loop.state(), loop.time)
     plant._sensed = None
     if controller.law is not None:
         controller.law.estimate = loop.estimate()
     reference = controller.leader_reference
-    reference.q_guess = loop.reference_guess()
-    reference._solution = None
-    reference._recent.clear()
+    q, known, pose, jacobian, error, history = loop.reference_state()
+    reference.q_guess = q
+    reference._solution = (
+        (q.tobytes(), FrameState(q, pose, jacobian.reshape(3, 3), error)) if known else None
+    )
+    reference._recent[:] = [
+        (float(row[0]), row[1:4].copy(), row[4:7].copy(), row[7:10].copy()) for row in history
+    ]

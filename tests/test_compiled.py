@@ -16,7 +16,8 @@ import pytest
 
 from coopctrl import compiled
 from coopctrl.control import CooperativeController
-from coopctrl.errors import CoopCtrlError, StateError
+from coopctrl.errors import CoopCtrlError, DimensionError, StateError
+from coopctrl.plant import ParameterChange
 from coopctrl.scenario import apply_overrides, build_run, load_config
 from coopctrl.simulate import simulate
 
@@ -169,14 +170,16 @@ def test_a_run_can_go_on_in_the_other_loop():
     # warm start, so that the Python loop continues the same run.
     config = load_config("fig2")
     whole = build_run(config, "adaptive-robust")
-    reference = simulate(whole.plant, whole.controller, 0.4, engine="python").arrays()
+    expected = simulate(whole.plant, whole.controller, 0.4, engine="python").arrays()
     split = build_run(config, "adaptive-robust")
     first = simulate(split.plant, split.controller, 0.2, engine="compiled")
     assert split.plant.time == pytest.approx(0.2, abs=1e-12)
+    reference = split.controller.leader_reference
+    assert reference._solution is not None and len(reference._recent) == 4  # its warm start
     second = simulate(split.plant, split.controller, 0.2, engine="python")
     for name in ("q_leader", "v_follower", "wrench", "estimate", "tau_follower"):
         joined = np.concatenate([first.arrays()[name], second.arrays()[name]])
-        np.testing.assert_allclose(joined, reference[name], rtol=0, atol=TOLERANCE, err_msg=name)
+        np.testing.assert_allclose(joined, expected[name], rtol=0, atol=TOLERANCE, err_msg=name)
 
 
 def test_what_it_cannot_run_goes_to_python_with_the_reason():
@@ -243,4 +246,68 @@ def test_without_the_extension_auto_warns_once_and_runs_python(monkeypatch):
         warnings.simplefilter("error")
         simulate(run.plant, run.controller, 0.01)  # once is enough
     with pytest.raises(CoopCtrlError, match="not built"):
+        simulate(run.plant, run.controller, 0.01, engine="compiled")
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_an_error_between_stretches_leaves_the_run_where_it_stopped(engine):
+    # A parameter change is checked when it applies; the compiled loop applies it between
+    # two stretches, and must still hand the state back as the Python loop leaves it.
+    run = build_run(load_config("fig2"), "inverse-dynamics")
+    run.plant._pending.append(ParameterChange(0.05, {"object.mass": -1.0}))
+    with pytest.raises(CoopCtrlError, match="mass"):
+        simulate(run.plant, run.controller, 0.2, engine=engine)
+    assert run.plant.time == pytest.approx(0.05, abs=1e-12)
+    # The Python loop's state there, for both engines.
+    again = build_run(load_config("fig2"), "inverse-dynamics")
+    simulate(again.plant, again.controller, 0.05, engine="python")
+    np.testing.assert_allclose(run.plant.state, again.plant.state, rtol=0, atol=TOLERANCE)
+
+
+def _subclass(value):
+    """``value`` as an instance of a trivial subclass of its class (a researcher's variant)."""
+    variant = type(f"My{type(value).__name__}", (type(value),), {})
+    copied = object.__new__(variant)
+    copied.__dict__.update(value.__dict__)
+    return copied
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        ("parameters", "the parameters are a MyParameterSet"),
+        ("object_path", "the object's path is a MyTaskReference"),
+        ("reference_system", "another model than the controller's"),
+    ],
+)
+def test_what_the_compiled_twin_would_not_see_runs_in_python(change, expected):
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    controller = run.controller
+    if change == "parameters":
+        controller.parameters = _subclass(controller.parameters)
+    elif change == "object_path":
+        object.__setattr__(
+            controller.leader_reference,
+            "object_path",
+            _subclass(controller.leader_reference.object_path),
+        )
+    else:
+        controller.leader_reference.system = controller.system.copy()
+    assert expected in compiled.unsupported(run.plant, controller)
+    assert simulate(run.plant, controller, 0.01).engine == "python"
+
+
+def test_a_disturbance_of_the_wrong_shape_is_refused():
+    run = build_run(load_config("fig2"), "adaptive-robust")
+    pulses = run.plant.disturbance
+
+    class Transposed:
+        def __call__(self, t):
+            return pulses(t)
+
+        def many(self, times):
+            return pulses.many(times).T
+
+    run.plant.disturbance = Transposed()
+    with pytest.raises(DimensionError, match=r"one row of 6 torques .* got shape \(6, "):
         simulate(run.plant, run.controller, 0.01, engine="compiled")
