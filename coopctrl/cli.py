@@ -108,6 +108,7 @@ def _summary_line(metrics: dict) -> str:
     return (
         f"{metrics['scenario']}/{metrics['controller']}: RMS position error"
         f" {metrics['rms_position_error_m']:.4g} m; RMS force error {forces}; {estimates}"
+        f" ({metrics.get('engine', 'python')} loop)"
     )
 
 

@@ -67,7 +67,8 @@ def test_run_writes_the_folder(tmp_path, capsys):
     assert metrics["diverged"] is False
     for name in ("trajectory.npz", "run.json", "forces_errors.png", "estimates.png"):
         assert (folder / name).is_file()
-    assert "RMS position error" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "RMS position error" in out and "(compiled loop)" in out
 
 
 def test_diverged_run_exits_3_and_says_so(tmp_path, capsys):

@@ -1,5 +1,6 @@
-"""The fast path reproduces what the code did before any speed work (tests/data/, recorded by
-tests/data/record_regression.py at fd47fec, before the speed work started).
+"""Both loops reproduce what the code did before any speed work (tests/data/, recorded by
+tests/data/record_regression.py at fd47fec, before the speed work started): the Python
+loop (simulate's engine="python") and the compiled one (engine="compiled", coopctrl/_loop.cpp).
 
 The closed loop amplifies last-bit differences tenfold every 0.13 s or so: moving one start
 joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
