@@ -1193,26 +1193,29 @@ namespace coopctrl
     return out;
   }
 
-  Array rnea(ArmModel & arm, const Array & q, const Array & v, const Array & a)
+  /// ``algorithm(model, data, q, v, x)`` of an arm on three arrays of nv numbers (for tests:
+  /// RNEA with x = qdd, ABA with x = tau).
+  template<typename Algorithm>
+  Array on_state(
+    ArmModel & arm, const Array & q, const Array & v, const Array & x, Algorithm algorithm)
   {
     const int n = arm.model.nv;
     Eigen::Map<const VecX> Q(data_of(q, n, "q"), n), V(data_of(v, n, "v"), n),
-      A(data_of(a, n, "a"), n);
-    const VecX tau = pin::rnea(arm.model, arm.data, Q, V, A);
+      X(data_of(x, n, "third argument"), n);
+    const VecX result = algorithm(arm.model, arm.data, Q, V, X);
     Array out(n);
-    std::copy(tau.data(), tau.data() + n, out.mutable_data());
+    std::copy(result.data(), result.data() + n, out.mutable_data());
     return out;
+  }
+
+  Array rnea(ArmModel & arm, const Array & q, const Array & v, const Array & a)
+  {
+    return on_state(arm, q, v, a, [](auto &... args) { return pin::rnea(args...); });
   }
 
   Array aba(ArmModel & arm, const Array & q, const Array & v, const Array & tau)
   {
-    const int n = arm.model.nv;
-    Eigen::Map<const VecX> Q(data_of(q, n, "q"), n), V(data_of(v, n, "v"), n),
-      T(data_of(tau, n, "tau"), n);
-    const VecX a = pin::aba(arm.model, arm.data, Q, V, T);
-    Array out(n);
-    std::copy(a.data(), a.data() + n, out.mutable_data());
-    return out;
+    return on_state(arm, q, v, tau, [](auto &... args) { return pin::aba(args...); });
   }
 
   py::tuple frame_kinematics(ArmModel & arm, int k, const Array & q)
