@@ -37,6 +37,16 @@ def identity(n: int) -> np.ndarray:
     return eye
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``numpy.cross(a, b)`` for two 3-vectors, bit for bit, at a thirtieth of its cost.
+
+    numpy.cross forms each component as one product minus another, as here; its cost is
+    the axis handling around them (20 us against 0.6 us per call on this machine).
+    """
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``numpy.linalg.solve(A, b)`` for one square float matrix; ``b`` a vector or a matrix."""
     if _umath_linalg is None:  # pragma: no cover

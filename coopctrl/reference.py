@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from . import _linalg
 from .errors import GainError, ScenarioError
 from .kinematics import (
     FrameState,
@@ -388,8 +389,8 @@ def rpy_motion(
         rpy_acc[2] * e_z
         + rpy_acc[1] * a_y
         + rpy_acc[0] * a_x
-        + np.cross(w_yaw, w_pitch)
-        + np.cross(w_yaw + w_pitch, w_roll)
+        + _linalg.cross(w_yaw, w_pitch)
+        + _linalg.cross(w_yaw + w_pitch, w_roll)
     )
     return pin.rpy.rpyToMatrix(roll, pitch, yaw), omega, alpha
 
@@ -416,11 +417,13 @@ def rigid_point_motion(
     """
     r = placement.rotation.dot(offset.translation)
     omega, alpha = twist[3:], acceleration[3:]
-    spin = np.cross(omega, r)
+    spin = _linalg.cross(omega, r)
     return (
         placement * offset,
         np.concatenate([twist[:3] + spin, omega]),
-        np.concatenate([acceleration[:3] + np.cross(alpha, r) + np.cross(omega, spin), alpha]),
+        np.concatenate(
+            [acceleration[:3] + _linalg.cross(alpha, r) + _linalg.cross(omega, spin), alpha]
+        ),
     )
 
 

@@ -128,6 +128,17 @@ def test_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
         _linalg.solve(np.zeros((3, 3)), b)
 
 
+def test_cross_product_is_numpys_bit_for_bit() -> None:
+    # The spatial reference's omega x r, over magnitudes from 1e-6 to 1e6 and signed zeros.
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        a = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
+        b = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
+        np.testing.assert_array_equal(_linalg.cross(a, b), np.cross(a, b))
+    for a, b in ((np.zeros(3), -np.ones(3)), (np.array([1.0, -0.0, 0.0]), np.ones(3))):
+        np.testing.assert_array_equal(np.signbit(_linalg.cross(a, b)), np.signbit(np.cross(a, b)))
+
+
 @pytest.mark.parametrize("n", [2, 3])
 def test_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
     rng = np.random.default_rng(8)
