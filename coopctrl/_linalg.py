@@ -75,6 +75,27 @@ def surely_regular(J: np.ndarray, min_sigma: float) -> bool:
     return regular_inverse(J, min_sigma) is not None
 
 
+def proves_regular(J: np.ndarray, J_inv: np.ndarray, min_sigma: float) -> bool:
+    """Whether ``J_inv``, a computed inverse of J, proves J regular.
+
+    Regular means sigma_min(J) >= ``min_sigma`` max(1, sigma_max(J)), as in
+    :func:`coopctrl.model.invert_jacobian`. The proof: sigma_min = 1 / ||J^-1||_2 >=
+    1 / ||J^-1||_F and sigma_max <= ||J||_F; a factor 2 covers the rounding of the
+    computed inverse (relative error about cond(J) times the unit roundoff, which the
+    bound keeps far below 1/2). False only means "look closer".
+    """
+    frob = math.sqrt(_sum_of_squares(J))
+    inverse_frob = math.sqrt(_sum_of_squares(J_inv))
+    if not (math.isfinite(frob) and math.isfinite(inverse_frob)):
+        return False
+    return 2.0 * inverse_frob * min_sigma * max(1.0, frob) <= 1.0
+
+
+def _sum_of_squares(x: np.ndarray) -> float:
+    flat = x.reshape(-1)
+    return float(flat.dot(flat))
+
+
 def regular_inverse(J: np.ndarray, min_sigma: float) -> np.ndarray | None:
     """J^-1 in closed form (adjugate over determinant) if :func:`surely_regular`, else None.
 

@@ -359,9 +359,10 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
     """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose.
 
     Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
-    skipped when a cheap bound already proves the pose regular, and then a small J is
-    inverted in closed form (:func:`coopctrl._linalg.regular_inverse`). A wide Jacobian
-    (a redundant arm) gets the damped pseudo-inverse of :func:`pseudo_inverse` instead.
+    skipped when a cheap bound already proves the pose regular: a 2 x 2 or 3 x 3 J is then
+    inverted in closed form (:func:`coopctrl._linalg.regular_inverse`), a larger one's
+    LAPACK inverse bounds sigma_min itself (:func:`coopctrl._linalg.proves_regular`). A
+    wide Jacobian (a redundant arm) gets the damped pseudo-inverse of :func:`pseudo_inverse`.
     """
     if J.shape[0] < J.shape[1]:
         return pseudo_inverse(J, what, min_sigma)
@@ -370,6 +371,16 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
     inverse = _linalg.regular_inverse(J, min_sigma)
     if inverse is not None:
         return inverse
+    if J.shape[0] > 3:
+        # Larger arms: the inverse itself bounds sigma_min, so the SVD only decides near
+        # the threshold; the inverse returned is the one returned after the SVD.
+        try:
+            with np.errstate(all="ignore"):
+                inverse = _linalg.inv(J)
+        except np.linalg.LinAlgError:
+            inverse = None
+        if inverse is not None and _linalg.proves_regular(J, inverse, min_sigma):
+            return inverse
     sigma = np.linalg.svd(J, compute_uv=False)
     if sigma[-1] < min_sigma * max(1.0, sigma[0]):
         raise SingularityError(

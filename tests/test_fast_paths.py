@@ -171,11 +171,39 @@ def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
                     assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
 
 
-def test_invert_jacobian_still_refuses_a_singular_pose() -> None:
+@pytest.mark.parametrize("n", [4, 6, 7])
+def test_inverse_bound_never_passes_a_singular_jacobian(n: int) -> None:
+    # Larger square arms (UR5: 6): the computed inverse proves regularity, else the SVD.
+    rng = np.random.default_rng(9)
+    proven = 0
+    for scale in (1e-3, 1.0, 1e3):
+        for closeness in (0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, 1.0):
+            for _ in range(60):
+                U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
+                sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
+                sigma[-1] = closeness * max(1.0, sigma[0])
+                J = U @ np.diag(sigma) @ Vt
+                exact = np.linalg.svd(J, compute_uv=False)
+                try:
+                    with np.errstate(all="ignore"):
+                        inverse = _linalg.inv(J)
+                except np.linalg.LinAlgError:
+                    continue
+                if _linalg.proves_regular(J, inverse, SINGULAR_MIN):
+                    proven += 1
+                    assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
+                    np.testing.assert_array_equal(invert_jacobian(J, "test"), np.linalg.inv(J))
+    assert proven > 300  # the shortcut is taken where the pose is well inside
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_invert_jacobian_still_refuses_a_singular_pose(n: int) -> None:
     from coopctrl.errors import SingularityError
 
     with pytest.raises(SingularityError, match="singular"):
-        invert_jacobian(np.diag([1.0, 1.0, 1e-9]), "test")
+        invert_jacobian(np.diag([1.0] * (n - 1) + [1e-9]), "test")
+    with pytest.raises(SingularityError, match="singular"):
+        invert_jacobian(np.zeros((n, n)), "test")
 
 
 def test_leader_reference_reuses_nothing_after_its_guess_is_replaced() -> None:
