@@ -91,32 +91,31 @@ def unsupported(plant: object, controller: object) -> str | None:
     """Why the compiled loop cannot run this plant and controller, or None if it can."""
     if _loop is None:
         return _IMPORT_ERROR
-    for value, kind, what in (
-        (plant, SimulatedPlant, "the plant"),
-        (controller, CooperativeController, "the controller"),
-    ):
-        if type(value) is not kind:
-            return f"{what} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
+    reason = _foreign(plant, SimulatedPlant, "the plant is") or _foreign(
+        controller, CooperativeController, "the controller is"
+    )
+    if reason:
+        return reason
     for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
         if type(system.task) is not PlanarTaskSpace:
             return f"the {whose}'s task space is {system.task.name}; the compiled loop is planar"
-    checks = (
-        (getattr(controller, "leader", None), LeaderPositionControl, "the leader's control"),
-        (getattr(controller, "follower", None), FollowerForceControl, "the follower's control"),
-        (getattr(controller, "leader_reference", None), LeaderReference, "the leader reference"),
-        (getattr(controller, "force_reference", None), TaskReference, "the force reference"),
-    )
-    for value, kind, what in checks:
-        if type(value) is not kind:
-            return f"{what} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
-    if controller.law is not None and type(controller.law) is not AdaptiveLaw:
-        return f"the adaptive law is a {type(controller.law).__name__}, not coopctrl's AdaptiveLaw"
-    if type(controller.parameters) is not ParameterSet:
-        return f"the parameters are a {type(controller.parameters).__name__}, not a ParameterSet"
-    path = controller.leader_reference.object_path
-    if type(path) is not TaskReference:
-        return f"the object's path is a {type(path).__name__}, not coopctrl's TaskReference"
-    if controller.leader_reference.system is not controller.system:
+    reference = controller.leader_reference
+    parts = [
+        (controller.leader, LeaderPositionControl, "the leader's control is"),
+        (controller.follower, FollowerForceControl, "the follower's control is"),
+        (reference, LeaderReference, "the leader reference is"),
+        (controller.force_reference, TaskReference, "the force reference is"),
+        (controller.parameters, ParameterSet, "the parameters are"),
+    ]
+    if controller.law is not None:
+        parts.append((controller.law, AdaptiveLaw, "the adaptive law is"))
+    if type(reference) is LeaderReference:
+        parts.append((reference.object_path, TaskReference, "the object's path is"))
+    for value, kind, what in parts:
+        reason = _foreign(value, kind, what)
+        if reason:
+            return reason
+    if reference.system is not controller.system:
         return "the leader reference solves its IK on another model than the controller's"
     for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
         for arm in (system.leader, system.follower):
@@ -129,6 +128,16 @@ def unsupported(plant: object, controller: object) -> str | None:
             if reason:
                 return f"the {whose}'s {arm.name}: {reason}"
     return None
+
+
+def _foreign(value: object, kind: type, subject: str) -> str | None:
+    """Why ``value`` is not what the compiled twin mirrors: coopctrl's own ``kind`` exactly.
+
+    ``subject`` names it with its verb ("the plant is").
+    """
+    if type(value) is kind:
+        return None
+    return f"{subject} a {type(value).__name__}, not coopctrl's {kind.__name__}"
 
 
 def _model_unsupported(model: pin.Model) -> str | None:
