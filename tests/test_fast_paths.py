@@ -156,43 +156,41 @@ def test_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
     assert inverted > 1000
 
 
-@pytest.mark.parametrize("n", [2, 3])
-def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
-    rng = np.random.default_rng(6)
+def _near_singular(n: int, seed: int, per_case: int):
+    """(J, its exact singular values) for n x n Jacobians from well inside to singular:
+    three scales, and the smallest singular value from 0 to 1 times max(1, sigma_max)."""
+    rng = np.random.default_rng(seed)
     for scale in (1e-3, 1.0, 1e3):
         for closeness in (0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, 1.0):
-            for _ in range(100):
+            for _ in range(per_case):
                 U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
                 sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
                 sigma[-1] = closeness * max(1.0, sigma[0])
                 J = U @ np.diag(sigma) @ Vt
-                exact = np.linalg.svd(J, compute_uv=False)
-                if _linalg.surely_regular(J, SINGULAR_MIN):
-                    assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
+                yield J, np.linalg.svd(J, compute_uv=False)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
+    for J, exact in _near_singular(n, seed=6, per_case=100):
+        if _linalg.surely_regular(J, SINGULAR_MIN):
+            assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
 
 
 @pytest.mark.parametrize("n", [4, 6, 7])
 def test_inverse_bound_never_passes_a_singular_jacobian(n: int) -> None:
     # Larger square arms (UR5: 6): the computed inverse proves regularity, else the SVD.
-    rng = np.random.default_rng(9)
     proven = 0
-    for scale in (1e-3, 1.0, 1e3):
-        for closeness in (0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, 1.0):
-            for _ in range(60):
-                U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
-                sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
-                sigma[-1] = closeness * max(1.0, sigma[0])
-                J = U @ np.diag(sigma) @ Vt
-                exact = np.linalg.svd(J, compute_uv=False)
-                try:
-                    with np.errstate(all="ignore"):
-                        inverse = _linalg.inv(J)
-                except np.linalg.LinAlgError:
-                    continue
-                if _linalg.proves_regular(J, inverse, SINGULAR_MIN):
-                    proven += 1
-                    assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
-                    np.testing.assert_array_equal(invert_jacobian(J, "test"), np.linalg.inv(J))
+    for J, exact in _near_singular(n, seed=9, per_case=60):
+        try:
+            with np.errstate(all="ignore"):
+                inverse = _linalg.inv(J)
+        except np.linalg.LinAlgError:
+            continue
+        if _linalg.proves_regular(J, inverse, SINGULAR_MIN):
+            proven += 1
+            assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
+            np.testing.assert_array_equal(invert_jacobian(J, "test"), np.linalg.inv(J))
     assert proven > 300  # the shortcut is taken where the pose is well inside
 
 
