@@ -311,3 +311,18 @@ def test_a_disturbance_of_the_wrong_shape_is_refused():
     run.plant.disturbance = Transposed()
     with pytest.raises(DimensionError, match=r"one row of 6 torques .* got shape \(6, "):
         simulate(run.plant, run.controller, 0.01, engine="compiled")
+
+
+def test_the_compiled_controller_never_reads_the_plant_truth():
+    # Its twin models are built from the controller's nominal system; only the plant's twin
+    # sees the truth. A 500 kg object in the plant changes nothing the controller commands
+    # in the first period (same measurement), but does change where the plant goes.
+    runs = [build_run(load_config("fig2"), "adaptive-robust") for _ in range(2)]
+    runs[1].plant.system.leader.set_inertia(
+        "object", pin.Inertia(500.0, np.zeros(3), np.diag([50.0, 50.0, 50.0]))
+    )
+    logs = [simulate(run.plant, run.controller, 0.001, engine="compiled") for run in runs]
+    first, second = (log.arrays() for log in logs)
+    for name in ("tau_leader", "tau_follower", "estimate", "U"):
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+    assert not np.allclose(runs[0].plant.v_leader, runs[1].plant.v_leader, rtol=0, atol=1e-6)
