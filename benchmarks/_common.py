@@ -267,8 +267,26 @@ def results_parser(description: str, quick_help: str) -> argparse.ArgumentParser
     parser.add_argument("--load", type=Path, help="read results from this JSON file, no run")
     parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
     parser.add_argument("--quick", action="store_true", help=quick_help)
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--jobs", type=_jobs, default=2, help="worker processes (default 2)")
     return parser
+
+
+def _jobs(text: str) -> int:
+    """--jobs: a whole number >= 1."""
+    jobs = int(text)
+    if jobs < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {jobs}")
+    return jobs
+
+
+def print_changes(
+    compare: Path | None, data: dict[str, Any], comparable: Callable[[dict], dict]
+) -> None:
+    """With ``--compare OLD.json``: what changed from it to ``data`` (both via ``comparable``)."""
+    if compare is None:
+        return
+    print(f"\nchange against {compare}:")
+    print(format_changes(comparable(load_json(compare)), comparable(data)))
 
 
 def provenance(data: dict[str, Any], runs: str) -> str:

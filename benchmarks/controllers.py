@@ -40,10 +40,10 @@ from _common import (
     case_config,
     command_line,
     control_period,
-    format_changes,
     load_json,
     machine,
     parallel_map,
+    print_changes,
     provenance,
     readme_region_text,
     results_parser,
@@ -211,8 +211,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     if args.load:
         data = load_json(args.load)
     else:
@@ -235,9 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         save_json(args.save, data)
     if args.update_readme:
         update_readme(region)
-    if args.compare:
-        print(f"\nchange against {args.compare}:")
-        print(format_changes(_comparable(load_json(args.compare)), _comparable(data)))
+    print_changes(args.compare, data, _comparable)
     return 0
 
 

@@ -51,10 +51,10 @@ from _common import (
     case_config,
     command_line,
     control_period,
-    format_changes,
     load_json,
     machine,
     parallel_map,
+    print_changes,
     results_parser,
     run,
     save_json,
@@ -706,8 +706,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     trajectories: dict = {}
     if args.load:
         data = load_json(args.load)
@@ -720,9 +718,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"figure -> {path}", file=sys.stderr)
     if args.save:
         save_json(args.save, data)
-    if args.compare:
-        print(f"\nchange against {args.compare}:")
-        print(format_changes(_comparable(load_json(args.compare)), _comparable(data)))
+    print_changes(args.compare, data, _comparable)
     return 0
 
 

@@ -36,10 +36,10 @@ from _common import (
     REPO,
     command_line,
     control_period,
-    format_changes,
     load_json,
     machine,
     parallel_map,
+    print_changes,
     provenance,
     readme_region_text,
     results_parser,
@@ -245,8 +245,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--markdown", action="store_true", help="print README's region only")
     parser.add_argument("--update-readme", action="store_true", help="write the table into README")
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     if args.load:
         data = load_json(args.load)
     else:
@@ -263,9 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         save_json(args.save, data)
     if args.update_readme:
         update_readme(region)
-    if args.compare:
-        print(f"\nchange against {args.compare}:")
-        print(format_changes(_comparable(load_json(args.compare)), _comparable(data)))
+    print_changes(args.compare, data, _comparable)
     return 0
 
 
