@@ -273,7 +273,10 @@ def results_parser(description: str, quick_help: str) -> argparse.ArgumentParser
 
 def _jobs(text: str) -> int:
     """--jobs: a whole number >= 1."""
-    jobs = int(text)
+    try:
+        jobs = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if jobs < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {jobs}")
     return jobs
