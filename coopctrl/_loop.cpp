@@ -401,7 +401,8 @@ namespace coopctrl
     // State [q_b, q_a, v_b, v_a] and time.
     Eigen::Matrix<double, 12, 1> state;
     double time = 0.0;
-    Sensor sensed; // at ``state``
+    Sensor sensed;       // at ``state``
+    Sensor stage_sensor; // at an inner RK4 stage
     Mat6X full, full_contact;
     Eigen::Matrix<double, 12, 4> stages; // RK4 stage derivatives [v; qdd], a column each
     // Disturbances [D_b, D_a] at t, t + h/2 of each substep (and at the end), or none.
@@ -414,6 +415,7 @@ namespace coopctrl
       full(6, 6), full_contact(6, 6)
     {
       sensed.relative.resize(3, 6);
+      stage_sensor.relative.resize(3, 6);
     }
 
     /// _kinematics: F_a and J_a - J_c at joint positions q (one Jacobian pass).
@@ -487,8 +489,6 @@ namespace coopctrl
       const double w1 = h / 6, w2 = h / 3;
       Eigen::Matrix<double, 12, 1> x = state, y;
       double t = time;
-      Sensor stage_sensor;
-      stage_sensor.relative.resize(3, 6);
       for (int s = 0; s < substeps; ++s, ++substep_index)
       {
         const double * d0 = disturbance_at ? disturbance_at + 6 * substep_index : nullptr;
