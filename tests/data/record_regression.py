@@ -3,9 +3,13 @@
 Run from the repository root, before speed work:
 
     .venv/bin/python tests/data/record_regression.py [--samples] [--steps] [--metrics]
+        [--group planar|spatial]
 
 (no flag: all three). Each part is a separate file, so that one can be recorded without
-touching the others:
+touching the others. ``--group planar`` (the default) records fig2 and fig3 into
+``regression_*``; ``--group spatial`` records ur5_box and panda_box into
+``regression_spatial_*`` (recorded at 39c9432, before the one-core work: the Python loop,
+which then ran every spatial case):
 
 - ``--samples``, ``regression_samples.npz``: the first 3 s of fig2 (through the
   disturbance pulses) and fig3 (through the parameter step) with adaptive-robust, every
@@ -35,7 +39,11 @@ from coopctrl.scenario import build_run, load_config
 from coopctrl.simulate import simulate
 
 HERE = Path(__file__).parent
-CASES = ("fig2", "fig3")
+#: The cases of each group, and the prefix of its files.
+GROUPS = {
+    "planar": (("fig2", "fig3"), "regression"),
+    "spatial": (("ur5_box", "panda_box"), "regression_spatial"),
+}
 CONTROLLER = "adaptive-robust"
 
 SIGNALS = (
@@ -53,8 +61,14 @@ SECONDS = 3.0  # [s] simulated of each case for the samples
 EVERY = 100  # keep one control period in this many
 
 STEP_EVERY = 20  # one transition in this many periods, over the whole run
-#: Periods next to fig3's parameter step at 2 s (period 2000 starts with the new truth).
-STEP_EXTRA = (1999, 2000, 2001, 9999)
+#: Periods next to the parameter steps (fig3 at 2 s: period 2000 starts with the new truth;
+#: the spatial cases at 5 s) and the last period.
+STEP_EXTRA = {
+    "fig2": (1999, 2000, 2001, 9999),
+    "fig3": (1999, 2000, 2001, 9999),
+    "ur5_box": (4999, 5000, 5001, 9999),
+    "panda_box": (4999, 5000, 5001, 9999),
+}
 #: The plant's state, read from its public attributes.
 PLANT_STATE = ("q_leader", "v_leader", "q_follower", "v_follower")
 #: What one period's ControlOutput carries besides the estimate before the update.
@@ -72,7 +86,7 @@ def record_steps(case: str) -> dict[str, np.ndarray]:
     run = build_run(load_config(case), CONTROLLER)
     plant, controller = run.plant, run.controller
     steps = round(run.duration / controller.period)
-    wanted = set(range(0, steps, STEP_EVERY)) | {k for k in STEP_EXTRA if k < steps}
+    wanted = set(range(0, steps, STEP_EVERY)) | {k for k in STEP_EXTRA[case] if k < steps}
     rows: dict[str, list[np.ndarray]] = {}
     counter = {"k": -1}
     pending: dict[str, np.ndarray] = {}
@@ -138,25 +152,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", action="store_true", help="regression_samples.npz")
     parser.add_argument("--steps", action="store_true", help="regression_steps.npz")
     parser.add_argument("--metrics", action="store_true", help="regression_metrics.json")
+    parser.add_argument("--group", choices=sorted(GROUPS), default="planar")
     args = parser.parse_args(argv)
+    cases, prefix = GROUPS[args.group]
     every = not (args.samples or args.steps or args.metrics)
     if every or args.samples:
         samples = {}
-        for case in CASES:
+        for case in cases:
             samples.update(record(case))
-        path = HERE / "regression_samples.npz"
+        path = HERE / f"{prefix}_samples.npz"
         np.savez_compressed(path, **samples)
         print(f"wrote {path}")
     if every or args.steps:
         transitions = {}
-        for case in CASES:
+        for case in cases:
             transitions.update(record_steps(case))
-        path = HERE / "regression_steps.npz"
+        path = HERE / f"{prefix}_steps.npz"
         np.savez_compressed(path, **transitions)
         print(f"wrote {path}")
     if every or args.metrics:
-        path = HERE / "regression_metrics.json"
-        metrics = {case: record_metrics(case) for case in CASES}
+        path = HERE / f"{prefix}_metrics.json"
+        metrics = {case: record_metrics(case) for case in cases}
         path.write_text(json.dumps(metrics, indent=2) + "\n")
         print(f"wrote {path}")
     return 0
