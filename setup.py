@@ -1,10 +1,19 @@
-"""Build coopctrl's compiled loop, ``coopctrl/_loop.cpp``, against Pinocchio's headers.
+"""Build coopctrl's compiled core, ``core/*.cpp``, against Pinocchio's headers.
 
 Everything else about the package is in ``pyproject.toml``. The headers come from its
 build requirements: ``libpinocchio``, ``cmeel-boost`` and ``cmeel-eigen`` are cmeel
 wheels, which install C++ headers into ``<site-packages>/cmeel.prefix/include``.
 Pinocchio is used header-only (no library is linked), so the extension does not depend
 on the version of ``pin`` installed beside it at run time.
+
+The core's units compile two at a time (``COOPCTRL_BUILD_JOBS``, default 2). A developer
+build that recompiles only the edited units keeps its objects in ``build/``:
+
+    .venv/bin/python setup.py build_ext --inplace
+
+(``core/model.cpp`` holds every Pinocchio algorithm and takes most of the time; a law's
+unit recompiles in seconds. A header edit needs ``--force``, since only a unit newer than
+its object is recompiled.)
 """
 
 from __future__ import annotations
@@ -13,7 +22,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from pybind11.setup_helpers import Pybind11Extension, build_ext
+from pybind11.setup_helpers import ParallelCompile, Pybind11Extension, build_ext, naive_recompile
 from setuptools import setup
 from setuptools.command.build_py import build_py
 
@@ -49,6 +58,7 @@ class BuildPy(build_py):
         shutil.copytree(HERE / "urdf", target, dirs_exist_ok=True)
 
 
+ParallelCompile("COOPCTRL_BUILD_JOBS", default=2, needs_recompile=naive_recompile).install()
 includes = sorted(
     {
         header_dir("pinocchio/multibody.hpp"),
@@ -60,11 +70,11 @@ setup(
     ext_modules=[
         Pybind11Extension(
             "coopctrl._loop",
-            ["coopctrl/_loop.cpp"],
+            sorted(str(path.relative_to(HERE)) for path in (HERE / "core").glob("*.cpp")),
             include_dirs=[*includes, *(str(Path(d) / "eigen3") for d in includes)],
             define_macros=PINOCCHIO_DEFINES,
             cxx_std=17,
-            extra_compile_args=["-O2", "-g0"],
+            extra_compile_args=["-O3", "-g0"],
             # Without a C++17 compiler the install goes on without it: coopctrl then runs
             # the Python loop and says so (coopctrl.compiled). CI requires it to be built.
             optional=True,

@@ -1,8 +1,9 @@
-"""Speed of the closed loop on the paper's fig2 case (adaptive-robust), against its floor.
+"""Speed of the closed loop on every shipped case (adaptive-robust), against its floor.
 
 Run from the repository root:
 
-    .venv/bin/python benchmarks/speed.py [--save PATH] [--compare OLD.json] [--quick]
+    .venv/bin/python benchmarks/speed.py [--case NAME ...] [--repeats 5] [--save PATH]
+        [--compare OLD.json] [--quick]
 
 In one run it measures the median and p95 of one controller step, one plant step (RK4,
 one control period) and one full step (measure + controller + plant); the "floor", the
@@ -12,10 +13,14 @@ right after each step; the wall time of the whole case through
 (per period; the object's pose and eq 34 after the run, in batches); and the peak memory.
 Ratios (step / floor, simulated / wall time) come from the same run, since the machine is
 shared and noisy.
-The same is measured for the compiled loop (``coopctrl/_loop.cpp``, the default engine of
-this case): its step on its own clock (measure + controller, plant), one period called
-from Python, its floor (the same Pinocchio calls made from C++, interleaved likewise) and
-the case's wall time; the two loops' case times come from the same run, interleaved.
+The same is measured for the compiled loop (``core/``, the default engine): its step on
+its own clock (measure + controller, plant), one period called from Python, its floor and
+the case's wall time; the two loops' case times come from the same run, interleaved
+(``--repeats`` runs each). The compiled loop's floor is exactly the Pinocchio calls that
+period made: the core counts each call by kind and model, and the floor makes those
+calls again from C++ right after the period (``floor_calls`` in the results gives the
+most frequent counts). The Python loop's floor is the planar case's call list from
+Python (:func:`floor_calls`), a rough guide in space, where the IK may iterate more.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
 ``--quick`` (few iterations, a 0.2 s case) only checks that the script runs.
 """
@@ -37,7 +42,7 @@ import pinocchio as pin
 
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import apply_overrides, build_run, load_config, shipped_scenarios
 
 CASE = "fig2"
 CONTROLLER = "adaptive-robust"
@@ -55,8 +60,8 @@ def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
     }
 
 
-def _config(quick: bool) -> dict:
-    config = load_config(CASE)
+def _config(case: str, quick: bool) -> dict:
+    config = load_config(case)
     return apply_overrides(config, ["duration=0.2"]) if quick else config
 
 
@@ -77,14 +82,18 @@ def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[
     clocks = np.zeros((steps, 2))
     clock = time.perf_counter_ns
     calls, floor = [], []
+    counts = []
     for k in range(steps):
+        before = loop.calls()
         t0 = clock()
         _, failure, message = loop.run(k, k + 1, packed, clocks)
         t1 = clock()
         if failure:
-            raise RuntimeError(f"the {CASE} case diverged in the compiled loop: {message}")
-        floor.append(float(loop.floor_calls(1)[0]))
+            raise RuntimeError(f"the case diverged in the compiled loop: {message}")
+        made = _made(before, loop.calls())
+        floor.append(float(loop.floor_calls(made, 1)[0]))
         calls.append(t1 - t0)
+        counts.append(made)
     kept = slice(warmup, None)
     control, plant = clocks[kept, 0], clocks[kept, 1]
     return {
@@ -93,7 +102,25 @@ def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[
         "full_step": _stats(control + plant),
         "call": _stats(calls[kept]),
         "floor": _stats(floor[kept]),
+        "floor_calls": _typical(counts[kept]),
     }
+
+
+def _made(before: tuple, after: tuple) -> tuple:
+    """The Pinocchio calls made between two readings of ``Loop.calls()``, per model."""
+    return tuple(
+        {name: after[model][name] - before[model][name] for name in after[model]}
+        for model in range(len(after))
+    )
+
+
+def _typical(counts: list) -> dict:
+    """The most frequent per-period call counts, named by model, and how often they occur."""
+    keys = [json.dumps(made, sort_keys=True) for made in counts]
+    typical = max(set(keys), key=keys.count)
+    named = dict(zip(("leader", "follower", "both"), json.loads(typical), strict=True))
+    calls = {model: {k: v for k, v in made.items() if v} for model, made in named.items()}
+    return {"calls": calls, "share_of_periods": keys.count(typical) / len(keys)}
 
 
 def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
@@ -244,7 +271,7 @@ def _run_case(config: dict, engine: str):
     log = simulate_module.simulate(run.plant, run.controller, run.duration, engine=engine)
     t2 = time.perf_counter_ns()
     if log.diverged:
-        raise RuntimeError(f"the {CASE} case diverged: {log.message}")
+        raise RuntimeError(f"the {run.name} case diverged: {log.message}")
     if log.engine != engine:
         raise RuntimeError(f"asked for the {engine} loop, {log.engine} ran")
     return t1 - t0, t2 - t1, run
@@ -289,14 +316,14 @@ def peak_memory(config: dict, engine: str = "python") -> dict[str, float]:
     return {"tracemalloc_peak_mib": peak / 2**20, "maxrss_mib": maxrss_kib / 2**10}
 
 
-def measure_all(quick: bool) -> dict:
-    """Every measurement of one run, as a JSON-ready dict."""
-    config = _config(quick)
+def measure_all(quick: bool, case_name: str = CASE, repeats: int = 5) -> dict:
+    """Every measurement of one case, as a JSON-ready dict."""
+    config = _config(case_name, quick)
     warmup, iterations = (20, 100) if quick else (300, 3000)
     loop = time_loop(config, warmup, iterations)
     fast = time_compiled(config, warmup, iterations)
     logging = time_logging(config, 50 if quick else 2000)
-    cases = time_cases(config, 1 if quick else 3)
+    cases = time_cases(config, 1 if quick else repeats)
     case = cases["python"]
     # Compiled first: the process's peak RSS only grows.
     fast_memory = peak_memory(config, "compiled")
@@ -305,7 +332,7 @@ def measure_all(quick: bool) -> dict:
     fast_full = fast["full_step"]["median_ns"]
     return {
         "meta": {
-            "case": CASE,
+            "case": case_name,
             "controller": CONTROLLER,
             "quick": quick,
             "date": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -414,15 +441,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--save", type=Path, help="write the results to this JSON file")
     parser.add_argument("--compare", type=Path, help="print the change against this JSON file")
     parser.add_argument("--quick", action="store_true", help="few iterations, a 0.2 s case")
+    parser.add_argument(
+        "--case",
+        dest="cases",
+        action="append",
+        choices=shipped_scenarios(),
+        help="a shipped scenario (repeatable; default: every shipped one)",
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=5, help="interleaved runs of each whole case (median)"
+    )
     args = parser.parse_args(argv)
     old = json.loads(args.compare.read_text()) if args.compare else None
-    results = measure_all(args.quick)
-    print_table(results)
-    if old is not None:
+    results = {}
+    for case in args.cases or shipped_scenarios():
+        results[case] = measure_all(args.quick, case, args.repeats)
+        print_table(results[case])
+        before = (old or {}).get("cases", {}).get(case)
+        if before is None and old is not None and old.get("meta", {}).get("case") == case:
+            before = old  # a file of one case, as this script wrote before --case
+        if before is not None:
+            print()
+            print_comparison(before, results[case])
         print()
-        print_comparison(old, results)
     if args.save:
-        args.save.write_text(json.dumps(results, indent=2) + "\n")
+        args.save.write_text(json.dumps({"cases": results}, indent=2) + "\n")
         print(f"wrote {args.save}")
     return 0
 

@@ -1,21 +1,23 @@
 """The closed loop compiled: plant, leader reference and controller in C++ on Pinocchio.
 
 :func:`coopctrl.simulate.simulate` runs a loop here when it can (``engine="auto"``, the
-default): the paper's planar case, square arms, and the library's own plant, references
-and controller classes. ``coopctrl/_loop.cpp`` mirrors, line for line, the Python modules
-that specify it (:mod:`coopctrl.plant`, :mod:`coopctrl.reference`,
-:mod:`coopctrl.control`): those stay the reference implementation and the tests hold the
-two to 1e-9 (``tests/test_compiled.py``, ``tests/test_regression.py``). Pinocchio still
-supplies every model quantity: the models are rebuilt in C++ from the Python models'
-joints, placements and inertias (:func:`arm_model`).
+default): every shipped case (planar or spatial task, square or redundant arms) with the
+library's own plant, references and controller classes. ``core/*.cpp`` (one unit per
+concept: plant, task space, reference, leader law, follower law, adaptive law, robust
+term, loop) mirrors the Python modules that specify it (:mod:`coopctrl.plant`,
+:mod:`coopctrl.reference`, :mod:`coopctrl.control`): those stay the reference
+implementation and the tests hold the two to 1e-9 (``tests/test_compiled.py``,
+``tests/test_regression.py``). Pinocchio still supplies every model quantity: the models
+are rebuilt in C++ from the Python models' joints, placements and inertias
+(:func:`arm_model`).
 
-What is computed ahead, on the plant's own clock, in Python: the leader tool's motion and
+What is computed ahead, on the plant's own clock, in Python: the object's desired path and
 F_da (batched, as the Python loop batches them) and the disturbance at the start and the
 middle of each RK4 step. A parameter change ends a stretch of the compiled loop; the
 truth is changed in Python and the new inertias are handed to the compiled plant.
 
-Anything else (the spatial task space, redundant arms, a subclassed plant or controller)
-runs in Python; :func:`unsupported` says why.
+Anything else (a subclassed plant, controller or reference, a joint other than revolute
+or prismatic) runs in Python; :func:`unsupported` says why.
 """
 
 from __future__ import annotations
@@ -35,8 +37,7 @@ from .errors import CoopCtrlError, DimensionError, ReachabilityError, StateError
 from .kinematics import FrameState
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
-from .reference import LeaderReference, TaskReference
-from .taskspace import PlanarTaskSpace
+from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
 
 try:
     from . import _loop
@@ -75,11 +76,10 @@ JOINT_TYPES = frozenset(
     }
 )
 _UNALIGNED = ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned")
-#: Failure codes of ``_loop.Loop.run`` (see ``Failure`` in _loop.cpp).
+#: Failure codes of ``_loop.Loop.run`` (see ``Failure`` in core/common.hpp).
 _DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = 1, 2, 3, 4
-#: Columns of a log row besides the parameter vectors (simulate.LOGGED: 6 measured
-#: vectors of 3, then after the true parameters 4 vectors of 3 and X, Y, U of 6).
-_FIXED_COLUMNS = 48
+#: The leader references the compiled loop mirrors, by task space.
+_REFERENCES = (LeaderReference, SpatialLeaderReference)
 
 
 def available() -> bool:
@@ -97,20 +97,23 @@ def unsupported(plant: object, controller: object) -> str | None:
     if reason:
         return reason
     for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
-        if type(system.task) is not PlanarTaskSpace:
-            return f"the {whose}'s task space is {system.task.name}; the compiled loop is planar"
+        if system.task.name != controller.system.task.name:
+            return f"the {whose}'s task space differs from the controller's"
     reference = controller.leader_reference
+    if type(reference) not in _REFERENCES:
+        return (
+            f"the leader reference is a {type(reference).__name__}, not coopctrl's"
+            " LeaderReference or SpatialLeaderReference"
+        )
     parts = [
         (controller.leader, LeaderPositionControl, "the leader's control is"),
         (controller.follower, FollowerForceControl, "the follower's control is"),
-        (reference, LeaderReference, "the leader reference is"),
         (controller.force_reference, TaskReference, "the force reference is"),
         (controller.parameters, ParameterSet, "the parameters are"),
+        (reference.object_path, TaskReference, "the object's path is"),
     ]
     if controller.law is not None:
         parts.append((controller.law, AdaptiveLaw, "the adaptive law is"))
-    if type(reference) is LeaderReference:
-        parts.append((reference.object_path, TaskReference, "the object's path is"))
     for value, kind, what in parts:
         reason = _foreign(value, kind, what)
         if reason:
@@ -119,11 +122,6 @@ def unsupported(plant: object, controller: object) -> str | None:
         return "the leader reference solves its IK on another model than the controller's"
     for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
         for arm in (system.leader, system.follower):
-            if arm.nv != system.task.dim:
-                return (
-                    f"the {whose}'s {arm.name} has {arm.nv} joints; the compiled loop takes"
-                    f" square arms ({system.task.dim} joints)"
-                )
             reason = _model_unsupported(arm.model)
             if reason:
                 return f"the {whose}'s {arm.name}: {reason}"
@@ -221,6 +219,12 @@ def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
         "K_pb": controller.position_gains.K_pb,
         "K_df": controller.force_gains.K_df,
         "K_pf": controller.force_gains.K_pf,
+        "posture_K_p": controller.follower.posture.K_p,
+        "posture_K_d": controller.follower.posture.K_d,
+        "posture_rest": (
+            controller.follower.rest if controller.follower.rest is not None else np.zeros(0)
+        ),
+        "free": _free_joints(controller.leader_reference),
         "adaptive": bool(controller.adaptive),
         "robust": bool(robust),
         "period": controller.period,
@@ -240,6 +244,13 @@ def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
         ):
             settings[key] = [gains.eps, gains.b1, gains.b2, gains.b3]
     return settings
+
+
+def _free_joints(reference) -> list[int]:
+    """The leader's joints that follow the path (a redundant leader holds the others)."""
+    if isinstance(reference, SpatialLeaderReference):
+        return [int(i) for i in reference.free]
+    return list(range(reference.system.leader.nv))
 
 
 def _clock(start: float, step: float, count: int) -> np.ndarray:
@@ -275,19 +286,18 @@ def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
     return rows(starts), rows(mids)
 
 
-def _reference_state(loop, reference: LeaderReference) -> None:
-    """Continue the compiled reference from the Python one's state."""
-    known = reference._solution
+def _reference_state(loop, reference) -> None:
+    """Continue the compiled reference from the Python one's state.
+
+    A planar reference hands over its last solution (it is reused while ``q_guess`` is
+    that solution) and latest rows (the Stormer start); a spatial one only ``q_guess``.
+    """
+    known = getattr(reference, "_solution", None)
     if known is None or known[0] != reference.q_guess.tobytes():
-        loop.set_reference(reference.q_guess, True)
+        loop.set_reference(reference.q_guess)
         return
-    solution = known[1]
-    history = np.array(
-        [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in reference._recent]
-    ).reshape(-1, 10)
-    loop.set_reference_history(
-        solution.q, solution.pose, solution.jacobian, solution.error, history
-    )
+    history = [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in reference._recent]
+    loop.set_reference_history(reference.q_guess, np.array(history).reshape(len(history), -1))
 
 
 @dataclass
@@ -299,6 +309,9 @@ class Prepared:
     packed: np.ndarray  # the log's rows (Trajectory.pack)
     times: np.ndarray  # start of each period on the plant's clock
     ends: np.ndarray  # end of each period
+    leader: object  # _loop.ArmModel of the nominal leader: frames tool, object
+    follower: object  # _loop.ArmModel of the nominal follower: frame tool
+    spatial: bool
 
 
 def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int, log) -> Prepared:
@@ -315,7 +328,9 @@ def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int
     plant._refresh()
     both, nominal = plant._both, controller.system
     combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
-    leader = arm_model(nominal.leader.model, [nominal.leader.tool_frame_id])
+    leader = arm_model(
+        nominal.leader.model, [nominal.leader.tool_frame_id, nominal.object_frame_id]
+    )
     follower = arm_model(nominal.follower.model, [nominal.follower.tool_frame_id])
     loop = _loop.Loop(
         combined,
@@ -325,6 +340,8 @@ def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int
         leader.frame_index(0),
         follower,
         follower.frame_index(0),
+        bool(nominal.task.nonlinear_rate),
+        tool_in_object(nominal).homogeneous,
         _settings(plant, controller),
     )
     loop.set_state(np.ascontiguousarray(plant.state), plant.time)
@@ -335,20 +352,19 @@ def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int
     h = period / substeps
     starts = _clock(plant.time, h, steps * substeps + 1)
     times, ends = starts[:-1:substeps], starts[substeps::substeps]
-    motion = controller.leader_reference._tool_rows(times).reshape(steps, 9)
-    x, xd, xdd = controller.force_reference.evaluate_many(times)
-    force = np.ascontiguousarray(np.hstack((x, xd, xdd)))
+    path = np.hstack(controller.leader_reference.object_path.evaluate_many(times))
+    force = np.hstack(controller.force_reference.evaluate_many(times))
     at, mid = _disturbances(plant, starts, h / 2)
-    loop.set_inputs(np.ascontiguousarray(motion), force, at, mid)
+    loop.set_inputs(np.ascontiguousarray(path), np.ascontiguousarray(force), at, mid)
 
-    p = len(controller.parameters)
-    sizes = {name: 3 for name in LOGGED}
-    sizes.update(true_parameters=p, estimate=p, X=6, Y=6, U=6)
-    packed = log.pack({name: np.zeros(sizes[name]) for name in LOGGED})
-    if packed.shape[1] != _FIXED_COLUMNS + 2 * p:  # pragma: no cover - LOGGED changed
+    # The log's layout is the compiled loop's; it must be the Python loop's (LOGGED).
+    columns = loop.columns()
+    if tuple(name for name, _ in columns) != LOGGED:  # pragma: no cover - LOGGED changed
         raise RuntimeError("simulate.LOGGED no longer matches the compiled loop's rows")
+    packed = log.pack({name: np.zeros(size) for name, size in columns})
     log.columns["t"][:steps] = times
-    return Prepared(loop, combined, packed, times, ends)
+    spatial = bool(nominal.task.nonlinear_rate)
+    return Prepared(loop, combined, packed, times, ends, leader, follower, spatial)
 
 
 def run(
@@ -358,15 +374,23 @@ def run(
     log,
     monitor,
     progress: Callable[[float], None] | None = None,
-) -> None:
+) -> Prepared:
     """The loop of :func:`coopctrl.simulate.simulate` for ``steps`` periods, compiled.
 
     Fills ``log`` (a :class:`~coopctrl.simulate.Trajectory`) as the Python loop does, and
     leaves the plant, the controller's estimate and the leader reference where the run
     ended. Raises what the Python loop raises (:class:`StateError`,
-    :class:`ReachabilityError`); a divergence is logged.
+    :class:`ReachabilityError`); a divergence is logged. Returns the prepared loop, whose
+    models serve :func:`object_poses` and :func:`eq34_evaluator`.
     """
     prepared = prepare(plant, controller, steps, log)
+    run_stretches(prepared, plant, controller, steps, log, monitor, progress)
+    return prepared
+
+
+def run_stretches(prepared, plant, controller, steps, log, monitor, progress) -> None:
+    """Drive ``prepared`` over ``steps`` periods in stretches that end at parameter changes
+    (and every 500 periods with ``progress``); see :func:`run`."""
     loop, truth = prepared.loop, log.columns["true_parameters"]
     k = 0
     try:
@@ -400,6 +424,41 @@ def run(
         _hand_back(loop, plant, controller)
 
 
+def object_poses(prepared: Prepared, q_leader: np.ndarray) -> np.ndarray:
+    """The object's task pose at each row of ``q_leader``, by the core
+    (:meth:`coopctrl.model.TwoArmSystem.object_poses` in Python)."""
+    return prepared.leader.frame_poses(1, prepared.spatial, np.ascontiguousarray(q_leader))
+
+
+def eq34_evaluator(prepared: Prepared, stiffness: np.ndarray):
+    """eq 34 for rows of joint positions and a true system, by the core: the function that
+    :meth:`coopctrl.simulate.TruthMonitor.eq34_rows` takes (its ``_eq34`` in Python)."""
+    twins: dict[int, tuple] = {}
+
+    def evaluate(truth, q_leader: np.ndarray, q_follower: np.ndarray) -> np.ndarray:
+        key = id(truth)
+        if key not in twins:
+            twins[key] = (
+                truth,
+                arm_model(truth.leader.model, []),
+                arm_model(truth.follower.model, []),
+            )
+        _, true_leader, true_follower = twins[key]
+        return _loop.eq34(
+            true_leader,
+            prepared.leader,
+            true_follower,
+            prepared.follower,
+            0,
+            prepared.spatial,
+            np.asarray(stiffness, dtype=float),
+            np.ascontiguousarray(q_leader),
+            np.ascontiguousarray(q_follower),
+        )
+
+    return evaluate
+
+
 def _apply_due_changes(plant: SimulatedPlant, combined) -> None:
     """What the plant does after each step: apply the changes that are due, and hand the
     compiled plant the new inertias."""
@@ -418,11 +477,20 @@ def _hand_back(loop, plant: SimulatedPlant, controller: CooperativeController) -
     if controller.law is not None:
         controller.law.estimate = loop.estimate()
     reference = controller.leader_reference
-    q, known, pose, jacobian, error, history = loop.reference_state()
+    q, known, pose, jacobian, history = loop.reference_state()
     reference.q_guess = q
+    if not hasattr(reference, "_solution"):
+        return  # a spatial reference keeps its warm start only
     reference._solution = (
-        (q.tobytes(), FrameState(q, pose, jacobian.reshape(3, 3), error)) if known else None
+        (q.tobytes(), FrameState(q, pose, jacobian, np.zeros(len(pose)))) if known else None
     )
+    n = len(q)
     reference._recent[:] = [
-        (float(row[0]), row[1:4].copy(), row[4:7].copy(), row[7:10].copy()) for row in history
+        (
+            float(row[0]),
+            row[1 : 1 + n].copy(),
+            row[1 + n : 1 + 2 * n].copy(),
+            row[1 + 2 * n :].copy(),
+        )
+        for row in history
     ]

@@ -111,11 +111,14 @@ class TruthMonitor:
         values = self._eq34(plant.system, plant.q_leader[None, :], plant.q_follower[None, :])
         return float(values[0, 0]), float(values[0, 1])
 
-    def eq34_rows(self, q_leader: np.ndarray, q_follower: np.ndarray) -> np.ndarray:
+    def eq34_rows(self, q_leader: np.ndarray, q_follower: np.ndarray, evaluate=None) -> np.ndarray:
         """eq 34 (leader, follower) at each logged row: every ``every`` rows, held between.
 
-        Each sampled row is evaluated with the true system that was in force at that row.
+        Each sampled row is evaluated with the true system that was in force at that row,
+        by ``evaluate(truth, q_leader_rows, q_follower_rows)`` (default: in Python; the
+        compiled loop's is :func:`coopctrl.compiled.eq34_evaluator`).
         """
+        evaluate = evaluate or self._eq34
         rows = len(q_leader)
         sampled = np.arange(0, rows, self.every)
         values = np.empty((len(sampled), 2))
@@ -124,7 +127,7 @@ class TruthMonitor:
             mine = (sampled >= start) & (sampled < end)
             if np.any(mine):
                 picked = sampled[mine]
-                values[mine] = self._eq34(truth, q_leader[picked], q_follower[picked])
+                values[mine] = evaluate(truth, q_leader[picked], q_follower[picked])
         return np.repeat(values, self.every, axis=0)[:rows]
 
     def _eq34(
@@ -206,9 +209,14 @@ def simulate(
         compiled.warn_not_built()
     if reason is None:
         log.engine = "compiled"
-        compiled.run(plant, controller, steps, log, monitor, progress)
+        prepared = compiled.run(plant, controller, steps, log, monitor, progress)
         if log.size:
-            _after_run(log, monitor, system)
+            _after_run(
+                log,
+                monitor,
+                lambda q: compiled.object_poses(prepared, q),
+                compiled.eq34_evaluator(prepared, plant.stiffness),
+            )
         return log
     if engine == "compiled":
         raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
@@ -251,16 +259,18 @@ def simulate(
         if progress is not None and k % 500 == 0:
             progress(m.t)
     if log.size:
-        _after_run(log, monitor, system)
+        _after_run(log, monitor, system.object_poses)
     return log
 
 
-def _after_run(log: Trajectory, monitor: TruthMonitor, system: TwoArmSystem) -> None:
-    """Log the object's pose and eq 34 from the logged states; warn if eq 34 failed."""
+def _after_run(log: Trajectory, monitor: TruthMonitor, object_poses, eq34=None) -> None:
+    """Log the object's pose (by ``object_poses(q_leader)``) and eq 34 (by
+    :meth:`TruthMonitor.eq34_rows` with ``eq34``) from the logged states; warn if eq 34
+    failed."""
     size, columns = log.size, log.columns
     q_leader, q_follower = columns["q_leader"][:size], columns["q_follower"][:size]
-    columns["object_pose"] = system.object_poses(q_leader)
-    eq34 = columns["eq34"] = monitor.eq34_rows(q_leader, q_follower)
+    columns["object_pose"] = object_poses(q_leader)
+    eq34 = columns["eq34"] = monitor.eq34_rows(q_leader, q_follower, eq34)
     failed = np.flatnonzero(eq34.max(axis=1) >= 1.0)
     if failed.size:
         row = failed[0]

@@ -1,4 +1,4 @@
-"""The compiled loop (coopctrl/_loop.cpp) against the Python modules that specify it.
+"""The compiled loop (core/*.cpp) against the Python modules that specify it.
 
 tests/test_regression.py holds both loops to the recording made before any speed work;
 here the compiled one is compared with the Python one directly: its Pinocchio twins of the
@@ -197,10 +197,19 @@ def test_what_it_cannot_run_goes_to_python_with_the_reason():
     assert simulate(run.plant, mine, 0.01).engine == "python"
 
 
-def test_the_spatial_case_runs_in_python():
-    run = build_run(apply_overrides(load_config("ur5_box"), ["duration=0.2"]), "adaptive-robust")
-    assert "spatial" in compiled.unsupported(run.plant, run.controller)
-    assert simulate(run.plant, run.controller, 0.01).engine == "python"
+#: The spatial cases pass 1e-9 from 0.38 s on under a one-ulp change of the start
+#: (tests/data/measure_horizon.py): whole trajectories are compared up to here.
+SPATIAL_HORIZON = 0.2
+
+
+@pytest.mark.parametrize("controller", ["inverse-dynamics", "adaptive-robust"])
+@pytest.mark.parametrize("case", ["ur5_box", "panda_box"])
+def test_both_loops_give_the_same_trajectory_in_space(case, controller):
+    # Six-DOF arms with the SO(3)-log sensor; the Panda pair adds the damped pseudo-inverse
+    # and null-space posture of a redundant follower and a leader with a held joint.
+    python, compiled_log = _both(case, controller, SPATIAL_HORIZON)
+    assert not python.diverged
+    _assert_same(python, compiled_log)
 
 
 def test_an_unknown_engine_is_refused():

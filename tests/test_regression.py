@@ -1,6 +1,7 @@
 """Both loops reproduce what the code did before any speed work (tests/data/, recorded by
-tests/data/record_regression.py at fd47fec, before the speed work started): the Python
-loop (simulate's engine="python") and the compiled one (engine="compiled", coopctrl/_loop.cpp).
+tests/data/record_regression.py: fig2 and fig3 at fd47fec, before the speed work started;
+ur5_box and panda_box at 39c9432, before the compiled loop took the spatial cases): the
+Python loop (simulate's engine="python") and the compiled one (engine="compiled", core/).
 
 The closed loop amplifies last-bit differences tenfold every 0.13 s or so: moving one start
 joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
@@ -9,7 +10,8 @@ in fig3. A faster step that merely orders its floating-point operations differen
 the same (the fast path passes 1e-9 at 0.904 s and 0.879 s against the old code's every
 period), so the result is held to the old code in three ways:
 
-- the whole trajectory, to 1e-9, up to :data:`HORIZON` (well inside those 0.88 s);
+- the whole trajectory, to 1e-9, up to the case's horizon (well inside those 0.88 s; the
+  spatial cases pass 1e-9 from 0.38 s on under a one-ulp change, so 0.2 s for them);
 - one period from each of 503 recorded states per case (every 20th period of the full
   10 s, and the periods around fig3's parameter step): from the complete state going in
   (time, q and v of both arms, Phat, the leader reference's IK warm start, the true
@@ -40,12 +42,14 @@ from coopctrl.scenario import build_run, load_config
 from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
-CASES = ("fig2", "fig3")
+CASES = ("fig2", "fig3", "ur5_box", "panda_box")
+SPATIAL = ("ur5_box", "panda_box")
 CONTROLLER = "adaptive-robust"
-#: Both loops are held to the recording: the Python one and the compiled one (_loop.cpp).
+#: Both loops are held to the recording: the Python one and the compiled one (core/).
 ENGINES = ("python", "compiled")
 TOLERANCE = 1e-9  # absolute, on every recorded signal
 HORIZON = 0.5  # [s] of the whole-trajectory check (a one-ulp change passes 1e-9 at 0.88 s)
+SPATIAL_HORIZON = 0.2  # [s] for ur5_box and panda_box (a one-ulp change: 0.38 s)
 TIME_TOLERANCE = 1e-12  # [s] on the plant's clock after one period
 
 #: Largest relative change of each metric of the 10 s runs, over both cases, under the 16
@@ -69,18 +73,27 @@ METRIC_SPREAD = {
     # rounds differently may move a sample across the boundary (one is 1.1e-4 of it).
     "fraction_of_time_inside": 1.1e-4,
 }
+#: The same for ur5_box and panda_box (measure_horizon.py --metrics --cases ur5_box
+#: panda_box: 24 and 28 start positions, the true mass up and down), over both cases.
+#: These runs are chaotic where a robust term switches, so the metrics move more.
+SPATIAL_METRIC_SPREAD: dict[str, float] = {}
 SPREAD_FACTOR = 3.0
 EXACT = 1e-12  # relative, and absolute for the values that are rounding noise around 0
 #: Derived from estimate_final and actual_final, which are checked.
 DERIVED = ("relative_error_final",)
 
 
+def _data(case: str, part: str) -> Path:
+    """The recorded file of ``case``: samples.npz, steps.npz or metrics.json."""
+    return DATA / f"regression{'_spatial' if case in SPATIAL else ''}_{part}"
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
 def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
-    recorded = np.load(DATA / "regression_samples.npz")
+    recorded = np.load(_data(case, "samples.npz"))
     t = recorded[f"{case}/t"]
-    kept = t <= HORIZON + 1e-9
+    kept = t <= (SPATIAL_HORIZON if case in SPATIAL else HORIZON) + 1e-9
     run = build_run(load_config(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
     log = simulate(
@@ -161,7 +174,7 @@ def test_one_period_from_every_recorded_state_matches(case, warmed, engine):
     path: the IK started from the predicted q_db, the path taken from the batch computed
     ahead.
     """
-    recorded = np.load(DATA / "regression_steps.npz")
+    recorded = np.load(_data(case, "steps.npz"))
     steps = {
         key.split("/", 1)[1]: recorded[key] for key in recorded.files if key.startswith(f"{case}/")
     }
@@ -260,10 +273,11 @@ def _flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
     return flat
 
 
-def _tolerance(name: str) -> float:
+def _tolerance(case: str, name: str) -> float:
     """Relative tolerance of metric ``name`` (see :data:`METRIC_SPREAD`)."""
     parts = name.split(".")
-    for key, spread in METRIC_SPREAD.items():
+    spreads = SPATIAL_METRIC_SPREAD if case in SPATIAL else METRIC_SPREAD
+    for key, spread in spreads.items():
         if key in parts or name == key:
             return SPREAD_FACTOR * spread
     return EXACT
@@ -272,7 +286,7 @@ def _tolerance(name: str) -> float:
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
 def test_ten_second_metrics_match_the_recorded_ones(case, engine):
-    recorded = _flatten(json.loads((DATA / "regression_metrics.json").read_text())[case])
+    recorded = _flatten(json.loads(_data(case, "metrics.json").read_text())[case])
     metrics = execute(load_config(case), CONTROLLER, figures=False, engine=engine)
     assert metrics["engine"] == engine
     got = _flatten(metrics)
@@ -282,4 +296,4 @@ def test_ten_second_metrics_match_the_recorded_ones(case, engine):
         if name.split(".")[-1] in DERIVED:
             continue
         # eq 34 of the follower (exact model) and fig3's initial V are rounding noise.
-        assert got[name] == pytest.approx(expected, rel=_tolerance(name), abs=EXACT), name
+        assert got[name] == pytest.approx(expected, rel=_tolerance(case, name), abs=EXACT), name

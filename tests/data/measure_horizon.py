@@ -2,9 +2,10 @@
 
 Run from the repository root:
 
-    .venv/bin/python tests/data/measure_horizon.py [--seconds 3] [--metrics]
+    .venv/bin/python tests/data/measure_horizon.py [--seconds 3] [--metrics] [--cases ...]
 
-For fig2 and fig3 (adaptive-robust) it moves one start coordinate (each joint position of
+For fig2 and fig3 (adaptive-robust; ``--cases ur5_box panda_box`` for the spatial ones) it
+moves one start coordinate (each joint position of
 either arm, up and down) by one ulp and reports the first time at which any signal that
 tests/test_regression.py compares differs from the unperturbed run by more than 1e-9.
 With ``--metrics`` it also runs the 10 s cases with each of these changes and with the
@@ -41,12 +42,13 @@ SIGNALS = (
 THRESHOLD = 1e-9
 
 
-def perturbations(nv: int = 3) -> list[tuple[str, int, float]]:
-    """(plant attribute, index, direction) for one ulp on every joint position."""
+def perturbations(case: str) -> list[tuple[str, int, float]]:
+    """(plant attribute, index, direction) for one ulp on every joint position of ``case``."""
+    plant = build_run(load_config(case), CONTROLLER).plant
     return [
         (name, index, direction)
         for name in ("q_leader", "q_follower")
-        for index in range(nv)
+        for index in range(len(getattr(plant, name)))
         for direction in (np.inf, -np.inf)
     ]
 
@@ -64,7 +66,7 @@ def horizon(case: str, seconds: float) -> list[float]:
     """For each perturbation, the first time [s] a compared signal differs by > 1e-9."""
     base = _run(case, seconds, None)
     times = []
-    for change in perturbations():
+    for change in perturbations(case):
         log = _run(case, seconds, change)
         worst = np.zeros(len(base["t"]))
         for name in SIGNALS:
@@ -105,13 +107,15 @@ def metric_spread(case: str) -> dict[str, float]:
     config = load_config(case)
     base = _flatten(execute(config, CONTROLLER, figures=False))
     others = []
-    for change in perturbations():
+    for change in perturbations(case):
         experiment.build_run = _perturbed_build(change)
         try:
             others.append(_flatten(execute(config, CONTROLLER, figures=False)))
         finally:
             experiment.build_run = build_run
     for key in ("object.mass", "object.Izz"):
+        if key.split(".")[1] not in config["object"]:
+            continue
         value = float(config["object"][key.split(".")[1]])
         for direction in (np.inf, -np.inf):
             changed = apply_overrides(config, [f"{key}={float(np.nextafter(value, direction))!r}"])
@@ -128,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--metrics", action="store_true")
+    parser.add_argument("--cases", nargs="+", default=list(CASES))
     args = parser.parse_args(argv)
-    for case in CASES:
+    for case in args.cases:
         times = horizon(case, args.seconds)
         print(f"{case}: first time beyond {THRESHOLD:g} per perturbation [s]: {times}")
         print(f"{case}: earliest {min(times):.3f} s")

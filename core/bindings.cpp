@@ -1,0 +1,382 @@
+// Python bindings of the core (module coopctrl._loop; coopctrl/compiled.py drives it).
+#include "loop.hpp"
+#include "monitor.hpp"
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+namespace py = pybind11;
+
+namespace coopctrl
+{
+  namespace
+  {
+    typedef py::array_t<double, py::array::c_style | py::array::forcecast> Array;
+
+    const double * data_of(const Array & array, py::ssize_t size, const char * what)
+    {
+      if (array.size() != size)
+        throw std::invalid_argument(
+          format("%s: expected %zd numbers, got %zd", what, size, array.size()));
+      return array.data();
+    }
+
+    SE3 se3(const double * h)
+    {
+      Mat3 R;
+      R << h[0], h[1], h[2], h[4], h[5], h[6], h[8], h[9], h[10];
+      return SE3(R, Vec3(h[3], h[7], h[11]));
+    }
+
+    Array array_of(const VecX & x)
+    {
+      Array out(x.size());
+      std::copy(x.data(), x.data() + x.size(), out.mutable_data());
+      return out;
+    }
+
+    Array matrix_of(const MatX & M)
+    {
+      Array out(std::vector<py::ssize_t>{M.rows(), M.cols()});
+      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        out.mutable_data(), M.rows(), M.cols()) = M;
+      return out;
+    }
+
+    VecX vector_of(const Array & a)
+    {
+      return Eigen::Map<const VecX>(a.data(), a.size());
+    }
+
+    MatX rows_of(const Array & a, int columns, const char * what)
+    {
+      if (a.ndim() != 2 || a.shape(1) != columns)
+        throw std::invalid_argument(format("%s: expected rows of %d numbers", what, columns));
+      return Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        a.data(), a.shape(0), columns);
+    }
+
+    std::unique_ptr<ArmModel> make_arm(
+      const std::vector<std::string> & types, const std::vector<int> & parents,
+      const Array & axes, const Array & placements, const Array & inertias,
+      const Array & armature, const Array & gravity,
+      const std::vector<std::pair<int, Array>> & frames)
+    {
+      const py::ssize_t n = (py::ssize_t)types.size();
+      if ((py::ssize_t)parents.size() != n)
+        throw std::invalid_argument("one parent per joint");
+      const double * axis = data_of(axes, 3 * n, "axes");
+      const double * placement = data_of(placements, 16 * n, "placements");
+      std::vector<JointDescription> joints;
+      for (py::ssize_t j = 0; j < n; ++j)
+        joints.push_back(JointDescription{
+          types[j], parents[j], Vec3(axis[3 * j], axis[3 * j + 1], axis[3 * j + 2]),
+          se3(placement + 16 * j)});
+      std::vector<std::pair<int, SE3>> described;
+      for (const auto & frame : frames)
+        described.emplace_back(frame.first, se3(data_of(frame.second, 16, "frame placement")));
+      const double * g = data_of(gravity, 3, "gravity");
+      auto arm = std::unique_ptr<ArmModel>(new ArmModel(
+        joints, data_of(inertias, 10 * n, "inertias"), armature.data(), Vec3(g[0], g[1], g[2]),
+        described));
+      data_of(armature, arm->nv(), "armature");
+      return arm;
+    }
+
+    std::vector<Block> blocks_of(const py::list & items)
+    {
+      std::vector<Block> out;
+      for (const py::handle item : items)
+      {
+        const py::tuple entry = item.cast<py::tuple>();
+        Block block;
+        block.joint = entry[0].cast<int>();
+        const Array AB = entry[1].cast<Array>();
+        if (AB.ndim() != 2 || AB.shape(0) != 10)
+          throw std::invalid_argument("A B must be 10 x k");
+        block.AB = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+          AB.data(), 10, AB.shape(1));
+        block.columns = entry[2].cast<std::vector<int>>();
+        out.push_back(block);
+      }
+      return out;
+    }
+
+    RobustGains robust_of(const py::dict & settings, const char * key)
+    {
+      const std::vector<double> g = settings[key].cast<std::vector<double>>();
+      if (g.size() != 4)
+        throw std::invalid_argument(format("%s: expected eps, b1, b2, b3", key));
+      return RobustGains{g[0], g[1], g[2], g[3]};
+    }
+
+    /// Everything a run's loop keeps besides the models, from the dict that
+    /// coopctrl.compiled._settings makes.
+    void configure(Loop & loop, const py::dict & s)
+    {
+      auto number = [&](const char * key) { return s[key].cast<double>(); };
+      auto vector = [&](const char * key) { return vector_of(s[key].cast<Array>()); };
+      Plant & plant = loop.plant;
+      plant.stiffness = vector("sensor_stiffness");
+      if (plant.stiffness.size() != plant.task.dim())
+        throw std::invalid_argument("sensor_stiffness: one entry per task coordinate");
+      plant.substeps = s["substeps"].cast<int>();
+      plant.max_speed = number("max_speed");
+      plant.max_deflection = number("max_deflection");
+      Controller & c = loop.controller;
+      c.follower.stiffness = vector("stiffness");
+      c.follower.compliance = c.follower.stiffness.cwiseInverse();
+      c.leader.K_db = number("K_db");
+      c.leader.K_pb = number("K_pb");
+      c.follower.K_df = number("K_df");
+      c.follower.K_pf = number("K_pf");
+      c.follower.posture_K_p = number("posture_K_p");
+      c.follower.posture_K_d = number("posture_K_d");
+      c.follower.rest = vector("posture_rest");
+      if (c.follower.redundant && c.follower.rest.size() != c.follower.arm.nv())
+        throw std::invalid_argument("posture_rest: one entry per follower joint");
+      c.reference.free = s["free"].cast<std::vector<int>>();
+      c.adaptive = s["adaptive"].cast<bool>();
+      c.robust = s["robust"].cast<bool>();
+      if (c.robust)
+      {
+        c.robust_leader = robust_of(s, "robust_leader");
+        c.robust_follower = robust_of(s, "robust_follower");
+      }
+      c.period = number("period");
+      AdaptiveLaw & law = c.law;
+      law.nominal = vector("nominal");
+      law.rates = vector("rates");
+      law.estimate = vector("estimate");
+      c.adapting = s["law"].cast<bool>();
+      law.blocks_leader = blocks_of(s["blocks_leader"].cast<py::list>());
+      law.blocks_follower = blocks_of(s["blocks_follower"].cast<py::list>());
+      law.leader_columns = s["leader_columns"].cast<std::vector<int>>();
+      law.follower_columns = s["follower_columns"].cast<std::vector<int>>();
+      const long p = law.nominal.size();
+      if (c.adapting && (law.rates.size() != p || law.estimate.size() != p))
+        throw std::invalid_argument("rates and estimate need one entry per parameter");
+      if (!c.adapting)
+        law.estimate = law.nominal;
+    }
+
+    /// The Python side of a run: the loop, its inputs (kept alive) and settings.
+    struct PyLoop
+    {
+      Loop loop;
+      Array path, force, at, mid;
+
+      PyLoop(
+        ArmModel & both, int tool, int contact, ArmModel & leader, int leader_tool,
+        ArmModel & follower, int follower_tool, bool spatial, const Array & tool_in_object,
+        const py::dict & settings)
+      : loop(
+          both, tool, contact, leader, leader_tool, follower, follower_tool, TaskSpace{spatial},
+          se3(data_of(tool_in_object, 16, "tool_in_object")))
+      {
+        configure(loop, settings);
+      }
+
+      void set_inputs(const Array & path_, const Array & force_, const Array & at_, const Array & mid_)
+      {
+        const int d = loop.plant.task.dim();
+        const long long rows = path_.size() / (3 * d);
+        if (path_.size() != 3 * d * rows || force_.size() != 3 * d * rows)
+          throw std::invalid_argument("path and force need 3 dim numbers per period");
+        const int n = loop.plant.nb + loop.plant.na;
+        const long long substeps = rows * loop.plant.substeps;
+        if (at_.size() != 0 && (at_.size() != n * (substeps + 1) || mid_.size() != n * substeps))
+          throw std::invalid_argument("disturbance rows do not match the grid");
+        path = path_;
+        force = force_;
+        at = at_;
+        mid = mid_;
+        loop.set_inputs(
+          rows, path.data(), force.data(), at.size() ? at.data() : nullptr,
+          at.size() ? mid.data() : nullptr);
+      }
+
+      py::tuple run(long long first, long long last, py::array_t<double> log, py::object timing)
+      {
+        double * clock = nullptr;
+        if (!timing.is_none())
+        {
+          py::array_t<double> times = timing.cast<py::array_t<double>>();
+          if (times.ndim() != 2 || times.shape(1) != 2 || times.shape(0) < last
+              || !(times.flags() & py::array::c_style) || !times.writeable())
+            throw std::invalid_argument("timing must be a writable C-contiguous N x 2 array");
+          clock = times.mutable_data();
+        }
+        const int w = loop.width();
+        if (log.ndim() != 2 || log.shape(1) != w || log.shape(0) < last)
+          throw std::invalid_argument(format("log must have %d columns", w));
+        if (!(log.flags() & py::array::c_style) || !log.writeable())
+          throw std::invalid_argument("log must be a writable C-contiguous array");
+        std::pair<long long, Stop> result;
+        {
+          py::gil_scoped_release release;
+          result = loop.run(first, last, log.mutable_data(), clock);
+        }
+        return py::make_tuple(result.first, (int)result.second.kind, result.second.message);
+      }
+
+      void set_reference_history(const Array & q, const Array & history)
+      {
+        LeaderReference & r = loop.controller.reference;
+        const int nq = r.arm.nq(), nv = r.arm.nv();
+        r.restart(vector_of(q));
+        if (r.q_guess.size() != nq)
+          throw std::invalid_argument("q_guess: one entry per leader joint");
+        // The solution at q_guess is known: its kinematics, as the reference keeps them.
+        Mat6X full(6, nv);
+        r.arm.jacobians(r.q_guess);
+        r.known_placement = r.arm.frame_placement(r.tool);
+        r.arm.frame_jacobian(r.tool, full);
+        r.task.rows(full, r.known_jacobian);
+        r.known = true;
+        const int row = 1 + nq + 2 * nv;
+        const double * h = history.data();
+        for (py::ssize_t i = 0; i < history.size() / row; ++i, h += row)
+          r.recent.push_back(Recent{
+            h[0], Eigen::Map<const VecX>(h + 1, nq), Eigen::Map<const VecX>(h + 1 + nq, nv),
+            Eigen::Map<const VecX>(h + 1 + nq + nv, nv)});
+      }
+
+      py::tuple reference_state() const
+      {
+        const LeaderReference & r = loop.controller.reference;
+        const int nq = r.arm.nq(), nv = r.arm.nv();
+        const int row = 1 + nq + 2 * nv;
+        Array history(std::vector<py::ssize_t>{(py::ssize_t)r.recent.size(), row});
+        double * h = history.mutable_data();
+        for (const Recent & entry : r.recent)
+        {
+          *h++ = entry.t;
+          for (const VecX * v : {&entry.q, &entry.qd, &entry.qdd})
+            for (int i = 0; i < v->size(); ++i)
+              *h++ = (*v)[i];
+        }
+        const VecX pose = r.known ? r.task.pose(r.known_placement) : VecX::Zero(r.task.dim());
+        const MatX J = r.known ? r.known_jacobian : MatX::Zero(r.task.dim(), nv);
+        return py::make_tuple(array_of(r.q_guess), r.known, array_of(pose), matrix_of(J), history);
+      }
+    };
+
+    py::dict counts_of(const ArmModel & arm)
+    {
+      py::dict out;
+      for (int k = 0; k < kCallKinds; ++k)
+        out[kCallNames[k]] = arm.calls[k];
+      return out;
+    }
+
+    std::array<long long, kCallKinds> counts_from(const py::dict & counts)
+    {
+      std::array<long long, kCallKinds> out{};
+      for (int k = 0; k < kCallKinds; ++k)
+        if (counts.contains(kCallNames[k]))
+          out[k] = counts[kCallNames[k]].cast<long long>();
+      return out;
+    }
+  } // namespace
+} // namespace coopctrl
+
+PYBIND11_MODULE(_loop, m)
+{
+  using namespace coopctrl;
+  m.doc() = "coopctrl's compiled closed loop (see coopctrl/compiled.py).";
+  py::class_<ArmModel>(m, "ArmModel")
+    .def(
+      py::init(&make_arm), py::arg("types"), py::arg("parents"), py::arg("axes"),
+      py::arg("placements"), py::arg("inertias"), py::arg("armature"), py::arg("gravity"),
+      py::arg("frames"))
+    .def(
+      "set_inertias",
+      [](ArmModel & arm, const Array & inertias) {
+        arm.set_inertias(data_of(inertias, 10 * (arm.njoints() - 1), "inertias"));
+      })
+    .def("frame_index", &ArmModel::frame_index)
+    .def_property_readonly("nv", &ArmModel::nv)
+    .def_property_readonly("nq", &ArmModel::nq)
+    .def_property_readonly("njoints", &ArmModel::njoints)
+    .def("calls", &counts_of)
+    .def(
+      "rnea",
+      [](ArmModel & arm, const Array & q, const Array & v, const Array & a) {
+        return array_of(arm.rnea(vector_of(q), vector_of(v), vector_of(a)));
+      })
+    .def(
+      "aba",
+      [](ArmModel & arm, const Array & q, const Array & v, const Array & tau) {
+        return array_of(arm.aba(vector_of(q), vector_of(v), vector_of(tau)));
+      })
+    .def(
+      "frame_poses",
+      [](ArmModel & arm, int k, bool spatial, const Array & q) {
+        return matrix_of(frame_poses(arm, arm.frame_index(k), TaskSpace{spatial}, rows_of(q, arm.nq(), "q")));
+      },
+      py::arg("k"), py::arg("spatial"), py::arg("q"))
+    .def(
+      "frame_kinematics",
+      [](ArmModel & arm, int k, const Array & q) {
+        const int frame = arm.frame_index(k);
+        arm.jacobians(vector_of(q));
+        const SE3 M = arm.frame_placement(frame);
+        Mat6X J(6, arm.nv());
+        arm.frame_jacobian(frame, J);
+        return py::make_tuple(matrix_of(M.toHomogeneousMatrix()), matrix_of(J));
+      });
+  m.def(
+    "eq34",
+    [](ArmModel & true_leader, ArmModel & nominal_leader, ArmModel & true_follower,
+       ArmModel & nominal_follower, int tool_k, bool spatial, const Array & stiffness,
+       const Array & q_b, const Array & q_a) {
+      return matrix_of(eq34(
+        true_leader, nominal_leader, true_follower, nominal_follower,
+        nominal_follower.frame_index(tool_k), TaskSpace{spatial}, vector_of(stiffness),
+        rows_of(q_b, nominal_leader.nq(), "q_b"), rows_of(q_a, nominal_follower.nq(), "q_a")));
+    },
+    "eq 34 (leader, follower) at each row of q_b, q_a, from the true and nominal models");
+  py::class_<PyLoop>(m, "Loop")
+    .def(
+      py::init<
+        ArmModel &, int, int, ArmModel &, int, ArmModel &, int, bool, const Array &,
+        const py::dict &>(),
+      py::keep_alive<1, 2>(), py::keep_alive<1, 5>(), py::keep_alive<1, 7>())
+    .def(
+      "set_state",
+      [](PyLoop & self, const Array & state, double t) {
+        self.loop.plant.set_state(vector_of(state), t);
+      })
+    .def("state", [](const PyLoop & self) { return array_of(self.loop.plant.state); })
+    .def_property_readonly("time", [](const PyLoop & self) { return self.loop.plant.time; })
+    .def(
+      "set_reference",
+      [](PyLoop & self, const Array & q) { self.loop.controller.reference.restart(vector_of(q)); })
+    .def("set_reference_history", &PyLoop::set_reference_history)
+    .def("reference_state", &PyLoop::reference_state)
+    .def("estimate", [](const PyLoop & self) { return array_of(self.loop.controller.law.estimate); })
+    .def("columns", [](const PyLoop & self) { return self.loop.columns(); })
+    .def("set_inputs", &PyLoop::set_inputs)
+    .def(
+      "run", &PyLoop::run, py::arg("first"), py::arg("last"), py::arg("log").noconvert(),
+      py::arg("timing") = py::none())
+    .def(
+      "calls",
+      [](PyLoop & self) {
+        return py::make_tuple(
+          counts_of(self.loop.controller.leader.arm), counts_of(self.loop.controller.follower.arm),
+          counts_of(self.loop.plant.both));
+      })
+    .def(
+      "floor_calls",
+      [](PyLoop & self, const py::tuple & counts, int iterations) {
+        std::vector<std::array<long long, kCallKinds>> per_model;
+        for (const py::handle item : counts)
+          per_model.push_back(counts_from(item.cast<py::dict>()));
+        const std::vector<double> ns = self.loop.floor_calls(per_model, iterations);
+        return Array(ns.size(), ns.data());
+      },
+      py::arg("counts"), py::arg("iterations"));
+}

@@ -1,0 +1,52 @@
+// The paper's four controllers from one composition of eq 7, 18, 29 and 31
+// (control/cooperative.py, CooperativeController): inverse-dynamics (eq 7 + eq 18),
+// adaptive (+ U_b1, U_f1 and eq 29), robust (+ U_b2, U_f2 of eq 31-33), adaptive-robust.
+// It sees the Measurement only, and its own nominal models.
+#pragma once
+
+#include "adaptive.hpp"
+#include "follower_law.hpp"
+#include "leader_law.hpp"
+#include "plant.hpp"
+#include "reference.hpp"
+#include "robust.hpp"
+
+namespace coopctrl
+{
+  struct Output
+  {
+    VecX tau_leader, tau_follower, q_desired, wrench_desired, X, Y, U;
+  };
+
+  class Controller
+  {
+  public:
+    Controller(
+      ArmModel & leader, int leader_tool, ArmModel & follower, int follower_tool,
+      const TaskSpace & task, const SE3 & tool_in_object);
+
+    TaskSpace task;
+    LeaderReference reference;
+    LeaderLaw leader;
+    FollowerLaw follower;
+    AdaptiveLaw law;
+    bool adaptive = false, robust = false, adapting = false; // adapting: adaptive with parameters
+    RobustGains robust_leader, robust_follower;
+    double period = 1e-3;
+    // Inputs of this run, one row per period: the object's path (x, xd, xdd) and F_da
+    // (F, Fd, Fdd), dim numbers each.
+    const double * path = nullptr;
+    const double * force = nullptr;
+
+    /// Torques for period k from a measurement (then updates Phat); ``logged`` receives
+    /// Phat before the update.
+    Output step(const Measurement & m, long long k, double * logged);
+    /// Stop{kState} if any measured quantity is NaN or infinite.
+    static void check(const Measurement & m);
+
+  private:
+    void adapt(
+      const Measurement & m, const VecX & qdd_d, const VecX & Fdd_d, const VecX & mu_b,
+      const VecX & mu_f, VecX & tau_b, VecX & tau_a);
+  };
+} // namespace coopctrl

@@ -1,0 +1,137 @@
+#include "linalg.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+#include <Eigen/SVD>
+
+#include <cmath>
+
+namespace coopctrl
+{
+  namespace
+  {
+    [[noreturn]] void singular(const What & what, double sigma_min, double bound)
+    {
+      throw Stop{
+        kSingularity,
+        format(
+          "%s: Jacobian is singular (smallest singular value %.3g, expected > %.3g)",
+          what().c_str(), sigma_min, bound)};
+    }
+
+    /// _linalg.regular_inverse: the closed form when the cheap bound proves J regular.
+    bool closed_form(const MatX & J, double min_sigma, MatX & out)
+    {
+      const int n = (int)J.rows();
+      double det, frob2, product_bound;
+      if (n == 3)
+      {
+        const double a = J(0, 0), b = J(0, 1), c = J(0, 2), d = J(1, 0), e = J(1, 1),
+                     f = J(1, 2), g = J(2, 0), h = J(2, 1), i = J(2, 2);
+        const double A = e * i - f * h, B = f * g - d * i, C = d * h - e * g;
+        det = a * A + b * B + c * C;
+        frob2 = a * a + b * b + c * c + d * d + e * e + f * f + g * g + h * h + i * i;
+        product_bound = frob2 / 2.0;
+        const double frob = std::sqrt(frob2);
+        if (!std::isfinite(frob) || frob == 0.0)
+          return false;
+        const double allowance = 32.0 * kEps * frob * frob * frob;
+        if (!(std::abs(det) - allowance >= 2.0 * min_sigma * std::max(1.0, frob) * product_bound))
+          return false;
+        const double r = 1.0 / det;
+        out.resize(3, 3);
+        out << A * r, (c * h - b * i) * r, (b * f - c * e) * r, B * r, (a * i - c * g) * r,
+          (c * d - a * f) * r, C * r, (b * g - a * h) * r, (a * e - b * d) * r;
+        return true;
+      }
+      if (n == 2)
+      {
+        const double a = J(0, 0), b = J(0, 1), c = J(1, 0), d = J(1, 1);
+        det = a * d - b * c;
+        frob2 = a * a + b * b + c * c + d * d;
+        product_bound = std::sqrt(frob2);
+        const double frob = std::sqrt(frob2);
+        if (!std::isfinite(frob) || frob == 0.0)
+          return false;
+        const double allowance = 32.0 * kEps * frob * frob;
+        if (!(std::abs(det) - allowance >= 2.0 * min_sigma * std::max(1.0, frob) * product_bound))
+          return false;
+        const double r = 1.0 / det;
+        out.resize(2, 2);
+        out << d * r, -b * r, -c * r, a * r;
+        return true;
+      }
+      return false;
+    }
+  } // namespace
+
+  MatX invert_jacobian(const MatX & J, const What & what, double min_sigma)
+  {
+    if (J.rows() != J.cols())
+      throw std::invalid_argument("invert_jacobian needs a square matrix");
+    MatX inverse;
+    if (closed_form(J, min_sigma, inverse))
+      return inverse;
+    if (J.rows() > 3)
+    {
+      inverse = J.partialPivLu().inverse();
+      const double frob = std::sqrt(J.squaredNorm());
+      const double inverse_frob = std::sqrt(inverse.squaredNorm());
+      if (std::isfinite(frob) && std::isfinite(inverse_frob)
+          && 2.0 * inverse_frob * min_sigma * std::max(1.0, frob) <= 1.0)
+        return inverse;
+    }
+    const VecX sigma = Eigen::JacobiSVD<MatX>(J).singularValues();
+    const double bound = min_sigma * std::max(1.0, sigma[0]);
+    if (!(sigma[sigma.size() - 1] >= bound))
+      singular(what, sigma[sigma.size() - 1], bound);
+    return J.partialPivLu().inverse();
+  }
+
+  MatX pseudo_inverse(const MatX & J, const What & what, double min_sigma)
+  {
+    const int m = (int)J.rows();
+    const MatX A = J * J.transpose(); // sigma_i^2 are its eigenvalues
+    const MatX identity = MatX::Identity(m, m);
+    Eigen::LLT<MatX> cholesky(A);
+    double sigma_min = -1.0; // unknown
+    bool undamped = false;
+    if (cholesky.info() == Eigen::Success)
+    {
+      // lambda_min(A) >= 1 / ||A^-1||_F, sigma_max(J) <= ||J||_F: a factor 2 for rounding.
+      const MatX A_inv = cholesky.solve(identity);
+      const double inverse_frob = std::sqrt(A_inv.squaredNorm());
+      const double frob = std::sqrt(J.squaredNorm());
+      if (std::isfinite(inverse_frob) && std::isfinite(frob))
+      {
+        const double lower = std::sqrt(1.0 / (2.0 * inverse_frob)); // <= sigma_min
+        const bool regular = lower >= min_sigma * std::max(1.0, frob);
+        undamped = regular && lower >= kDampingSigma;
+        if (undamped)
+          return J.transpose() * A_inv;
+      }
+    }
+    const VecX eigen = Eigen::SelfAdjointEigenSolver<MatX>(A, Eigen::EigenvaluesOnly).eigenvalues();
+    sigma_min = std::sqrt(std::max(eigen[0], 0.0));
+    const double sigma_max = std::sqrt(std::max(eigen[m - 1], 0.0));
+    const double bound = min_sigma * std::max(1.0, sigma_max);
+    if (sigma_min < bound)
+      singular(what, sigma_min, bound);
+    const double ratio = sigma_min / kDampingSigma;
+    const double damping = ratio >= 1.0 ? 0.0 : (1.0 - ratio * ratio) * kMaxDamping * kMaxDamping;
+    return J.transpose() * (A + damping * identity).llt().solve(identity);
+  }
+
+  MatX task_inverse(const MatX & J, const What & what, double min_sigma)
+  {
+    if (J.rows() < J.cols())
+      return pseudo_inverse(J, what, min_sigma);
+    return invert_jacobian(J, what, min_sigma);
+  }
+
+  double spectral_norm(const MatX & M)
+  {
+    return Eigen::JacobiSVD<MatX>(M).singularValues()[0];
+  }
+} // namespace coopctrl

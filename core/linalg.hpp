@@ -1,0 +1,36 @@
+// Jacobian inverses: coopctrl.model.invert_jacobian and pseudo_inverse.
+#pragma once
+
+#include "common.hpp"
+
+#include <functional>
+
+namespace coopctrl
+{
+  /// What a failed inversion names ("follower tool", "leader at t = ... s").
+  typedef std::function<std::string()> What;
+
+  /// J^-1 of a square task Jacobian; Stop{kSingularity} when sigma_min < min_sigma
+  /// max(1, sigma_max). A 2 x 2 or 3 x 3 J that a cheap bound proves regular is inverted
+  /// in closed form; a larger one's LU inverse bounds sigma_min itself (sigma_min >=
+  /// 1/||J^-1||_F), so that the SVD only decides near the threshold.
+  MatX invert_jacobian(const MatX & J, const What & what, double min_sigma = 1e-6);
+
+  /// Below this smallest singular value the pseudo-inverse of a redundant arm is damped.
+  constexpr double kDampingSigma = 0.05;
+  /// The damping lambda reached at a singular pose.
+  constexpr double kMaxDamping = 0.05;
+
+  /// Damped pseudo-inverse of a wide J: J^T (J J^T + lambda^2 I)^-1, which equals
+  /// V diag(sigma / (sigma^2 + lambda^2)) U^T. lambda = 0 while sigma_min >= 0.05 (then
+  /// J J^+ = I), else lambda^2 = (1 - (sigma_min/0.05)^2) 0.05^2 (Maciejewski and Klein's
+  /// variable damping). sigma_min is bounded from the inverse of J J^T; its eigenvalues
+  /// are computed only when the bound cannot decide.
+  MatX pseudo_inverse(const MatX & J, const What & what, double min_sigma = 1e-6);
+
+  /// invert_jacobian for a square J, pseudo_inverse for a wide one.
+  MatX task_inverse(const MatX & J, const What & what, double min_sigma = 1e-6);
+
+  /// The largest singular value of a square matrix (numpy.linalg.norm(M, 2)).
+  double spectral_norm(const MatX & M);
+} // namespace coopctrl

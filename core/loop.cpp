@@ -1,0 +1,188 @@
+#include "loop.hpp"
+
+#include <chrono>
+
+namespace coopctrl
+{
+  Loop::Loop(
+    ArmModel & both, int tool, int contact, ArmModel & leader, int leader_tool,
+    ArmModel & follower, int follower_tool, const TaskSpace & task, const SE3 & tool_in_object)
+  : plant(both, leader.nv(), tool, contact, task),
+    controller(leader, leader_tool, follower, follower_tool, task, tool_in_object)
+  {
+    if (leader.nv() + follower.nv() != both.nv())
+      throw std::invalid_argument("the plant's model must hold both arms' joints");
+  }
+
+  std::vector<std::pair<std::string, int>> Loop::columns() const
+  {
+    const int nb = plant.nb, na = plant.na, d = plant.task.dim();
+    const int p = (int)controller.law.nominal.size();
+    return {{"q_leader", nb},       {"v_leader", nb},     {"q_follower", na},
+            {"v_follower", na},     {"wrench", d},        {"wrench_rate", d},
+            {"true_parameters", p}, {"tau_leader", nb},   {"tau_follower", na},
+            {"q_desired", nb},      {"wrench_desired", d}, {"X", nb + d},
+            {"Y", nb + d},          {"U", nb + d},        {"estimate", p}};
+  }
+
+  int Loop::width() const
+  {
+    int total = 0;
+    for (const auto & column : columns())
+      total += column.second;
+    return total;
+  }
+
+  void Loop::set_inputs(
+    long long rows, const double * path, const double * force, const double * at,
+    const double * mid)
+  {
+    rows_ = rows;
+    controller.path = path;
+    controller.force = force;
+    plant.disturbance_at = at;
+    plant.disturbance_mid = mid;
+    plant.substep_index = 0;
+  }
+
+  std::pair<long long, Stop> Loop::run(long long first, long long last, double * log, double * clock)
+  {
+    typedef std::chrono::steady_clock Clock;
+    if (first < 0 || last > rows_ || first > last)
+      throw std::invalid_argument("periods outside the inputs");
+    const int w = width();
+    const int p = (int)controller.law.nominal.size();
+    const int estimate_column = w - p;
+    plant.substep_index = first * plant.substeps;
+    long long k = first;
+    try
+    {
+      for (; k < last; ++k)
+      {
+        const Clock::time_point start = Clock::now();
+        const Measurement m = plant.measure();
+        double * row = log + (long long)w * k;
+        Output out;
+        try
+        {
+          out = controller.step(m, k, row + estimate_column);
+        }
+        catch (Stop & stop)
+        {
+          if (stop.kind == kSingularity)
+            stop.message = format("t = %.4f s: ", m.t) + stop.message;
+          throw;
+        }
+        double * r = row;
+        auto put = [&r](const VecX & x) {
+          std::copy(x.data(), x.data() + x.size(), r);
+          r += x.size();
+        };
+        put(m.q_leader);
+        put(m.v_leader);
+        put(m.q_follower);
+        put(m.v_follower);
+        put(m.wrench);
+        put(m.wrench_rate);
+        r += p; // true parameters
+        put(out.tau_leader);
+        put(out.tau_follower);
+        put(out.q_desired);
+        put(out.wrench_desired);
+        put(out.X);
+        put(out.Y);
+        put(out.U);
+        VecX tau(plant.nb + plant.na);
+        tau << out.tau_leader, out.tau_follower;
+        const Clock::time_point controlled = Clock::now();
+        try
+        {
+          plant.step(tau, controller.period);
+        }
+        catch (Stop &)
+        {
+          ++k; // this period was logged
+          throw;
+        }
+        if (clock)
+        {
+          const Clock::time_point stepped = Clock::now();
+          clock[2 * k] =
+            (double)std::chrono::duration_cast<std::chrono::nanoseconds>(controlled - start)
+              .count();
+          clock[2 * k + 1] =
+            (double)std::chrono::duration_cast<std::chrono::nanoseconds>(stepped - controlled)
+              .count();
+        }
+      }
+    }
+    catch (const Stop & stop)
+    {
+      return {k - first, stop};
+    }
+    return {k - first, Stop{kNone, std::string()}};
+  }
+
+  namespace
+  {
+    /// ``count[kind]`` calls of each kind on ``arm`` at (q, v), on scratch outputs.
+    void replay(ArmModel & arm, const std::array<long long, kCallKinds> & count, const VecX & q,
+                const VecX & v, int frame, Mat6X & J)
+    {
+      const VecX zero = VecX::Zero(arm.nv());
+      for (long long i = 0; i < count[kJacobians]; ++i)
+        arm.jacobians(q);
+      for (long long i = 0; i < count[kJacobiansRate]; ++i)
+        arm.jacobians_rate(q, v);
+      for (long long i = 0; i < count[kForwardKinematics]; ++i)
+        arm.forward_kinematics(q);
+      for (long long i = 0; i < count[kFramePlacement]; ++i)
+        arm.frame_placement(frame);
+      for (long long i = 0; i < count[kFrameJacobian]; ++i)
+        arm.frame_jacobian(frame, J);
+      for (long long i = 0; i < count[kFrameJacobianRate]; ++i)
+        arm.frame_jacobian_rate(frame, J);
+      for (long long i = 0; i < count[kRnea]; ++i)
+        arm.rnea(q, v, zero);
+      for (long long i = 0; i < count[kAba]; ++i)
+        arm.aba(q, v, zero);
+      for (long long i = 0; i < count[kRegressor]; ++i)
+        arm.regressor(q, v, zero);
+      for (long long i = 0; i < count[kMinverse]; ++i)
+        arm.inverse_inertia(q);
+      for (long long i = 0; i < count[kCrba]; ++i)
+        arm.inertia(q);
+    }
+  } // namespace
+
+  std::vector<double> Loop::floor_calls(
+    const std::vector<std::array<long long, kCallKinds>> & counts, int iterations)
+  {
+    typedef std::chrono::steady_clock Clock;
+    if (counts.size() != 3)
+      throw std::invalid_argument("floor_calls: counts of the leader, follower and both models");
+    ArmModel & leader = controller.leader.arm;
+    ArmModel & follower = controller.follower.arm;
+    ArmModel & both = plant.both;
+    const int nb = plant.nb, na = plant.na, n = nb + na;
+    const VecX x = plant.state;
+    const VecX q_b = x.segment(0, nb), q_a = x.segment(nb, na);
+    const VecX v_b = x.segment(n, nb), v_a = x.segment(n + nb, na);
+    const VecX q = x.head(n), v = x.tail(n);
+    Mat6X J_b(6, nb), J_a(6, na), J(6, n);
+    // The counters count the loop's calls; the floor's are not added to them.
+    const auto saved = std::make_tuple(leader.calls, follower.calls, both.calls);
+    std::vector<double> out(iterations);
+    for (int i = 0; i < iterations; ++i)
+    {
+      const Clock::time_point start = Clock::now();
+      replay(leader, counts[0], q_b, v_b, controller.reference.tool, J_b);
+      replay(follower, counts[1], q_a, v_a, controller.follower.tool, J_a);
+      replay(both, counts[2], q, v, plant.tool_frame(), J);
+      out[i] =
+        (double)std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now() - start).count();
+    }
+    std::tie(leader.calls, follower.calls, both.calls) = saved;
+    return out;
+  }
+} // namespace coopctrl

@@ -1,0 +1,45 @@
+// The closed loop (coopctrl/simulate.py, simulate): plant and controller of one run, which
+// share nothing but the Measurement and the torques. Each period is logged as one row of
+// the layout of ``columns()`` (simulate.LOGGED, besides t).
+#pragma once
+
+#include "controller.hpp"
+
+#include <utility>
+
+namespace coopctrl
+{
+  class Loop
+  {
+  public:
+    Loop(
+      ArmModel & both, int tool, int contact, ArmModel & leader, int leader_tool,
+      ArmModel & follower, int follower_tool, const TaskSpace & task, const SE3 & tool_in_object);
+
+    Plant plant;
+    Controller controller;
+
+    /// The logged vectors and their sizes, in row order.
+    std::vector<std::pair<std::string, int>> columns() const;
+    int width() const;
+    /// Inputs on the grid: per period the object's path (rows x 3 dim) and F_da (rows x 3
+    /// dim); per substep the disturbance at its start (rows S + 1 rows of n) and middle
+    /// (rows S), or null for none. The arrays must outlive the runs.
+    void set_inputs(
+      long long rows, const double * path, const double * force, const double * at,
+      const double * mid);
+    /// Periods first .. last - 1; row k of ``log`` (``width()`` columns) gets period k's
+    /// signals, the true parameters left to the caller. ``clock`` (2 per period, ns of
+    /// measure + controller and of the plant step) may be null. Returns the periods logged
+    /// and how the run stopped.
+    std::pair<long long, Stop> run(long long first, long long last, double * log, double * clock);
+    /// ns of each of ``iterations`` runs of the Pinocchio calls ``counts`` (per model:
+    /// leader, follower, both; per Call kind), made on the loop's models at the plant's
+    /// state and nothing else: the loop's floor.
+    std::vector<double> floor_calls(
+      const std::vector<std::array<long long, kCallKinds>> & counts, int iterations);
+
+  private:
+    long long rows_ = 0;
+  };
+} // namespace coopctrl

@@ -1,0 +1,99 @@
+// An arm's Pinocchio model, rebuilt in C++ from the Python model, and the Pinocchio calls
+// the loop makes on it.
+//
+// This is the core's only unit that includes Pinocchio's algorithms: every other unit calls
+// the methods below, so an edited law recompiles in seconds and Pinocchio's templates are
+// instantiated once. Each call is counted (``calls``), which is how the floor of the loop
+// (the Pinocchio calls one period makes, timed alone) is known to be the loop's own.
+#pragma once
+
+#include "common.hpp"
+
+#include <pinocchio/spatial.hpp>
+
+#include <array>
+#include <memory>
+#include <vector>
+
+namespace coopctrl
+{
+  typedef pinocchio::SE3Tpl<double, 0> SE3;
+  typedef Eigen::Matrix<double, 6, Eigen::Dynamic> Mat6X;
+
+  /// The Pinocchio calls the core makes, for the per-period counts of the floor.
+  enum Call
+  {
+    kJacobians,       // computeJointJacobians
+    kJacobiansRate,   // computeJointJacobiansTimeVariation
+    kFramePlacement,  // updateFramePlacement
+    kFrameJacobian,   // getFrameJacobian (LOCAL_WORLD_ALIGNED)
+    kFrameJacobianRate, // getFrameJacobianTimeVariation (LOCAL_WORLD_ALIGNED)
+    kRnea,
+    kAba,             // WORLD convention
+    kRegressor,       // computeJointTorqueRegressor
+    kMinverse,        // computeMinverse
+    kCrba,
+    kForwardKinematics,
+    kCallKinds
+  };
+  extern const char * const kCallNames[kCallKinds];
+
+  /// One joint of a model description: Pinocchio's short type name, parent, axis (for the
+  /// unaligned joints) and placement in the parent joint's frame.
+  struct JointDescription
+  {
+    std::string type;
+    int parent;
+    Vec3 axis;
+    SE3 placement;
+  };
+
+  class ArmModel
+  {
+  public:
+    /// ``inertias`` (n x 10 row-major): mass, lever (3), rotational inertia about the COM
+    /// (xx, xy, yy, xz, yz, zz); ``frames``: (parent joint, placement), their indices are
+    /// frame_index(k).
+    ArmModel(
+      const std::vector<JointDescription> & joints,
+      const double * inertias,
+      const double * armature,
+      const Vec3 & gravity,
+      const std::vector<std::pair<int, SE3>> & frames);
+    ~ArmModel();
+    ArmModel(const ArmModel &) = delete;
+    ArmModel & operator=(const ArmModel &) = delete;
+
+    int nq() const;
+    int nv() const;
+    int njoints() const;
+    int frame_index(int k) const;
+    /// Joint inertias (njoints - 1 rows of 10, as in the constructor).
+    void set_inertias(const double * inertias);
+
+    // The algorithms; results stay in the model's data until the next call.
+    void jacobians(const VecX & q);
+    void jacobians_rate(const VecX & q, const VecX & v);
+    void forward_kinematics(const VecX & q);
+    /// Needs joint placements of the last jacobians/jacobians_rate/forward_kinematics.
+    const SE3 & frame_placement(int frame);
+    /// 6 x nv, LOCAL_WORLD_ALIGNED; needs jacobians or jacobians_rate.
+    void frame_jacobian(int frame, Mat6X & J);
+    /// Time derivative of frame_jacobian; needs jacobians_rate.
+    void frame_jacobian_rate(int frame, Mat6X & J_dot);
+    const VecX & rnea(const VecX & q, const VecX & v, const VecX & a);
+    const VecX & aba(const VecX & q, const VecX & v, const VecX & tau);
+    /// The joint torque regressor, nv x 10 (njoints - 1).
+    const MatX & regressor(const VecX & q, const VecX & v, const VecX & a);
+    /// H(q)^-1 (symmetric, both triangles filled).
+    const MatX & inverse_inertia(const VecX & q);
+    /// H(q) (symmetric, both triangles filled).
+    const MatX & inertia(const VecX & q);
+
+    std::array<long long, kCallKinds> calls{};
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+  };
+} // namespace coopctrl

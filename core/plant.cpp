@@ -1,0 +1,136 @@
+#include "plant.hpp"
+
+#include <cmath>
+
+namespace coopctrl
+{
+  Plant::Plant(ArmModel & both_, int leader_nv, int tool, int contact, const TaskSpace & task_)
+  : both(both_), task(task_), nb(leader_nv), na(both_.nv() - leader_nv), n(both_.nv()),
+    tool_(tool), contact_(contact), full_(6, both_.nv()), full_contact_(6, both_.nv()),
+    stages_(2 * both_.nv(), 4)
+  {
+    if (both.nq() != both.nv())
+      throw std::invalid_argument("the plant takes joints with nq == nv");
+    state = VecX::Zero(2 * n);
+    stiffness = VecX::Ones(task.dim());
+  }
+
+  void Plant::kinematics(const VecX & q, Sensor & out)
+  {
+    both.jacobians(q);
+    out.tool = both.frame_placement(tool_);
+    out.contact = both.frame_placement(contact_);
+    const VecX deflection = task.deflection(out.tool, out.contact);
+    both.frame_jacobian(tool_, full_);
+    both.frame_jacobian(contact_, full_contact_);
+    full_ -= full_contact_;
+    task.rows(full_, out.relative);
+    out.wrench = stiffness.cwiseProduct(deflection);
+  }
+
+  VecX Plant::rate(const Sensor & s, const VecX & x) const
+  {
+    const VecX contact_twist = s.relative.leftCols(nb) * x.segment(n, nb); // -J_c qd_b
+    VecX relative = s.relative.rightCols(na) * x.segment(n + nb, na) + contact_twist;
+    if (task.spatial)
+      relative = task.deflection_rate(s.tool, s.contact, relative, -contact_twist);
+    return stiffness.cwiseProduct(relative);
+  }
+
+  Measurement Plant::measure() const
+  {
+    Measurement m;
+    m.t = time;
+    m.q_leader = state.segment(0, nb);
+    m.q_follower = state.segment(nb, na);
+    m.v_leader = state.segment(n, nb);
+    m.v_follower = state.segment(n + nb, na);
+    m.wrench = sensed_.wrench;
+    m.wrench_rate = rate(sensed_, state);
+    return m;
+  }
+
+  VecX Plant::acceleration(const VecX & q, const VecX & v, const VecX & torque, const Sensor & s)
+  {
+    const VecX held = torque - s.relative.transpose() * s.wrench;
+    return both.aba(q, v, held);
+  }
+
+  void Plant::step(const VecX & tau, double duration)
+  {
+    if (!std::isfinite(tau.dot(tau)) && !tau.allFinite())
+      throw Stop{
+        kDivergence,
+        format(
+          "t = %.4f s: controller returned non-finite torques (leader %s, follower %s)", time,
+          vector_text(tau.data(), nb).c_str(), vector_text(tau.data() + nb, na).c_str())};
+    const double h = duration / substeps;
+    const double half = h / 2;
+    const double w1 = h / 6, w2 = h / 3;
+    VecX x = state, y;
+    double t = time;
+    for (int s = 0; s < substeps; ++s, ++substep_index)
+    {
+      VecX held0 = tau, held_mid = tau, held1 = tau;
+      if (disturbance_at)
+      {
+        held0 += Eigen::Map<const VecX>(disturbance_at + n * substep_index, n);
+        held_mid += Eigen::Map<const VecX>(disturbance_mid + n * substep_index, n);
+        held1 += Eigen::Map<const VecX>(disturbance_at + n * (substep_index + 1), n);
+      }
+      // Stage 1: the kinematics of the state are known (sensed_, or computed here).
+      if (s > 0)
+        kinematics(x.head(n), sensed_);
+      stages_.col(0).head(n) = x.tail(n);
+      stages_.col(0).tail(n) = acceleration(x.head(n), x.tail(n), held0, sensed_);
+      y = x + half * stages_.col(0);
+      kinematics(y.head(n), stage_);
+      stages_.col(1).head(n) = y.tail(n);
+      stages_.col(1).tail(n) = acceleration(y.head(n), y.tail(n), held_mid, stage_);
+      y = x + half * stages_.col(1);
+      kinematics(y.head(n), stage_);
+      stages_.col(2).head(n) = y.tail(n);
+      stages_.col(2).tail(n) = acceleration(y.head(n), y.tail(n), held_mid, stage_);
+      y = x + h * stages_.col(2);
+      kinematics(y.head(n), stage_);
+      stages_.col(3).head(n) = y.tail(n);
+      stages_.col(3).tail(n) = acceleration(y.head(n), y.tail(n), held1, stage_);
+      x = x
+          + (w1 * stages_.col(0) + w2 * stages_.col(1) + w2 * stages_.col(2)
+             + w1 * stages_.col(3));
+      t += h;
+    }
+    checked(x, t);
+  }
+
+  void Plant::set_state(const VecX & x, double t)
+  {
+    if (x.size() != 2 * n)
+      throw std::invalid_argument(format("state: expected %d numbers", 2 * n));
+    state = x;
+    time = t;
+    kinematics(state.head(n), sensed_);
+  }
+
+  void Plant::checked(const VecX & x, double t)
+  {
+    if (!std::isfinite(x.dot(x)) && !x.allFinite())
+      throw Stop{kDivergence, format("t = %.4f s: the plant state became NaN or infinite", t)};
+    const double speed = x.tail(n).cwiseAbs().maxCoeff();
+    if (speed > max_speed)
+      throw Stop{
+        kDivergence,
+        format(
+          "t = %.4f s: a joint speed reached %.3g rad/s (limit %g); the closed loop diverged", t,
+          speed, max_speed)};
+    set_state(x, t);
+    const double deflection = sensed_.wrench.cwiseQuotient(stiffness).cwiseAbs().maxCoeff();
+    if (deflection > max_deflection)
+      throw Stop{
+        kDivergence,
+        format(
+          "t = %.4f s: the sensor deflection reached %.3g (limit %g); the arms lost contact or"
+          " crushed the object",
+          t, deflection, max_deflection)};
+  }
+} // namespace coopctrl

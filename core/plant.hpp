@@ -1,0 +1,73 @@
+// The plant (coopctrl/plant.py, SimulatedPlant): both arms as one Pinocchio model,
+// integrated with fixed-step RK4 under held torques, the disturbance and the sensor spring.
+//
+//     H_b* qdd_b + n_b* = tau_b + D_b + J_c^T F_a                           (eq 6)
+//     H_a qdd_a + C_a   = tau_a + D_a - J_a^T F_a                           (eq 1)
+//     F_a = K_pp e(x_a, x_c)                                                (eq 16)
+//
+// F_a is the wrench the follower's tool applies to the object (README "Conventions").
+#pragma once
+
+#include "task_space.hpp"
+
+namespace coopctrl
+{
+  /// What the plant knows of the sensor at one state.
+  struct Sensor
+  {
+    VecX wrench;        // F_a = K_pp e
+    MatX relative;      // J_a - J_c, task rows, columns [q_b, q_a]
+    SE3 tool, contact;  // placements (the spatial rate needs them)
+  };
+
+  struct Measurement
+  {
+    double t;
+    VecX q_leader, v_leader, q_follower, v_follower, wrench, wrench_rate;
+  };
+
+  class Plant
+  {
+  public:
+    /// ``both``: leader joints first; ``tool``, ``contact``: its frame indices.
+    Plant(ArmModel & both, int leader_nv, int tool, int contact, const TaskSpace & task);
+
+    ArmModel & both;
+    TaskSpace task;
+    int nb, na;
+    VecX stiffness;
+    int substeps = 1;
+    double max_speed = 100.0, max_deflection = 1.0;
+    VecX state; // [q_b, q_a, v_b, v_a]
+    double time = 0.0;
+    // Disturbances [D_b, D_a] at t and t + h/2 of each substep (and the last end), or none.
+    const double * disturbance_at = nullptr;
+    const double * disturbance_mid = nullptr;
+    long long substep_index = 0;
+
+    /// Take a new state (and time) and its sensor kinematics.
+    void set_state(const VecX & x, double t);
+    Measurement measure() const;
+    /// Hold [tau_b, tau_a] for ``duration``: ``substeps`` RK4 steps, then the divergence
+    /// checks (Stop{kDivergence}).
+    void step(const VecX & tau, double duration);
+    /// qdd of both arms at (q, v) under ``torque`` and the sensor's -(J_a - J_c)^T F_a.
+    VecX acceleration(const VecX & q, const VecX & v, const VecX & torque, const Sensor & s);
+    /// F_a and J_a - J_c at joint positions q (one Jacobian pass).
+    void kinematics(const VecX & q, Sensor & out);
+    /// dF_a/dt at state x with its sensor kinematics s.
+    VecX rate(const Sensor & s, const VecX & x) const;
+    int tool_frame() const
+    {
+      return tool_;
+    }
+
+  private:
+    int n;
+    int tool_, contact_;
+    Sensor sensed_, stage_;
+    Mat6X full_, full_contact_;
+    MatX stages_; // RK4 stage derivatives [v; qdd], a column each
+    void checked(const VecX & x, double t);
+  };
+} // namespace coopctrl

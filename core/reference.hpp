@@ -1,0 +1,56 @@
+// The leader's joint reference q_db, qd_db, qdd_db (coopctrl/reference.py: LeaderReference,
+// SpatialLeaderReference; coopctrl/kinematics.py: newton_ik, newton_ik_spatial,
+// frame_rates, spatial_frame_rates).
+//
+// The object's desired motion gives the tool's (tool_motion); damped Newton iterations put
+// the tool there, started from the last solution, or, after four calls on an even time
+// grid, from q predicted by the four-point Stormer formula (exact for a cubic qdd); then
+// qd = J_F^-1 xd and qdd = J_F^-1 (xdd - Jdot qd) on the free joints F (a redundant
+// leader holds the others).
+#pragma once
+
+#include "linalg.hpp"
+#include "task_space.hpp"
+
+#include <deque>
+
+namespace coopctrl
+{
+  struct Recent
+  {
+    double t;
+    VecX q, qd, qdd;
+  };
+
+  class LeaderReference
+  {
+  public:
+    LeaderReference(ArmModel & arm, int tool, const TaskSpace & task, const SE3 & tool_in_object);
+
+    ArmModel & arm; // the controller's nominal leader
+    int tool;
+    TaskSpace task;
+    SE3 tool_in_object;
+    std::vector<int> free; // the joints that follow the path (all by default)
+    double tolerance = 1e-12;
+    int max_iterations = 100;
+    VecX q_guess;
+    // The last solution's pose error and Jacobian, valid while q_guess is that solution.
+    bool known = false;
+    SE3 known_placement;
+    MatX known_jacobian; // task rows, all columns
+    std::deque<Recent> recent;
+
+    /// q_db, qd_db, qdd_db at t for the object's motion (x, xd, xdd: dim numbers each).
+    void evaluate(
+      double t, const double * x, const double * xd, const double * xdd, VecX & q_d, VecX & qd_d,
+      VecX & qdd_d);
+    /// Forget the last solution and the latest rows (a new q_guess).
+    void restart(const VecX & q);
+
+  private:
+    Mat6X full_;
+    bool predict(double t, VecX & q) const;
+    void solve(double t, const FrameMotion & target, VecX & q, MatX & J, VecX & error);
+  };
+} // namespace coopctrl
