@@ -395,7 +395,10 @@ def print_table(results: dict) -> None:
     print()
     print(f"compiled loop {'per period':20s} {'median':>12s} {'p95':>12s}")
     for name, value in fast["timings"].items():
-        print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
+        if "median_ns" in value:
+            print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
+    typical = fast["timings"]["floor_calls"]
+    print(f"floor: {typical['calls']} ({typical['share_of_periods']:.0%} of the periods)")
     case, ratios, memory = fast["case"], fast["ratios"], fast["memory"]
     print(
         f"case: {case['sim_time_s']:g} s simulated in {case['wall_time_s']:.3f} s wall"
@@ -428,7 +431,7 @@ def print_comparison(old: dict, new: dict) -> None:
         print(f"{name:34s} {before:12.2f} {after:12.2f} {after / before:8.3f}")
     if "compiled" in old and "compiled" in new:
         for name, value in new["compiled"]["timings"].items():
-            if name in old["compiled"]["timings"]:
+            if name in old["compiled"]["timings"] and "median_ns" in value:
                 before, after = old["compiled"]["timings"][name]["median_ns"], value["median_ns"]
                 print(f"{'compiled ' + name:34s} {_us(before)} {_us(after)} {after / before:8.3f}")
         for name in ("sim_over_wall", "step_over_floor"):

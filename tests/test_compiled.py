@@ -335,3 +335,31 @@ def test_the_compiled_controller_never_reads_the_plant_truth():
     for name in ("tau_leader", "tau_follower", "estimate", "U"):
         np.testing.assert_array_equal(first[name], second[name], err_msg=name)
     assert not np.allclose(runs[0].plant.v_leader, runs[1].plant.v_leader, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("case", ["fig3", "panda_box"])
+def test_the_after_run_batches_match_python(case):
+    # The object's pose and eq 34 after a compiled run come from the core
+    # (core/monitor.cpp); the Python loop's come from TwoArmSystem and TruthMonitor.
+    from coopctrl.simulate import Trajectory, TruthMonitor
+
+    run = build_run(load_config(case), "adaptive-robust")
+    log = simulate(run.plant, run.controller, 0.3, engine="python").arrays()
+    q_b, q_a = log["q_leader"], log["q_follower"]
+    fresh = build_run(load_config(case), "adaptive-robust")
+    steps = 3
+    trajectory = Trajectory(steps)
+    trajectory.columns["t"] = np.zeros(steps)
+    prepared = compiled.prepare(fresh.plant, fresh.controller, steps, trajectory)
+    np.testing.assert_allclose(
+        compiled.object_poses(prepared, q_b), run.plant.system.object_poses(q_b), atol=1e-12
+    )
+    monitor = TruthMonitor(run.plant, run.controller)
+    evaluate = compiled.eq34_evaluator(prepared, run.plant.stiffness)
+    truth = run.plant.system
+    np.testing.assert_allclose(
+        evaluate(truth, q_b[::10], q_a[::10]),
+        monitor._eq34(truth, q_b[::10], q_a[::10]),
+        rtol=1e-9,
+        atol=1e-12,
+    )
