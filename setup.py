@@ -12,8 +12,8 @@ build that recompiles only the edited units keeps its objects in ``build/``:
     .venv/bin/python setup.py build_ext --inplace
 
 (``core/model.cpp`` holds every Pinocchio algorithm and takes most of the time; a law's
-unit recompiles in seconds. A header edit needs ``--force``, since only a unit newer than
-its object is recompiled.)
+unit recompiles in seconds. A unit is recompiled when it, or any header of ``core/``, is
+newer than its object.)
 """
 
 from __future__ import annotations
@@ -58,7 +58,17 @@ class BuildPy(build_py):
         shutil.copytree(HERE / "urdf", target, dirs_exist_ok=True)
 
 
-ParallelCompile("COOPCTRL_BUILD_JOBS", default=2, needs_recompile=naive_recompile).install()
+
+
+def _stale(obj: str, src: str) -> bool:
+    """Whether a unit's object is older than the unit or than any header of core/."""
+    if naive_recompile(obj, src):
+        return True
+    newest_header = max(path.stat().st_mtime for path in (HERE / "core").glob("*.hpp"))
+    return Path(obj).stat().st_mtime < newest_header
+
+
+ParallelCompile("COOPCTRL_BUILD_JOBS", default=2, needs_recompile=_stale).install()
 includes = sorted(
     {
         header_dir("pinocchio/multibody.hpp"),
@@ -71,6 +81,7 @@ setup(
         Pybind11Extension(
             "coopctrl._loop",
             sorted(str(path.relative_to(HERE)) for path in (HERE / "core").glob("*.cpp")),
+            depends=sorted(str(path.relative_to(HERE)) for path in (HERE / "core").glob("*.hpp")),
             include_dirs=[*includes, *(str(Path(d) / "eigen3") for d in includes)],
             define_macros=PINOCCHIO_DEFINES,
             cxx_std=17,

@@ -64,7 +64,66 @@ namespace coopctrl
       }
       return false;
     }
+    /// The LU inverse of a square J, with fixed-size (unrolled) code for 4 to 7 rows.
+    template<int N>
+    MatX fixed_inverse(const MatX & J)
+    {
+      const Eigen::Matrix<double, N, N> A = J;
+      return Eigen::Matrix<double, N, N>(A.inverse());
+    }
+
+    MatX lu_inverse(const MatX & J)
+    {
+      switch (J.rows())
+      {
+      case 4:
+        return fixed_inverse<4>(J);
+      case 5:
+        return fixed_inverse<5>(J);
+      case 6:
+        return fixed_inverse<6>(J);
+      case 7:
+        return fixed_inverse<7>(J);
+      default:
+        return J.partialPivLu().inverse();
+      }
+    }
+
+    /// (J J^T)^-1 of a wide J from a Cholesky factorisation (fixed size for 6 rows), or
+    /// false if it fails.
+    bool gram_inverse(const MatX & A, MatX & out)
+    {
+      if (A.rows() == 6)
+      {
+        const Eigen::Matrix<double, 6, 6> B = A;
+        Eigen::LLT<Eigen::Matrix<double, 6, 6>> cholesky(B);
+        if (cholesky.info() != Eigen::Success)
+          return false;
+        out = cholesky.solve(Eigen::Matrix<double, 6, 6>::Identity());
+        return true;
+      }
+      Eigen::LLT<MatX> cholesky(A);
+      if (cholesky.info() != Eigen::Success)
+        return false;
+      out = cholesky.solve(MatX::Identity(A.rows(), A.rows()));
+      return true;
+    }
   } // namespace
+
+  MatX solve_small(const MatX & A, const VecX & b)
+  {
+    if (A.rows() == 6 && A.cols() == 6)
+    {
+      const Eigen::Matrix<double, 6, 6> B = A;
+      return Eigen::Matrix<double, 6, 1>(B.partialPivLu().solve(Eigen::Matrix<double, 6, 1>(b)));
+    }
+    if (A.rows() == 3 && A.cols() == 3)
+    {
+      const Eigen::Matrix3d B = A;
+      return Eigen::Vector3d(B.partialPivLu().solve(Eigen::Vector3d(b)));
+    }
+    return A.partialPivLu().solve(b);
+  }
 
   MatX invert_jacobian(const MatX & J, const What & what, double min_sigma)
   {
@@ -75,7 +134,7 @@ namespace coopctrl
       return inverse;
     if (J.rows() > 3)
     {
-      inverse = J.partialPivLu().inverse();
+      inverse = lu_inverse(J);
       const double frob = std::sqrt(J.squaredNorm());
       const double inverse_frob = std::sqrt(inverse.squaredNorm());
       if (std::isfinite(frob) && std::isfinite(inverse_frob)
@@ -86,7 +145,7 @@ namespace coopctrl
     const double bound = min_sigma * std::max(1.0, sigma[0]);
     if (!(sigma[sigma.size() - 1] >= bound))
       singular(what, sigma[sigma.size() - 1], bound);
-    return J.partialPivLu().inverse();
+    return lu_inverse(J);
   }
 
   MatX pseudo_inverse(const MatX & J, const What & what, double min_sigma)
@@ -94,13 +153,12 @@ namespace coopctrl
     const int m = (int)J.rows();
     const MatX A = J * J.transpose(); // sigma_i^2 are its eigenvalues
     const MatX identity = MatX::Identity(m, m);
-    Eigen::LLT<MatX> cholesky(A);
+    MatX A_inv;
     double sigma_min = -1.0; // unknown
     bool undamped = false;
-    if (cholesky.info() == Eigen::Success)
+    if (gram_inverse(A, A_inv))
     {
       // lambda_min(A) >= 1 / ||A^-1||_F, sigma_max(J) <= ||J||_F: a factor 2 for rounding.
-      const MatX A_inv = cholesky.solve(identity);
       const double inverse_frob = std::sqrt(A_inv.squaredNorm());
       const double frob = std::sqrt(J.squaredNorm());
       if (std::isfinite(inverse_frob) && std::isfinite(frob))

@@ -195,19 +195,19 @@ namespace coopctrl
     }
   }
 
-  void ArmModel::jacobians(const VecX & q)
+  void ArmModel::jacobians(const VecRef & q)
   {
     ++calls[kJacobians];
     pin::computeJointJacobians(impl_->model, impl_->data, q);
   }
 
-  void ArmModel::jacobians_rate(const VecX & q, const VecX & v)
+  void ArmModel::jacobians_rate(const VecRef & q, const VecRef & v)
   {
     ++calls[kJacobiansRate];
     pin::computeJointJacobiansTimeVariation(impl_->model, impl_->data, q, v);
   }
 
-  void ArmModel::forward_kinematics(const VecX & q)
+  void ArmModel::forward_kinematics(const VecRef & q)
   {
     ++calls[kForwardKinematics];
     pin::forwardKinematics(impl_->model, impl_->data, q);
@@ -235,25 +235,25 @@ namespace coopctrl
       impl_->model, impl_->data, (pin::FrameIndex)frame, pin::LOCAL_WORLD_ALIGNED, J_dot);
   }
 
-  const VecX & ArmModel::rnea(const VecX & q, const VecX & v, const VecX & a)
+  const VecX & ArmModel::rnea(const VecRef & q, const VecRef & v, const VecRef & a)
   {
     ++calls[kRnea];
     return pin::rnea(impl_->model, impl_->data, q, v, a);
   }
 
-  const VecX & ArmModel::aba(const VecX & q, const VecX & v, const VecX & tau)
+  const VecX & ArmModel::aba(const VecRef & q, const VecRef & v, const VecRef & tau)
   {
     ++calls[kAba];
     return pin::aba(impl_->model, impl_->data, q, v, tau, pin::Convention::WORLD);
   }
 
-  const MatX & ArmModel::regressor(const VecX & q, const VecX & v, const VecX & a)
+  const MatX & ArmModel::regressor(const VecRef & q, const VecRef & v, const VecRef & a)
   {
     ++calls[kRegressor];
     return pin::computeJointTorqueRegressor(impl_->model, impl_->data, q, v, a);
   }
 
-  const MatX & ArmModel::inverse_inertia(const VecX & q)
+  const MatX & ArmModel::inverse_inertia(const VecRef & q)
   {
     ++calls[kMinverse];
     Data & data = impl_->data;
@@ -264,7 +264,7 @@ namespace coopctrl
     return impl_->symmetric;
   }
 
-  const MatX & ArmModel::inertia(const VecX & q)
+  const MatX & ArmModel::inertia(const VecRef & q)
   {
     ++calls[kCrba];
     Data & data = impl_->data;

@@ -19,6 +19,8 @@ namespace coopctrl
 {
   typedef pinocchio::SE3Tpl<double, 0> SE3;
   typedef Eigen::Matrix<double, 6, Eigen::Dynamic> Mat6X;
+  /// A vector argument: a VecX or a contiguous segment of one, without a copy.
+  typedef Eigen::Ref<const VecX> VecRef;
 
   /// The Pinocchio calls the core makes, for the per-period counts of the floor.
   enum Call
@@ -72,23 +74,23 @@ namespace coopctrl
     void set_inertias(const double * inertias);
 
     // The algorithms; results stay in the model's data until the next call.
-    void jacobians(const VecX & q);
-    void jacobians_rate(const VecX & q, const VecX & v);
-    void forward_kinematics(const VecX & q);
+    void jacobians(const VecRef & q);
+    void jacobians_rate(const VecRef & q, const VecRef & v);
+    void forward_kinematics(const VecRef & q);
     /// Needs joint placements of the last jacobians/jacobians_rate/forward_kinematics.
     const SE3 & frame_placement(int frame);
     /// 6 x nv, LOCAL_WORLD_ALIGNED; needs jacobians or jacobians_rate.
     void frame_jacobian(int frame, Mat6X & J);
     /// Time derivative of frame_jacobian; needs jacobians_rate.
     void frame_jacobian_rate(int frame, Mat6X & J_dot);
-    const VecX & rnea(const VecX & q, const VecX & v, const VecX & a);
-    const VecX & aba(const VecX & q, const VecX & v, const VecX & tau);
+    const VecX & rnea(const VecRef & q, const VecRef & v, const VecRef & a);
+    const VecX & aba(const VecRef & q, const VecRef & v, const VecRef & tau);
     /// The joint torque regressor, nv x 10 (njoints - 1).
-    const MatX & regressor(const VecX & q, const VecX & v, const VecX & a);
+    const MatX & regressor(const VecRef & q, const VecRef & v, const VecRef & a);
     /// H(q)^-1 (symmetric, both triangles filled).
-    const MatX & inverse_inertia(const VecX & q);
+    const MatX & inverse_inertia(const VecRef & q);
     /// H(q) (symmetric, both triangles filled).
-    const MatX & inertia(const VecX & q);
+    const MatX & inertia(const VecRef & q);
 
     std::array<long long, kCallKinds> calls{};
 

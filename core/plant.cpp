@@ -15,7 +15,7 @@ namespace coopctrl
     stiffness = VecX::Ones(task.dim());
   }
 
-  void Plant::kinematics(const VecX & q, Sensor & out)
+  void Plant::kinematics(const VecRef & q, Sensor & out)
   {
     both.jacobians(q);
     out.tool = both.frame_placement(tool_);
@@ -50,10 +50,19 @@ namespace coopctrl
     return m;
   }
 
-  VecX Plant::acceleration(const VecX & q, const VecX & v, const VecX & torque, const Sensor & s)
+  VecX Plant::acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s)
   {
     const VecX held = torque - s.relative.transpose() * s.wrench;
     return both.aba(q, v, held);
+  }
+
+  void Plant::accelerate(
+    const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s,
+    Eigen::Ref<VecX> out)
+  {
+    force_ = torque;
+    force_.noalias() -= s.relative.transpose() * s.wrench;
+    out = both.aba(q, v, force_);
   }
 
   void Plant::step(const VecX & tau, double duration)
@@ -67,40 +76,42 @@ namespace coopctrl
     const double h = duration / substeps;
     const double half = h / 2;
     const double w1 = h / 6, w2 = h / 3;
-    VecX x = state, y;
+    x_ = state;
     double t = time;
     for (int s = 0; s < substeps; ++s, ++substep_index)
     {
-      VecX held0 = tau, held_mid = tau, held1 = tau;
+      held0_ = tau;
+      held_mid_ = tau;
+      held1_ = tau;
       if (disturbance_at)
       {
-        held0 += Eigen::Map<const VecX>(disturbance_at + n * substep_index, n);
-        held_mid += Eigen::Map<const VecX>(disturbance_mid + n * substep_index, n);
-        held1 += Eigen::Map<const VecX>(disturbance_at + n * (substep_index + 1), n);
+        held0_ += Eigen::Map<const VecX>(disturbance_at + n * substep_index, n);
+        held_mid_ += Eigen::Map<const VecX>(disturbance_mid + n * substep_index, n);
+        held1_ += Eigen::Map<const VecX>(disturbance_at + n * (substep_index + 1), n);
       }
       // Stage 1: the kinematics of the state are known (sensed_, or computed here).
       if (s > 0)
-        kinematics(x.head(n), sensed_);
-      stages_.col(0).head(n) = x.tail(n);
-      stages_.col(0).tail(n) = acceleration(x.head(n), x.tail(n), held0, sensed_);
-      y = x + half * stages_.col(0);
-      kinematics(y.head(n), stage_);
-      stages_.col(1).head(n) = y.tail(n);
-      stages_.col(1).tail(n) = acceleration(y.head(n), y.tail(n), held_mid, stage_);
-      y = x + half * stages_.col(1);
-      kinematics(y.head(n), stage_);
-      stages_.col(2).head(n) = y.tail(n);
-      stages_.col(2).tail(n) = acceleration(y.head(n), y.tail(n), held_mid, stage_);
-      y = x + h * stages_.col(2);
-      kinematics(y.head(n), stage_);
-      stages_.col(3).head(n) = y.tail(n);
-      stages_.col(3).tail(n) = acceleration(y.head(n), y.tail(n), held1, stage_);
-      x = x
-          + (w1 * stages_.col(0) + w2 * stages_.col(1) + w2 * stages_.col(2)
-             + w1 * stages_.col(3));
+        kinematics(x_.head(n), sensed_);
+      stages_.col(0).head(n) = x_.tail(n);
+      accelerate(x_.head(n), x_.tail(n), held0_, sensed_, stages_.col(0).tail(n));
+      y_ = x_ + half * stages_.col(0);
+      kinematics(y_.head(n), stage_);
+      stages_.col(1).head(n) = y_.tail(n);
+      accelerate(y_.head(n), y_.tail(n), held_mid_, stage_, stages_.col(1).tail(n));
+      y_ = x_ + half * stages_.col(1);
+      kinematics(y_.head(n), stage_);
+      stages_.col(2).head(n) = y_.tail(n);
+      accelerate(y_.head(n), y_.tail(n), held_mid_, stage_, stages_.col(2).tail(n));
+      y_ = x_ + h * stages_.col(2);
+      kinematics(y_.head(n), stage_);
+      stages_.col(3).head(n) = y_.tail(n);
+      accelerate(y_.head(n), y_.tail(n), held1_, stage_, stages_.col(3).tail(n));
+      x_ = x_
+           + (w1 * stages_.col(0) + w2 * stages_.col(1) + w2 * stages_.col(2)
+              + w1 * stages_.col(3));
       t += h;
     }
-    checked(x, t);
+    checked(x_, t);
   }
 
   void Plant::set_state(const VecX & x, double t)

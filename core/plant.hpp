@@ -52,9 +52,9 @@ namespace coopctrl
     /// checks (Stop{kDivergence}).
     void step(const VecX & tau, double duration);
     /// qdd of both arms at (q, v) under ``torque`` and the sensor's -(J_a - J_c)^T F_a.
-    VecX acceleration(const VecX & q, const VecX & v, const VecX & torque, const Sensor & s);
+    VecX acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s);
     /// F_a and J_a - J_c at joint positions q (one Jacobian pass).
-    void kinematics(const VecX & q, Sensor & out);
+    void kinematics(const VecRef & q, Sensor & out);
     /// dF_a/dt at state x with its sensor kinematics s.
     VecX rate(const Sensor & s, const VecX & x) const;
     int tool_frame() const
@@ -68,6 +68,11 @@ namespace coopctrl
     Sensor sensed_, stage_;
     Mat6X full_, full_contact_;
     MatX stages_; // RK4 stage derivatives [v; qdd], a column each
+    VecX x_, y_, held0_, held_mid_, held1_, force_; // step's buffers, sized once
+    /// ``out`` = qdd, as acceleration() computes it, without allocating.
+    void accelerate(
+      const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s,
+      Eigen::Ref<VecX> out);
     void checked(const VecX & x, double t);
   };
 } // namespace coopctrl

@@ -88,7 +88,7 @@ namespace coopctrl
       const double damping = 1e-10 + 1e-3 * std::min(1.0, squared);
       const MatX normal =
         J_free.transpose() * J_free + damping * MatX::Identity(m, m);
-      const VecX step = normal.partialPivLu().solve(J_free.transpose() * error);
+      const VecX step = solve_small(normal, J_free.transpose() * error);
       for (int c = 0; c < m; ++c)
         q[free[c]] -= step[c];
       have_pose = false;

@@ -76,7 +76,23 @@ METRIC_SPREAD = {
 #: The same for ur5_box and panda_box (measure_horizon.py --metrics --cases ur5_box
 #: panda_box: 24 and 28 start positions, the true mass up and down), over both cases.
 #: These runs are chaotic where a robust term switches, so the metrics move more.
-SPATIAL_METRIC_SPREAD: dict[str, float] = {}
+SPATIAL_METRIC_SPREAD = {
+    "rms_position_error_m": 2.7e-2,  # ur5_box; panda_box 3.3e-3
+    "max_position_error_m": 4.6e-2,
+    "rms_orientation_error_rad": 2.6e-2,
+    "rms_force_error": 1.9e-2,  # T_y of ur5_box
+    "max_force_error": 3.7e-2,
+    "rms_force_error_norm": 7.4e-3,
+    "rms_torque_leader": 7.3e-5,
+    "rms_torque_follower": 2.0e-4,
+    # The follower's eq 34 peaks near a wrist pose where J_a is poorly conditioned: one
+    # ulp moves its maximum by 46 % (ur5_box) and 28 % (panda_box); the leader's 6.6e-5.
+    "eq34_max": 0.46,
+    "estimate_final": 2.0e-3,
+    "time_within_5_percent_s": 2.2e-3,
+    "lyapunov": 1.3e-2,
+    "fraction_of_time_inside": 5.9e-2,
+}
 SPREAD_FACTOR = 3.0
 EXACT = 1e-12  # relative, and absolute for the values that are rounding noise around 0
 #: Derived from estimate_final and actual_final, which are checked.
