@@ -1,4 +1,4 @@
-"""Command line: ``coopctrl run``, ``coopctrl reproduce``, ``coopctrl play``.
+"""Command line: ``coopctrl run``, ``reproduce``, ``play``, ``bounds``, ``arms``.
 
 Errors that a user can cause are printed on one line (``coopctrl: error: ...``) and the
 command exits with status 2; a run that diverges is reported and exits with status 3.
@@ -74,6 +74,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
+    commands.add_parser("arms", help="list the example-robot-data arms known by name")
     play = commands.add_parser("play", help="play a run's output folder in meshcat")
     play.add_argument("folder", type=Path, help="a run's output folder (DIR/<case>/<controller>)")
     play.add_argument("--html", type=Path, help="write a self-contained HTML file instead")
@@ -183,6 +184,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _bounds(apply_overrides(load_config(args.scenario), args.overrides), args)
     if args.command == "play":
         return _play(args.folder, args.html, open_browser=not args.no_browser)
+    if args.command == "arms":
+        from .robots import arms_table
+
+        print(arms_table())
+        return 0
     raise AssertionError(args.command)  # argparse rejects other commands
 
 

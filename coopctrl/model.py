@@ -461,9 +461,11 @@ def build_system(
     for role in ("leader", "follower"):
         raw = load_model(descriptions[role])
         if raw.nq != raw.nv:
+            continuous = [raw.names[j] for j in range(1, raw.njoints) if raw.joints[j].nq != 1]
             raise DimensionError(
-                f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv}; only joints with"
-                " nq == nv (revolute, prismatic) are supported"
+                f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv} (continuous joints"
+                f" {', '.join(continuous)}); only joints with nq == nv (revolute, prismatic)"
+                " are supported until continuous-joint support arrives with the C++ core"
             )
         if raw.nv < space.dim:
             raise DimensionError(

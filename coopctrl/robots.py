@@ -1,5 +1,8 @@
 """Where robot descriptions come from: URDF files shipped in ``urdf/`` or example-robot-data.
 
+Named arms (:data:`coopctrl.arms.ARMS`) resolve to their example-robot-data URDF with
+every joint but the arm's locked.
+
 example-robot-data's PyPI wheel ships its URDFs and meshes under the cmeel prefix
 (``share/example-robot-data/robots``) but no Python loader, so the files are found through
 the installed distribution's metadata.
@@ -8,15 +11,19 @@ the installed distribution's metadata.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.metadata
 import os
 import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
+import numpy as np
 import pinocchio as pin
 
+from .arms import ARMS, ArmSpec
 from .errors import RobotNotFoundError, UrdfError
 
 
@@ -30,26 +37,28 @@ def _urdf_dir() -> Path:
 #: Folder of the URDFs shipped with coopctrl (the paper's planar arm and object).
 URDF_DIR = _urdf_dir()
 
-#: example-robot-data models known by a short name: (URDF path below ``robots/``, tool
-#: frame, joints locked at their neutral position: a gripper's fingers carry no task).
-EXAMPLE_ROBOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", ()),
-    "panda": (
-        "panda_description/urdf/panda.urdf",
-        "panda_hand_tcp",
-        ("panda_finger_joint1", "panda_finger_joint2"),
-    ),
-}
-
 
 @dataclass(frozen=True)
 class RobotDescription:
-    """A URDF file, the folder its ``package://`` meshes resolve against, and a tool frame."""
+    """A URDF file, the folder its ``package://`` meshes resolve against, and a tool frame.
+
+    ``locked_joints`` are held fixed (Pinocchio's reduced model) at ``posture`` (name ->
+    value), or at their neutral value when ``posture`` leaves them out. ``name`` is the
+    registry name (:data:`coopctrl.arms.ARMS`) the description came from, if any.
+    """
 
     urdf_path: Path
     package_dirs: tuple[Path, ...]
     tool_frame: str | None = None
     locked_joints: tuple[str, ...] = ()
+    posture: tuple[tuple[str, float], ...] = ()
+    name: str | None = None
+
+    def __repr__(self) -> str:
+        what = self.name or self.urdf_path.name
+        count = len(self.locked_joints)
+        locked = f", locks {count} joint{'s' * (count != 1)}" if count else ""
+        return f"RobotDescription({what!r}, tool {self.tool_frame}{locked})"
 
 
 def shipped_urdf(name: str) -> Path:
@@ -97,7 +106,8 @@ def resolve(spec: str | Path) -> RobotDescription:
     """Turn a user's robot spec into a :class:`RobotDescription`.
 
     ``spec`` is a path to a URDF file, the name of a shipped URDF (``planar_3dof``,
-    ``object``) or an example-robot-data name (``ur5``, ``panda``).
+    ``object``) or the name of an example-robot-data arm (:data:`coopctrl.arms.ARMS`:
+    ``ur5``, ``panda``, ``baxter_left``, ...).
     """
     text = str(spec)
     path = Path(text).expanduser()
@@ -110,18 +120,41 @@ def resolve(spec: str | Path) -> RobotDescription:
         return RobotDescription(path.resolve(), _package_dirs(path.resolve()))
     if (URDF_DIR / f"{text}.urdf").is_file():
         return RobotDescription(shipped_urdf(text), (URDF_DIR,))
-    if text in EXAMPLE_ROBOTS:
-        relative, tool, locked = EXAMPLE_ROBOTS[text]
-        robots = example_robot_data_dir()
-        urdf = robots / relative
-        if not urdf.is_file():
-            raise RobotNotFoundError(f"example-robot-data has no file {relative} for '{text}'")
-        return RobotDescription(urdf, (robots, robots.parent, robots.parent.parent), tool, locked)
+    if text in ARMS:
+        return _arm_description(ARMS[text])
     shipped = sorted(p.stem for p in URDF_DIR.glob("*.urdf"))
     raise RobotNotFoundError(
         f"robot '{text}' is neither a URDF file, a shipped URDF ({', '.join(shipped)}) "
-        f"nor an example-robot-data name ({', '.join(sorted(EXAMPLE_ROBOTS))})"
+        f"nor an example-robot-data arm ({', '.join(ARMS)}; `coopctrl arms` lists them)"
     )
+
+
+def _arm_description(spec: ArmSpec) -> RobotDescription:
+    """The description of a named arm: its URDF, every joint but the arm's locked."""
+    robots = example_robot_data_dir()
+    urdf = robots / spec.urdf
+    if not urdf.is_file():
+        raise RobotNotFoundError(f"example-robot-data has no file {spec.urdf} for '{spec.name}'")
+    movable = _movable_joints(str(urdf))
+    missing = [joint for joint in spec.joints if joint not in movable]
+    if missing:
+        raise UrdfError(f"URDF '{urdf}' of arm '{spec.name}' has no joints {missing}")
+    locked = tuple(joint for joint in movable if joint not in spec.joints)
+    return RobotDescription(
+        urdf,
+        (robots, robots.parent, robots.parent.parent),
+        spec.tool_frame,
+        locked,
+        spec.posture,
+        spec.name,
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _movable_joints(urdf: str) -> tuple[str, ...]:
+    """Names of the joints of a URDF that Pinocchio gives a degree of freedom."""
+    model = load_model(RobotDescription(Path(urdf), ()))
+    return tuple(model.names[index] for index in range(1, model.njoints))
 
 
 class _Captured:
@@ -173,12 +206,117 @@ def load_model(description: RobotDescription) -> pin.Model:
         ) from failure
     if parser_output.text.strip():
         sys.stderr.write(parser_output.text)
+    _rename_shadowed_joint_frames(model)
     if not description.locked_joints:
         return model
+    return _locked(model, description)
+
+
+def _rename_shadowed_joint_frames(model: pin.Model) -> None:
+    """Rename a fixed joint's frame that has its link's name (z1's gripperStator) NAME_joint.
+
+    Frame names must be unique: Pinocchio finds frames by name when models are joined.
+    """
+    bodies = {frame.name for frame in model.frames if frame.type == pin.FrameType.BODY}
+    for index, frame in enumerate(model.frames):
+        if frame.type == pin.FrameType.FIXED_JOINT and frame.name in bodies:
+            frame.name = f"{frame.name}_joint"
+            model.frames[index] = frame
+
+
+def _locked(model: pin.Model, description: RobotDescription) -> pin.Model:
+    """``model`` reduced by the description's locked joints, held at its posture."""
     missing = [name for name in description.locked_joints if not model.existJointName(name)]
     if missing:
         raise UrdfError(f"URDF '{description.urdf_path}' has no joints {missing} to lock")
+    reference = pin.neutral(model)
+    for name, value in description.posture:
+        if name not in description.locked_joints:
+            raise UrdfError(
+                f"URDF '{description.urdf_path}': posture names joint '{name}', which is not"
+                f" locked (locked: {', '.join(description.locked_joints)})"
+            )
+        joint = model.joints[model.getJointId(name)]
+        if joint.nq != 1:
+            raise UrdfError(f"posture of joint '{name}': only one-coordinate joints can be set")
+        reference[joint.idx_q] = value
     locked = [model.getJointId(name) for name in description.locked_joints]
-    reduced = pin.buildReducedModel(model, locked, pin.neutral(model))
+    reduced = pin.buildReducedModel(model, locked, reference)
     reduced.name = model.name
     return reduced
+
+
+#: Configurations sampled to estimate an arm's reach (fixed seed: the table is stable).
+REACH_SAMPLES = 4096
+
+
+class ArmSummary(NamedTuple):
+    """What ``coopctrl arms`` lists about a named arm."""
+
+    name: str
+    dof: int  # joints the arm moves (nv)
+    nq: int  # position coordinates: nq > dof when joints are continuous
+    reach: float  # [m] see arm_summary
+    tool_frame: str
+    continuous_joints: tuple[str, ...]
+
+
+@functools.cache
+def arm_summary(name: str) -> ArmSummary:
+    """DOF, reach and tool frame of the named arm ``name`` (:data:`coopctrl.arms.ARMS`).
+
+    The reach is the largest distance of the tool frame from the first joint's origin over
+    :data:`REACH_SAMPLES` configurations drawn uniformly within the joint limits
+    (continuous joints: any angle), so a slight underestimate of the true maximum.
+    """
+    if name not in ARMS:
+        raise RobotNotFoundError(f"no arm named '{name}'; arms: {', '.join(ARMS)}")
+    description = resolve(name)
+    model = load_model(description)
+    data = model.createData()
+    tool = model.getFrameId(description.tool_frame)
+    rng = np.random.default_rng(0)
+    reach = 0.0
+    for q in _sampled_configurations(model, REACH_SAMPLES, rng):
+        pin.forwardKinematics(model, data, q)
+        tip = pin.updateFramePlacement(model, data, tool).translation
+        reach = max(reach, float(np.linalg.norm(tip - data.oMi[1].translation)))
+    continuous = tuple(
+        model.names[index] for index in range(1, model.njoints) if model.joints[index].nq == 2
+    )
+    return ArmSummary(name, model.nv, model.nq, reach, description.tool_frame, continuous)
+
+
+def _sampled_configurations(model: pin.Model, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` x nq configurations, each joint uniform within its limits (or on its circle)."""
+    q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, (count, model.nq))
+    for joint in model.joints[1:]:
+        if joint.nq == 2:  # continuous: (cos, sin) of an angle
+            angle = rng.uniform(-np.pi, np.pi, count)
+            q[:, joint.idx_q], q[:, joint.idx_q + 1] = np.cos(angle), np.sin(angle)
+    return q
+
+
+def arms_table() -> str:
+    """The named arms as a text table: DOF, reach, tool frame and what each needs."""
+    lines = [
+        f"{'name':<18}{'DOF':>4}{'reach [m]':>11}  {'tool frame':<27}notes",
+    ]
+    for name, spec in ARMS.items():
+        summary = arm_summary(name)
+        notes = [f"one arm of {spec.robot}, the rest locked"] if spec.robot else []
+        if spec.held_joints:
+            notes.append(f"a leader holds {', '.join(spec.held_joints)}")
+        if summary.continuous_joints:
+            notes.append(
+                f"continuous joints {', '.join(summary.continuous_joints)} (nq {summary.nq}"
+                f" != nv {summary.dof}): needs continuous-joint support (coming with the C++"
+                " core, issue 12)"
+            )
+        row = f"{name:<18}{summary.dof:>4}{summary.reach:>11.2f}  {summary.tool_frame:<27}"
+        lines.append((row + "; ".join(notes)).rstrip())
+    lines.append(
+        f"reach: the tool frame's largest distance from the first joint over {REACH_SAMPLES}"
+        " configurations sampled within the joint limits"
+    )
+    return "\n".join(lines)

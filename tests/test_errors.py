@@ -10,6 +10,7 @@ import pytest
 from conftest import STIFFNESS, Contact, make_system
 
 from coopctrl import errors
+from coopctrl.arms import ARMS
 from coopctrl.errors import (
     CoopCtrlError,
     DimensionError,
@@ -30,7 +31,7 @@ from coopctrl.kinematics import joint_rates, solve_ik
 from coopctrl.model import as_se3, build_system
 from coopctrl.parameters import ParameterSet, set_parameters
 from coopctrl.plant import Measurement, SimulatedPlant, check_measurement
-from coopctrl.robots import EXAMPLE_ROBOTS, load_model, resolve
+from coopctrl.robots import load_model, resolve
 from coopctrl.taskspace import task_space
 
 BROKEN_URDFS = {
@@ -99,7 +100,7 @@ def test_unknown_robot_name(spec: str) -> None:
         build_system(leader=spec)
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLE_ROBOTS))
+@pytest.mark.parametrize("name", sorted(ARMS))
 def test_example_robot_data_names_resolve_to_urdf_files(name: str) -> None:
     description = resolve(name)
     assert description.urdf_path.is_file()

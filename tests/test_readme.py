@@ -52,3 +52,19 @@ def test_every_scenario_key_is_documented():
     # Kinds and labels are documented as ranges (`mx` ... `mz`, `F_x` ... `T_z`).
     ranges = {"my", "Ixy", "Iyy", "Ixz", "Iyz", "F_y", "F_z", "T_x", "T_y"}
     assert not set(missing) - ranges, f"README does not name scenario keys {missing}"
+
+
+def test_the_arms_table_is_the_registry():
+    """README's "Arms by name" table lists every named arm with its DOF, reach and tool."""
+    from coopctrl.arms import ARMS
+    from coopctrl.robots import arm_summary
+
+    table = README.read_text().split("<!-- arms-table:start -->")[1].split("<!-- arms-table:end")[0]
+    rows = {}
+    for line in table.strip().splitlines()[2:]:
+        name, dof, reach, tool, _ = (cell.strip().strip("`") for cell in line.strip("|").split("|"))
+        rows[name] = (int(dof), float(reach), tool)
+    assert list(rows) == list(ARMS)
+    for name, (dof, reach, tool) in rows.items():
+        assert (dof, tool) == (ARMS[name].dof, ARMS[name].tool_frame)
+        assert reach == round(arm_summary(name).reach, 2)
