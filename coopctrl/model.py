@@ -53,6 +53,13 @@ class Arm:
     def __post_init__(self) -> None:
         self.data = self.model.createData()
 
+    def __repr__(self) -> str:
+        tool = self.model.frames[self.tool_frame_id].name
+        return (
+            f"Arm({self.name}: model '{self.model.name}', {self.nv} joints, tool '{tool}',"
+            f" {len(self.bodies)} bodies)"
+        )
+
     @property
     def nv(self) -> int:
         """Number of joints (velocity dimension)."""
@@ -193,6 +200,21 @@ class TwoArmSystem:
     object_frame_id: int
     descriptions: dict[str, RobotDescription]
     base_placements: dict[str, pin.SE3]
+
+    def __repr__(self) -> str:
+        def arm(role: str) -> str:
+            description = self.descriptions[role]
+            name = description.name or description.urdf_path.stem
+            placed = self.base_placements[role].translation
+            where = ", ".join(f"{value:g}" for value in placed)
+            return f"{name} ({self.arm(role).nv} joints, base at [{where}] m)"
+
+        objects = self.leader.model.frames[self.object_frame_id].name
+        gravity = ", ".join(f"{value:g}" for value in self.gravity)
+        return (
+            f"TwoArmSystem({self.task.name} task; leader {arm('leader')} carrying"
+            f" '{objects}'; follower {arm('follower')}; gravity [{gravity}] m/s^2)"
+        )
 
     @property
     def gravity(self) -> np.ndarray:

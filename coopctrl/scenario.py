@@ -260,6 +260,13 @@ class Run:
     rates: np.ndarray
     path_report: PathReport
 
+    def __repr__(self) -> str:
+        estimated = ", ".join(self.controller.parameters.names) or "nothing"
+        return (
+            f"Run({self.name!r} with {self.controller_name}: {self.duration:g} s at"
+            f" {1 / self.controller.period:g} Hz, estimating {estimated})"
+        )
+
 
 def system_from_config(config: dict[str, Any]) -> TwoArmSystem:
     """The two-arm system named by a scenario's ``[system]`` table (URDF parameters)."""

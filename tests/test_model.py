@@ -316,3 +316,27 @@ def test_copies_are_independent() -> None:
     assert other.leader.model.inertias[3].mass == pytest.approx(36.0, rel=1e-12)
     np.testing.assert_allclose(system.gravity, [0.0, -9.81, 0.0])
     np.testing.assert_allclose(other.follower.model.gravity.linear, np.zeros(3))
+
+
+def test_reprs_are_one_line_and_name_what_matters():
+    """print(system) says which arms, where and what they carry, in one short line."""
+    from coopctrl.scenario import build_run, load_config
+
+    run = build_run(load_config("fig2"), "robust")
+    system = run.plant.system
+    texts = {
+        "system": repr(system),
+        "leader": repr(system.leader),
+        "run": repr(run),
+        "description": repr(system.descriptions["follower"]),
+    }
+    for name, text in texts.items():
+        assert "\n" not in text and len(text) < 250, (name, text)
+    assert "leader planar_3dof (3 joints, base at [0, 0, 0] m) carrying 'object'" in texts["system"]
+    assert "follower planar_3dof (3 joints, base at [2.76, 0, 0] m)" in texts["system"]
+    assert "gravity [0, -9.81, 0]" in texts["system"]
+    assert texts["leader"].startswith("Arm(leader:") and "tool 'tool'" in texts["leader"]
+    assert (
+        texts["run"]
+        == "Run('fig2' with robust: 10 s at 1000 Hz, estimating object.mass, object.Izz)"
+    )
