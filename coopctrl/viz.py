@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import functools
-import html as html_text
 import io
 import signal
 import threading
@@ -22,6 +21,7 @@ import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from typing import NamedTuple
 
+import coal
 import meshcat
 import meshcat.geometry as mg
 import meshcat.transformations as mtf
@@ -32,6 +32,13 @@ from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from .errors import UrdfError
+from .meshcat_page import (
+    RecordedScene,
+    SharedMeshes,
+    legend_command,
+    page_script_command,
+    server_delivery,
+)
 from .model import TwoArmSystem
 from .robots import RobotDescription, load_model
 from .runio import RunFolderError, RunRecord, load_run
@@ -39,7 +46,7 @@ from .scenario import system_from_config
 
 FRAME_RATE = 30.0  # [frames/s] of the animation keys; three.js interpolates between them
 STEP_MARKER_HOLD = 1.0  # [s] a parameter step is instantaneous; its marker stays this long
-ARROW_FRACTION = 0.2  # the largest force is drawn this long, as a fraction of the scene size
+ARROW_FRACTION = 0.2  # the typical force is drawn this long, as a fraction of the scene size
 MAX_PATH_POINTS = 2000  # the object's paths are drawn through at most this many samples
 
 ROOT = "coopctrl"  # meshcat node holding the scene, in the world frame of the run
@@ -68,6 +75,8 @@ _STEP_COLOR = 0x9B30FF  # purple, like the parameter steps of the figures
 
 #: Viewers served by :func:`play`, kept alive until :func:`serve_forever` or :func:`close`.
 _LIVE: list[meshcat.Visualizer] = []
+#: Loads each mesh file once per process: two identical arms parse their meshes once.
+_MESH_LOADER = coal.CachedMeshLoader()
 
 
 class Playback(NamedTuple):
@@ -183,6 +192,7 @@ class UrdfVisual:
                 str(description.urdf_path),
                 _VISUAL,
                 package_dirs=[str(folder) for folder in description.package_dirs],
+                mesh_loader=_MESH_LOADER,
             )
         except (RuntimeError, ValueError) as error:
             first_line = (str(error).strip().splitlines() or ["no message"])[0]
@@ -210,7 +220,15 @@ class UrdfVisual:
         )
         for index, name in self._moving:
             # Only position and orientation are keyed; a mesh's scale stays as displayed.
-            frame[name].set_transform(viewer.visual_data.oMg[index].homogeneous)
+            _key_placement(frame[name], viewer.visual_data.oMg[index])
+
+
+def _key_placement(frame: AnimationFrameVisualizer, placement: pin.SE3) -> None:
+    """Key a node's position and orientation (meshcat's ``set_transform``, its quaternion
+    taken from Pinocchio instead of an eigen-decomposition per key)."""
+    x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
+    frame.set_property("position", "vector3", [float(v) for v in placement.translation])
+    frame.set_property("quaternion", "quaternion", [float(x), float(y), float(z), float(w)])
 
 
 def play(
@@ -224,41 +242,72 @@ def play(
     """Play a run folder in meshcat; return the HTML file written, or the viewer's URL.
 
     With ``html``, one self-contained file holding the whole animation is written (it opens
-    offline, without a server) and its path returned. Without, a meshcat server is started
-    on localhost, its URL printed and returned; it lives until :func:`serve_forever` sees
-    Ctrl-C (or :func:`close`), and ``open_server`` opens it in the default web browser.
-    ``realtime`` starts the animation at 1x speed when the page loads; with ``False`` it
-    waits for the play button of the viewer's Animations panel (which also pauses, resets
-    and scrubs; meshcat's time slider acts once the animation has been played).
-    ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run if ``None``.
+    offline; no server is started) and its path returned. Without, a meshcat server is
+    started on localhost, its URL printed and returned; it lives until :func:`serve_forever`
+    sees Ctrl-C (or :func:`close`), and ``open_server`` opens it in the default web browser.
+    Both pages show the same legend. ``realtime`` starts the animation at 1x speed when the
+    page loads; with ``False`` it waits for the play button of the viewer's Animations panel
+    (which also pauses, resets and scrubs; meshcat's time slider acts once the animation has
+    been played). ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run
+    if ``None``. Meshes shared by identical arms are sent once (:class:`SharedMeshes`).
 
     A folder that is not a run, or holds a diverged run, raises :class:`RunFolderError`.
     """
     record = load_run(run_folder)
     _signals(record)  # refuse a partial run before starting a server
     system = system_from_config(record.config)
-    vis = _start_viewer()
-    try:
-        playback = draw_run(vis, record, system, force_scale=force_scale)
-        vis.set_animation(playback.animation, play=realtime, repetitions=1)
-        if html is None:
-            _LIVE.append(vis)
-            url = vis.url()
-            print(
-                f"meshcat viewer of '{record.folder}' at {url} (force arrow:"
-                f" {playback.force_scale:g} N per m); Ctrl-C stops it",
-                flush=True,
-            )
-            if open_server:
-                webbrowser.open(url, new=2)
-            return url
+    options = {"realtime": realtime, "force_scale": force_scale}
+    if html is not None:
+        scene = RecordedScene()
+        _draw_scene(meshcat.Visualizer(window=SharedMeshes(scene.store)), record, system, **options)
         path = Path(html)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_offline_page(vis.static_html(), record, playback))
+        path.write_text(scene.html(_title(record)))
         return path
-    finally:
-        if vis not in _LIVE:
-            _stop(vis)
+    server = _start_viewer()
+    try:
+        window = SharedMeshes(server_delivery(server.window))
+        playback = _draw_scene(meshcat.Visualizer(window=window), record, system, **options)
+    except BaseException:
+        _stop(server)
+        raise
+    _LIVE.append(server)
+    url = server.url()
+    print(
+        f"meshcat viewer of '{record.folder}' at {url} (force arrow:"
+        f" {playback.force_scale:g} N per m); Ctrl-C stops it",
+        flush=True,
+    )
+    if open_server:
+        webbrowser.open(url, new=2)
+    return url
+
+
+def _draw_scene(
+    vis: meshcat.Visualizer,
+    record: RunRecord,
+    system: TwoArmSystem,
+    *,
+    realtime: bool,
+    force_scale: float | None,
+) -> Playback:
+    """The page script first (it handles what follows), the run and its animation, the legend."""
+    root = vis[ROOT]
+    root.window.send(page_script_command(root.path.lower()))
+    playback = draw_run(vis, record, system, force_scale=force_scale)
+    vis.set_animation(playback.animation, play=realtime, repetitions=1)
+    lines = [
+        f"{playback.duration:.2f} s of the run",
+        f"green arrow: sensor force on the object, {playback.force_scale:g} N per m",
+        "grey line: desired path \N{MIDDLE DOT} blue line: actual path of the object",
+        "red sphere: disturbance \N{MIDDLE DOT} purple sphere: parameter step",
+    ]
+    root.window.send(legend_command(root.path.lower(), _title(record), lines))
+    return playback
+
+
+def _title(record: RunRecord) -> str:
+    return f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
 
 
 def serve_forever() -> None:
@@ -348,14 +397,16 @@ def draw_run(
         )
         for arm in (leader, follower):
             joints.extend(arm.data.oMi[j].translation.copy() for j in range(1, arm.model.njoints))
-        frame[f"{ROOT}/object"].set_transform((objects[-1] * root_in_object).homogeneous)
+        _key_placement(frame[f"{ROOT}/object"], objects[-1] * root_in_object)
 
     centres = np.array([placement.translation for placement in objects])
     bases = np.array([placement.translation for placement in system.base_placements.values()])
     scene_points = np.vstack([np.array(joints), centres, np.array(tools), bases])
     forces = _forces(signals["wrench"][rows], system)
     if force_scale is None:
-        force_scale = _force_scale(forces, scene_points)
+        windows = [(start, end) for start, end, _ in record.info.get("disturbance_windows", [])]
+        quiet = ~_active(frame_times, windows)
+        force_scale = _force_scale(forces[quiet] if quiet.any() else forces, scene_points)
     up = _up(system.gravity)
     _draw_paths(vis, system, signals)
     _draw_force(vis, frames, np.array(tools), forces, force_scale)
@@ -422,13 +473,15 @@ def _forces(wrench: np.ndarray, system: TwoArmSystem) -> np.ndarray:
 def _force_scale(forces: np.ndarray, points: np.ndarray) -> float:
     """A round scale [N/m] (1, 2 or 5 times a power of ten) for the force arrow.
 
-    The largest force then spans at most :data:`ARROW_FRACTION` of the scene's size.
+    The typical force, the median |F| over ``forces`` (the frames outside disturbances),
+    then spans :data:`ARROW_FRACTION` of the scene's size at most; a peak (a disturbance,
+    an impact, the start) is drawn longer instead of shrinking the rest.
     """
-    largest = float(np.max(np.linalg.norm(forces, axis=1)))
+    typical = float(np.median(np.linalg.norm(forces, axis=1)))
     size = float(np.max(np.ptp(points, axis=0)))
-    if not largest > 0 or not size > 0:
+    if not typical > 0 or not size > 0:
         return 1.0
-    wanted = largest / (ARROW_FRACTION * size)
+    wanted = typical / (ARROW_FRACTION * size)
     decade = 10.0 ** np.floor(np.log10(wanted))
     return float(next(step * decade for step in (1, 2, 5, 10) if step * decade >= wanted))
 
@@ -493,7 +546,7 @@ def _draw_force(
             continue
         direction = force / np.linalg.norm(force)
         rotation = pin.Quaternion.FromTwoVectors(np.array([0.0, 1.0, 0.0]), direction)
-        frame[node].set_transform(pin.SE3(rotation.matrix(), tip - length * direction).homogeneous)
+        _key_placement(frame[node], pin.SE3(rotation.matrix(), tip - length * direction))
         head = min(1.0, length / head_length)
         frame[f"{node}/head"].set_property("position", "vector3", [0.0, length, 0.0])
         frame[f"{node}/head"].set_property("scale", "vector3", [head, head, head])
@@ -596,22 +649,3 @@ def _camera_distance(corners: np.ndarray, towards_camera: np.ndarray) -> float:
             if max(across.max(), along.max()) * _CAMERA_MARGIN <= 1.0:
                 return distance
         distance *= 1.05
-
-
-def _offline_page(page: str, record: RunRecord, playback: Playback) -> str:
-    """meshcat's static page, titled after the run and with a legend of what is drawn."""
-    name = html_text.escape(
-        f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
-    )
-    legend = (
-        '<div id="coopctrl-legend" style="position:absolute;left:8px;bottom:8px;'
-        "font:12px sans-serif;background:rgba(255,255,255,0.8);padding:4px 8px;"
-        'border-radius:4px">'
-        f"<b>{name}</b> &middot; {playback.duration:.2f} s<br>"
-        f"green arrow: sensor force on the object, {playback.force_scale:g} N per m"
-        " &middot; grey line: desired path &middot; blue line: actual path of the object"
-        " &middot; red sphere: disturbance &middot; purple sphere: parameter step"
-        "</div>"
-    )
-    page = page.replace("<title>MeshCat</title>", f"<title>coopctrl: {name}</title>", 1)
-    return page.replace("</body>", legend + "</body>", 1)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import base64
 import dataclasses
 import functools
+import gzip
+import itertools
 import json
 import re
 import shutil
@@ -30,6 +32,7 @@ from meshcat.animation import Animation
 
 from coopctrl import viz
 from coopctrl.experiment import execute
+from coopctrl.meshcat_page import RecordedScene, SharedMeshes
 from coopctrl.robots import RobotDescription, resolve
 from coopctrl.runio import RunFolderError, load_run
 from coopctrl.scenario import apply_overrides, load_config, system_from_config
@@ -97,14 +100,39 @@ def played(request, run_folder, page, spatial_runs) -> tuple[Path, str]:
 
 @functools.lru_cache(maxsize=4)
 def commands(html: str) -> list[dict]:
-    """The meshcat commands embedded in a static page (decoded once per page)."""
-    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
-    return [umsgpack.unpackb(base64.b64decode(blob)) for blob in blobs]
+    """The meshcat commands embedded in an offline page, in the order the page applies them.
+
+    The page holds them gzipped and base64-encoded, one msgpack message after another,
+    with their lengths in the element's ``data-lengths`` (decoded once per page).
+    """
+    match = re.search(
+        r'<script id="coopctrl-scene" type="application/gzip;base64" data-lengths="([^"]*)">'
+        r"\s*([A-Za-z0-9+/=]+)\s*</script>",
+        html,
+    )
+    assert match, "the page holds no scene"
+    packed = gzip.decompress(base64.b64decode(match.group(2)))
+    lengths = json.loads(match.group(1))
+    assert sum(lengths) == len(packed)
+    offsets = np.cumsum([0, *lengths])
+    return [umsgpack.unpackb(packed[a:b]) for a, b in itertools.pairwise(offsets)]
 
 
 def scene_objects(html: str) -> dict[str, dict]:
-    """Node path -> the object set there."""
-    return {c["path"]: c["object"] for c in commands(html) if c["type"] == "set_object"}
+    """Node path -> the object set there, a copy of another node's standing for that object."""
+    objects = {}
+    for command in commands(html):
+        if command["type"] == "set_object":
+            objects[command["path"]] = command["object"]
+        elif command["type"] == "coopctrl_copy":
+            objects[command["path"]] = objects[command["source"]]  # its source came first
+    return objects
+
+
+def legend(html: str) -> dict:
+    """The legend command of a page (title, HTML)."""
+    (command,) = [c for c in commands(html) if c["type"] == "coopctrl_legend"]
+    return command
 
 
 def placed(html: str, path: str) -> pin.SE3:
@@ -181,7 +209,50 @@ def test_page_is_self_contained(page):
     assert not re.search(r"""(?:src|href)\s*=\s*["']?(?:https?:)?//""", page)
     assert "MeshCat.Viewer" in page  # meshcat's viewer is inlined, not fetched
     assert "<title>coopctrl: fig2 / inverse-dynamics</title>" in page
-    assert f"{FORCE_SCALE:g} N per m" in page
+    assert legend(page)["title"] == "coopctrl: fig2 / inverse-dynamics"
+    assert f"{FORCE_SCALE:g} N per m" in legend(page)["html"]
+
+
+def test_the_page_script_comes_first_and_every_copy_after_its_source(played):
+    """The page applies its commands in order: the script installs the copy command."""
+    _, page = played
+    sent = commands(page)
+    (first,) = [i for i, c in enumerate(sent) if c["type"] == "set_control"]
+    assert "coopctrl_copy" in sent[first]["callback"]
+    objects = set()
+    for index, command in enumerate(sent):
+        if command["type"] == "set_object":
+            objects.add(command["path"])
+        if command["type"] in ("set_object", "coopctrl_copy", "coopctrl_legend"):
+            assert index > first
+        if command["type"] == "coopctrl_copy":
+            assert command["source"] in objects
+
+
+def test_identical_arms_send_each_mesh_once(spatial):
+    """The follower's meshes are copies of the leader's; no mesh file's data is sent twice."""
+    _, page = spatial
+    sent = commands(page)
+    copies = {c["path"]: c["source"] for c in sent if c["type"] == "coopctrl_copy"}
+    follower = f"{ROOT}/follower/visuals/"
+    drawn = [path for path in scene_objects(page) if path.startswith(follower)]
+    assert drawn and all(path in copies for path in drawn)
+    for path in drawn:  # a copy of the leader's link, or of one it shares a mesh with
+        assert copies[path].startswith(f"{ROOT}/leader/visuals/")
+    assert copies[f"{follower}{drawn[0].removeprefix(follower)}"] == drawn[0].replace(
+        "/follower/", "/leader/", 1
+    )
+    meshes = [
+        c["object"]["object"]["data"]
+        for c in sent
+        if c["type"] == "set_object" and c["object"]["object"].get("type") == "_meshfile_object"
+    ]
+    assert meshes and len(meshes) == len(set(meshes))
+
+
+def test_two_panda_page_is_below_17_mb(spatial_runs):
+    _, page = spatial_runs("panda_box")
+    assert len(page.encode()) < 17e6
 
 
 def test_animation_spans_the_run_on_its_clock(played):
@@ -380,11 +451,46 @@ def test_collada_meshes_are_sent_one_mesh_per_document(spatial):
     assert checked  # some meshes of UR5 and Panda place several meshes
 
 
+def chosen_force_scale(folder: Path, html: Path) -> float:
+    """The force scale [N/m] that play chose for a run, read from its page's legend."""
+    (scale,) = re.findall(
+        r"([0-9.e+]+) N per m", legend(viz.play(folder, html=html).read_text())["html"]
+    )
+    return float(scale)
+
+
 def test_force_scale_is_chosen_round(run_folder, tmp_path):
-    page = viz.play(run_folder, html=tmp_path / "auto.html").read_text()
-    (scale,) = re.findall(r"([0-9.e+]+) N per m", page)
-    mantissa = float(scale) / 10 ** np.floor(np.log10(float(scale)))
+    scale = chosen_force_scale(run_folder, tmp_path / "auto.html")
+    mantissa = scale / 10 ** np.floor(np.log10(scale))
     assert mantissa in (1.0, 2.0, 5.0)
+
+
+@pytest.mark.parametrize("where", ["inside the disturbance", "at two frames"])
+def test_force_scale_follows_the_typical_sensor_force_not_its_peaks(run_folder, tmp_path, where):
+    """A force peak 100 times the rest (a disturbance, an impact) does not shrink the arrow.
+
+    Were the scale set by the peak, it would grow 100 times (Kinova's arrow was a dot).
+    Inside the disturbance the peak is left out; "at two frames" (two of the six frames
+    outside the disturbance) it moves the median force by a rank, the scale by one round
+    step (x2 or x2.5) at most.
+    """
+    plain = chosen_force_scale(run_folder, tmp_path / "plain.html")
+    folder = tmp_path / "peaked"
+    shutil.copytree(run_folder, folder)
+    with np.load(folder / "trajectory.npz") as data:
+        signals = {key: data[key] for key in data.files}
+    t = signals["t"]
+    if where == "inside the disturbance":
+        peak = (t >= DISTURBANCE[0]) & (t < DISTURBANCE[1])
+    else:
+        peak = np.isin(np.arange(len(t)), [row_at(t, 0.0), row_at(t, 4 / viz.FRAME_RATE)])
+    signals["wrench"][peak] *= 100.0
+    np.savez_compressed(folder / "trajectory.npz", **signals)
+    peaked = chosen_force_scale(folder, tmp_path / "peaked.html")
+    if where == "inside the disturbance":
+        assert peaked == plain
+    else:
+        assert plain <= peaked <= 2.5 * plain
 
 
 def test_live_viewer_serves_the_run_until_closed(run_folder):
@@ -434,15 +540,12 @@ def test_mesh_robot_from_example_robot_data_is_drawn():
     # package://example-robot-data/... resolves against the folder above example-robot-data.
     share = next(p for p in description.urdf_path.parents if (p / "example-robot-data").is_dir())
     description = dataclasses.replace(description, package_dirs=(*description.package_dirs, share))
-    vis = meshcat.Visualizer()
-    try:
-        drawn = viz.UrdfVisual(vis, description, "ur5")
-        animation = Animation()
-        drawn.keyframe(animation.at_frame(vis, 0), pin.neutral(drawn.viewer.model))
-        scene = commands(vis.static_html())
-    finally:
-        vis.window.server_proc.kill()
-        vis.window.server_proc.wait()
+    recorded = RecordedScene()
+    vis = meshcat.Visualizer(window=SharedMeshes(recorded.store))
+    drawn = viz.UrdfVisual(vis, description, "ur5")
+    animation = Animation()
+    drawn.keyframe(animation.at_frame(vis, 0), pin.neutral(drawn.viewer.model))
+    scene = commands(recorded.html("ur5"))
     meshes = [item.meshPath for item in drawn.viewer.visual_model.geometryObjects]
     assert meshes and all(Path(mesh).is_file() for mesh in meshes)
     drawn_paths = {c["path"] for c in scene if c["type"] == "set_object"}
