@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from .arms import ARMS, ArmSpec
-from .errors import RobotNotFoundError, UrdfError
+from .errors import DimensionError, RobotNotFoundError, UrdfError
 
 
 def _urdf_dir() -> Path:
@@ -320,3 +320,22 @@ def arms_table() -> str:
         " configurations sampled within the joint limits"
     )
     return "\n".join(lines)
+
+
+def configuration(model: pin.Model, angles: np.ndarray | list[float]) -> np.ndarray:
+    """A configuration of ``model`` from one value per joint [rad or m].
+
+    A continuous joint (nq = 2) takes its angle as (cos, sin); the others take it as is.
+    """
+    angles = np.asarray(angles, dtype=float)
+    if angles.shape != (model.nv,):
+        raise DimensionError(
+            f"'{model.name}' takes {model.nv} joint values, got shape {angles.shape}"
+        )
+    q = np.empty(model.nq)
+    for joint, value in zip(model.joints[1:], angles, strict=True):
+        if joint.nq == 2:
+            q[joint.idx_q : joint.idx_q + 2] = np.cos(value), np.sin(value)
+        else:
+            q[joint.idx_q] = value
+    return q

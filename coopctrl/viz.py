@@ -31,6 +31,7 @@ from meshcat.animation import Animation, AnimationFrameVisualizer
 from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
+from .arms import ARMS
 from .errors import UrdfError
 from .meshcat_page import (
     RecordedScene,
@@ -40,7 +41,7 @@ from .meshcat_page import (
     server_delivery,
 )
 from .model import TwoArmSystem
-from .robots import RobotDescription, load_model
+from .robots import RobotDescription, configuration, load_model, resolve
 from .runio import RunFolderError, RunRecord, load_run
 from .scenario import system_from_config
 
@@ -308,6 +309,48 @@ def _draw_scene(
 
 def _title(record: RunRecord) -> str:
     return f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
+
+
+def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> Path:
+    """Write an offline page that shows one arm (a name or URDF, as :func:`build_system`).
+
+    The arm stands at its base at ``q`` (one value per joint), by default its IK seed
+    (:data:`coopctrl.arms.ARMS`) or else its neutral posture; the legend names it.
+    """
+    description = resolve(arm)
+    scene = RecordedScene()
+    vis = meshcat.Visualizer(window=SharedMeshes(scene.store))
+    root = vis[ROOT]
+    root.window.send(page_script_command(root.path.lower()))
+    drawn = UrdfVisual(vis, description, f"{ROOT}/arm")
+    model, viewer = drawn.viewer.model, drawn.viewer
+    spec = ARMS.get(str(arm))
+    if q is None and spec is not None and spec.ik_seed is not None:
+        q = np.array(spec.ik_seed)
+    q = pin.neutral(model) if q is None else configuration(model, q)
+    viewer.display(q)
+    # Seen from ahead and to the right (the arms face +x), the whole of every mesh in view.
+    _place_scene(vis, _mesh_corners(viewer), np.array([0.0, 0.0, 1.0]), np.array([1.0, -1.0]))
+    title = spec.name if spec is not None else description.urdf_path.stem
+    lines = [f"{model.nv} joints, tool frame {description.tool_frame or '(none named)'}"]
+    root.window.send(legend_command(root.path.lower(), title, lines))
+    path = Path(html)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(scene.html(title))
+    return path
+
+
+def _mesh_corners(viewer: MeshcatVisualizer) -> np.ndarray:
+    """The world corners of each visual geometry's bounding box, as displayed, and the origin."""
+    corners = [np.zeros(3)]
+    signs = np.array([[sx, sy, sz] for sx in (0, 1) for sy in (0, 1) for sz in (0, 1)])
+    for item, placement in zip(
+        viewer.visual_model.geometryObjects, viewer.visual_data.oMg, strict=True
+    ):
+        item.geometry.computeLocalAABB()
+        low, high = item.geometry.aabb_local.min_, item.geometry.aabb_local.max_
+        corners.extend(placement.act(low + sign * (high - low)) for sign in signs)
+    return np.array(corners)
 
 
 def serve_forever() -> None:
@@ -600,11 +643,17 @@ def _key_visibility(
         frame[node].set_property("visible", "boolean", bool(shown))
 
 
-def _place_scene(vis: meshcat.Visualizer, points: np.ndarray, up: np.ndarray) -> None:
+def _place_scene(
+    vis: meshcat.Visualizer,
+    points: np.ndarray,
+    up: np.ndarray,
+    view: np.ndarray | None = None,
+) -> None:
     """Turn the world so that ``up`` is the viewer's z, centre it, and aim the camera.
 
     The camera orbits meshcat's origin, so the scene's bounding box is centred there; the
-    camera looks across the box's thinner horizontal axis, from far enough to see it all.
+    camera looks from the horizontal direction ``view`` (in the world turned up), by
+    default across the box's thinner horizontal axis, from far enough to see it all.
     """
     rotation = pin.Quaternion.FromTwoVectors(up, np.array([0.0, 0.0, 1.0])).matrix()
     turned = points @ rotation.T
@@ -617,9 +666,10 @@ def _place_scene(vis: meshcat.Visualizer, points: np.ndarray, up: np.ndarray) ->
     vis["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
     vis["/Background"].set_property("bottom_color", [0.78, 0.8, 0.84])
     half = np.maximum((high - low) / 2, 0.25)  # [m] a point-like scene still gets a view
-    depth_axis = 0 if half[0] < half[1] else 1
-    towards_camera = np.zeros(3)
-    towards_camera[depth_axis] = -np.cos(_CAMERA_ELEVATION)
+    if view is None:
+        view = -np.eye(3)[0 if half[0] < half[1] else 1]
+    horizontal = np.array([view[0], view[1], 0.0]) / np.hypot(view[0], view[1])
+    towards_camera = np.cos(_CAMERA_ELEVATION) * horizontal
     towards_camera[2] = np.sin(_CAMERA_ELEVATION)
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     offset = _camera_distance(corners * half, towards_camera) * towards_camera

@@ -18,7 +18,13 @@ from coopctrl.arms import ARMS, DUAL_ARM_ROBOTS, SIDE_APPROACH
 from coopctrl.cli import main
 from coopctrl.errors import DimensionError
 from coopctrl.objects import box_urdf
-from coopctrl.robots import arm_summary, example_robot_data_dir, load_model, resolve
+from coopctrl.robots import (
+    arm_summary,
+    configuration,
+    example_robot_data_dir,
+    load_model,
+    resolve,
+)
 
 NAMES = sorted(ARMS)
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -194,3 +200,17 @@ def test_coopctrl_arms_lists_every_arm(capsys):
         assert float(row[2]) == pytest.approx(arm_summary(name).reach, abs=0.005)
         assert row[3] == ARMS[name].tool_frame
     assert "needs continuous-joint support" in " ".join(rows["kinova"])
+
+
+def test_configuration_takes_one_value_per_joint_and_circles_continuous_ones():
+    model = load_model(resolve("kinova"))
+    angles = np.linspace(0.1, 0.6, model.nv)
+    q = configuration(model, angles)
+    assert q.shape == (model.nq,)
+    data, expected = model.createData(), model.createData()
+    pin.forwardKinematics(model, data, q)
+    pin.forwardKinematics(model, expected, pin.integrate(model, pin.neutral(model), angles))
+    for joint in range(1, model.njoints):  # the same pose as turning each joint by its angle
+        np.testing.assert_allclose(data.oMi[joint].homogeneous, expected.oMi[joint].homogeneous)
+    with pytest.raises(DimensionError, match=r"takes 6 joint values, got shape \(7,\)"):
+        configuration(model, np.zeros(7))

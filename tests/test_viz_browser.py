@@ -4,7 +4,8 @@ Chromium is driven through its DevTools protocol (over tornado's websocket clien
 meshcat already needs), so the test installs nothing; ``.ci/install-browser`` installs
 Chromium and the test skips, saying so, when it is missing. Screenshots are kept in
 ``tests/artifacts/`` for a human to look at. The planar paper case is played offline and
-live; the spatial Panda case offline, with every mesh of its COLLADA files.
+live (both show the same legend); the spatial Panda case offline, with every mesh of its
+COLLADA files; and every named arm alone (``viz_arm_NAME.png``, marked ``slow``).
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ import pytest
 import tornado.websocket
 
 from coopctrl import viz
+from coopctrl.arms import ARMS
 from coopctrl.experiment import execute
-from coopctrl.robots import load_model
+from coopctrl.robots import RobotDescription, load_model, resolve
 from coopctrl.runio import load_run
 from coopctrl.scenario import apply_overrides, load_config, system_from_config
 
@@ -54,19 +56,27 @@ DISTURBANCE = (0.05, 0.1)  # [s] window of the leader disturbance in the test ru
 MIN_NODE_PIXELS = 0.005  # fraction of the picture that each spatial arm and the box cover
 CHANGED = 0.1  # summed RGB change of a pixel that counts as drawn by a hidden node
 COLLADA = "{http://www.collada.org/2005/11/COLLADASchema}"
-#: Three.js meshes under the URDFs' visual nodes (whose material lists hold only materials).
-VISUAL_MESHES = """(() => {
-  const counts = {}, root = viewer.scene.getObjectByName('coopctrl');
-  for (const role of ['leader', 'follower', 'object']) {
+ROLES = ("leader", "follower", "object")  # the URDFs of a run, by node
+
+
+def visual_meshes(roles: tuple[str, ...] = ROLES) -> str:
+    """JS: the three.js meshes under each URDF's visual nodes, and how many have a material
+    list holding something else than materials (three.js draws none of their triangles)."""
+    return f"""(() => {{
+  const counts = {{}}, root = viewer.scene.getObjectByName('coopctrl');
+  for (const role of {json.dumps(list(roles))}) {{
     const visuals = root && root.getObjectByName(role)?.getObjectByName('visuals');
-    for (const link of visuals ? visuals.children : []) {
+    for (const link of visuals ? visuals.children : []) {{
       let meshes = 0, broken = 0;
-      link.traverse(o => { if (!o.isMesh) return; meshes += 1;
+      link.traverse(o => {{ if (!o.isMesh) return; meshes += 1;
         const list = Array.isArray(o.material) ? o.material : [o.material];
-        broken += list.every(m => m && m.isMaterial) ? 0 : 1; });
-      counts[`${role}/${link.name}`] = [meshes, broken];
-    } }
-  return counts; })()"""
+        broken += list.every(m => m && m.isMaterial) ? 0 : 1; }});
+      counts[`${{role}}/${{link.name}}`] = [meshes, broken];
+    }} }}
+  return counts; }})()"""
+
+
+LEGEND = "document.getElementById('coopctrl-legend').innerText"
 
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="chromium is not installed (CI installs it with .ci/install-browser)"
@@ -161,35 +171,46 @@ def run_folder(tmp_path_factory) -> Path:
 
 
 def urdf_meshes(run_folder: Path) -> dict[str, int]:
-    """Three.js meshes each visual geometry of a run's URDFs makes, by ``role/node``.
-
-    One per mesh a COLLADA file places (they are sent one per document), else one.
-    """
+    """Three.js meshes each visual geometry of a run's URDFs makes, by ``role/node``."""
     system = system_from_config(load_run(run_folder).config)
     counts = {}
     for role, description in system.descriptions.items():
-        geometry = pin.buildGeomFromUrdf(
-            load_model(description),
-            str(description.urdf_path),
-            pin.GeometryType.VISUAL,
-            package_dirs=[str(folder) for folder in description.package_dirs],
-        )
-        for item in geometry.geometryObjects:
-            placed = 1
-            if item.meshPath.endswith(".dae"):
-                file = ElementTree.parse(item.meshPath).getroot()
-                placed = max(1, sum(1 for _ in file.iter(f"{COLLADA}instance_geometry")))
-            counts[f"{role}/{item.name}"] = placed
+        counts.update(description_meshes(description, role))
+    return counts
+
+
+def description_meshes(description: RobotDescription, role: str) -> dict[str, int]:
+    """Three.js meshes each visual geometry of one URDF makes, by ``role/node``.
+
+    One per mesh a COLLADA file places (they are sent one per document), else one.
+    """
+    geometry = pin.buildGeomFromUrdf(
+        load_model(description),
+        str(description.urdf_path),
+        pin.GeometryType.VISUAL,
+        package_dirs=[str(folder) for folder in description.package_dirs],
+    )
+    counts = {}
+    for item in geometry.geometryObjects:
+        placed = 1
+        if item.meshPath.endswith(".dae"):
+            file = ElementTree.parse(item.meshPath).getroot()
+            placed = max(1, sum(1 for _ in file.iter(f"{COLLADA}instance_geometry")))
+        counts[f"{role}/{item.name}"] = placed
     return counts
 
 
 def on_loaded_page(
-    websocket_url: str, page_url: str, meshes: int, work: Callable[[DevTools], Awaitable]
+    websocket_url: str,
+    page_url: str,
+    meshes: int,
+    work: Callable[[DevTools], Awaitable],
+    roles: tuple[str, ...] = ROLES,
 ):
     """Load ``page_url``, wait until it is drawn, and return what ``work`` does with it.
 
-    The page is ready when its animation and at least ``meshes`` three.js meshes of the
-    URDFs' visuals have arrived (meshcat's page handles its commands in any order).
+    The page is ready when its legend and at least ``meshes`` three.js meshes of the URDFs'
+    visuals have arrived, and its animation if it shows a run.
     """
 
     async def session():
@@ -200,9 +221,11 @@ def on_loaded_page(
             page = DevTools(socket)
             await page.call("Page.enable")
             await page.call("Page.navigate", url=page_url)
+            animated = "viewer.animator.actions.length > 0" if roles == ROLES else "true"
             await page.wait_for(
-                "typeof viewer !== 'undefined' && viewer.animator.actions.length > 0 &&"
-                f" Object.values({VISUAL_MESHES}).reduce((n, [m]) => n + m, 0) >= {meshes}"
+                "typeof viewer !== 'undefined' && document.getElementById('coopctrl-legend')"
+                f" && {animated} && Object.values({visual_meshes(roles)})"
+                f".reduce((n, [m]) => n + m, 0) >= {meshes}"
             )
             return await work(page)
         finally:
@@ -214,11 +237,13 @@ def on_loaded_page(
 def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[str, float]):
     """Load ``page_url``, then for each named time scrub the animation there and screenshot.
 
-    Returns the animation's duration as the page sees it and the PNGs by name.
+    Returns the animation's duration as the page sees it, its legend's text and the PNGs
+    by name.
     """
 
-    async def work(page: DevTools) -> tuple[float, dict[str, bytes]]:
+    async def work(page: DevTools) -> tuple[float, str, dict[str, bytes]]:
         duration = await page.evaluate("viewer.animator.duration")
+        legend = await page.evaluate(LEGEND)
         shots = {}
         for name, t in times.items():
             # What a user does: pause, then drag the Animations panel's time slider.
@@ -226,7 +251,7 @@ def shots_at_times(websocket_url: str, page_url: str, meshes: int, times: dict[s
                 f"viewer.animator.pause(); viewer.animator.time_scrubber.setValue({t}); true"
             )
             shots[name] = await page.screenshot()
-        return duration, shots
+        return duration, legend, shots
 
     return on_loaded_page(websocket_url, page_url, meshes, work)
 
@@ -258,10 +283,16 @@ def check_drawn_and_moving(first: np.ndarray, last: np.ndarray) -> None:
     assert moved.mean() > MIN_MOTION_PIXELS, "the arms do not move between the two times"
 
 
-def test_offline_html_draws_moving_arms(chromium, run_folder, tmp_path):
+@pytest.fixture(scope="module")
+def offline_legend() -> dict[str, str]:
+    """The offline page's legend text, as the offline test saw it (for the live test)."""
+    return {}
+
+
+def test_offline_html_draws_moving_arms(chromium, run_folder, tmp_path, offline_legend):
     page = viz.play(run_folder, html=tmp_path / "run.html")
     end = float(load_run(run_folder).signals["t"][-1])  # [s]
-    duration, shots = shots_at_times(
+    duration, offline_legend["text"], shots = shots_at_times(
         chromium,
         page.as_uri(),
         sum(urdf_meshes(run_folder).values()),
@@ -275,17 +306,20 @@ def test_offline_html_draws_moving_arms(chromium, run_folder, tmp_path):
     assert not marker_pixels(images["end"]).any()
 
 
-def test_live_viewer_draws_moving_arms(chromium, run_folder):
+def test_live_viewer_draws_moving_arms(chromium, run_folder, offline_legend):
     url = viz.play(run_folder, open_server=False)
     try:
         assert url.startswith("http://127.0.0.1:")
         end = float(load_run(run_folder).signals["t"][-1])  # [s]
-        duration, shots = shots_at_times(
+        duration, legend, shots = shots_at_times(
             chromium, url, sum(urdf_meshes(run_folder).values()), {"start": 0.0, "end": end}
         )
     finally:
         viz.close()
     assert duration == pytest.approx(end)
+    assert "N per m" in legend and "fig2 / inverse-dynamics" in legend
+    if "text" in offline_legend:  # the offline test ran first, as in the file's order
+        assert legend == offline_legend["text"]
     images = {name: keep(f"viz_live_{name}.png", png) for name, png in shots.items()}
     check_drawn_and_moving(images["start"], images["end"])
 
@@ -310,7 +344,7 @@ def test_offline_html_draws_both_pandas_and_the_box(chromium, panda_folder, tmp_
     expected = urdf_meshes(panda_folder)
 
     async def work(page: DevTools) -> tuple[dict, dict[str, bytes]]:
-        counts = await page.evaluate(VISUAL_MESHES)
+        counts = await page.evaluate(visual_meshes())
         await page.evaluate(
             "viewer.animator.pause(); viewer.animator.time_scrubber.setValue(0); true"
         )
@@ -337,3 +371,28 @@ def test_offline_html_draws_both_pandas_and_the_box(chromium, panda_folder, tmp_
         columns[node] = np.nonzero(mask)[1].mean()
     # The camera looks along +y: the leader (x = 0) is left of the box, the follower right.
     assert columns["leader"] < columns["object"] < columns["follower"]
+
+
+@pytest.mark.slow  # 5-30 s an arm in software rendering
+@pytest.mark.parametrize("name", sorted(ARMS))
+def test_every_named_arm_is_drawn_with_every_mesh(chromium, name, tmp_path):
+    """Each arm alone at its seed posture: every mesh arrives whole and the arm is drawn."""
+    page_path = viz.arm_page(name, tmp_path / f"{name}.html")
+    expected = description_meshes(resolve(name), "arm")
+
+    async def work(page: DevTools) -> tuple[dict, dict[str, bytes]]:
+        counts = await page.evaluate(visual_meshes(("arm",)))
+        shots = {"all": await page.screenshot()}
+        path = f"['meshcat', '{viz.ROOT}', 'arm']"
+        await page.evaluate(f"viewer.set_property({path}, 'visible', false); viewer.set_dirty()")
+        shots["hidden"] = await page.screenshot()
+        return counts, shots
+
+    counts, shots = on_loaded_page(
+        chromium, page_path.as_uri(), sum(expected.values()), work, roles=("arm",)
+    )
+    assert {node: meshes for node, (meshes, _) in counts.items()} == expected
+    assert not [node for node, (_, broken) in counts.items() if broken]
+    image = keep(f"viz_arm_{name}.png", shots["all"])
+    hidden = matplotlib.image.imread(io.BytesIO(shots["hidden"]), format="png")[..., :3]
+    assert drawn_by(image, hidden).mean() > MIN_NODE_PIXELS, f"{name} is not drawn"
