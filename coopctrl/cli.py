@@ -175,6 +175,8 @@ def _dispatch(args: argparse.Namespace) -> int:
                 summary.setdefault(case, {})[controller] = metrics
                 diverged |= bool(metrics.get("diverged"))
                 print(_summary_line(metrics))
+            if not any(run.get("diverged") for run in summary[case].values()):
+                print(f"wrote {_paper_figure(args.out, case)}")
         args.out.mkdir(parents=True, exist_ok=True)
         write_json(args.out / "summary.json", summary)
         print(f"wrote {args.out / 'summary.json'}")
@@ -190,6 +192,21 @@ def _dispatch(args: argparse.Namespace) -> int:
         print(arms_table())
         return 0
     raise AssertionError(args.command)  # argparse rejects other commands
+
+
+def _paper_figure(out: Path, case: str) -> Path:
+    """The paper's layout of ``case`` from its two runs in ``out``: ``out/<case>.png``."""
+    from .plots import plot_paper_figure
+    from .runio import load_run
+
+    baseline, adaptive = (load_run(out / case / name) for name in REPRODUCE_CONTROLLERS)
+    title = str(adaptive.config.get("description", case))
+    return plot_paper_figure(
+        out / f"{case}.png",
+        (baseline.signals, baseline.info),
+        (adaptive.signals, adaptive.info),
+        title,
+    )
 
 
 def _ratios(summary: dict) -> dict:

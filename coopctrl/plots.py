@@ -1,10 +1,13 @@
-"""Figures laid out like the paper's panels (Fig. 2, Fig. 3).
+"""Figures of a run, and the paper's Fig. 2 and Fig. 3 from two runs.
 
-``forces_errors.png``: the sensor wrench above (measured solid, desired dashed; planar:
-T_z, F_x, F_y as in the paper, spatial: F_x ... T_z) and the object's position errors
-E_x, E_y (, E_z) below, in space also its orientation error |log3(R R_d^T)|;
-``estimates.png``: estimated against actual parameters (actual dashed), as panels (c).
-Disturbance windows are shaded and parameter steps dotted, within the run's time span.
+Per run: ``forces_errors.png`` (planar: T_z, F_x, F_y measured solid and desired dashed,
+then the object's position errors E_x, E_y in mm); in space the same on three pages,
+``forces.png`` (F_x, F_y, F_z), ``torques.png`` (T_x, T_y, T_z) and ``pose_errors.png``
+(E_x, E_y, E_z in mm and the orientation error |log3(R R_d^T)| in mrad); ``estimates.png``,
+estimated against actual parameters (actual dashed), as panels (c). :func:`plot_paper_figure`
+lays out the paper's figure: panels (a) inverse dynamics, (b) adaptive-robust, (c) the
+estimates, side by side, (a) and (b) on shared y-limits. Disturbance windows are shaded and
+parameter steps dotted, both named in the legend.
 """
 
 from __future__ import annotations
@@ -17,76 +20,259 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-_UNITS = {"F_x": "N", "F_y": "N", "F_z": "N", "T_x": "N m", "T_y": "N m", "T_z": "N m"}
+Signals = dict[str, np.ndarray]
+Info = dict[str, Any]
+
+_UNITS = {"F": "N", "T": "N m"}
+#: Units of inertial parameters by kind (coopctrl.parameters): mass, first moments, inertia.
+_PARAMETER_UNITS = {"mass": "kg", "mx": "kg m", "my": "kg m", "mz": "kg m"}
+_DISTURBANCE = {"color": "tab:red", "alpha": 0.08, "lw": 0}
+_STEP = {"color": "tab:purple", "lw": 0.8, "ls": ":"}
+_MEASURED = {"lw": 1.0, "color": "tab:blue"}
+_DESIRED = {"lw": 0.8, "color": "k", "ls": "--"}
+_ACTUAL = {"lw": 1.0, "color": "k", "ls": "-."}
+_MM = 1e3  # [mm/m]
+_MRAD = 1e3  # [mrad/rad]
+_DPI = 110
 
 
-def _mark_events(axis, info: dict[str, Any], end_time: float = np.inf) -> None:
+def _wrench_unit(label: str) -> str:
+    return _UNITS[label[0]]
+
+
+def _parameter_label(name: str) -> str:
+    """``object.mass`` -> ``object.mass [kg]``; inertia kinds in kg m^2."""
+    kind = name.rsplit(".", 1)[-1]
+    return f"{name} [{_PARAMETER_UNITS.get(kind, 'kg m$^2$')}]"
+
+
+def _mark_events(axis: Axes, info: Info, end_time: float = np.inf) -> None:
     for start, end, _ in info.get("disturbance_windows", []):
         if start < end_time:
-            axis.axvspan(start, min(end, end_time), color="tab:red", alpha=0.08, lw=0)
+            axis.axvspan(start, min(end, end_time), **_DISTURBANCE)
     for t in info.get("parameter_change_times", []):
         if t <= end_time:
-            axis.axvline(t, color="tab:purple", lw=0.8, ls=":")
+            axis.axvline(t, **_STEP)
 
 
-def plot_run(folder: Path, signals: dict[str, np.ndarray], info: dict[str, Any]) -> list[Path]:
-    """Write the run's figures into ``folder``; returns their paths."""
-    t = signals["t"]
-    labels = info["wrench_labels"]
-    title = f"{info['scenario'].get('name', '')}: {info['controller']}"
-    planar = list(labels) == ["F_x", "F_y", "T_z"]
-    order = (
-        [labels.index(name) for name in ("T_z", "F_x", "F_y")]
-        if planar
-        else list(range(len(labels)))
-    )
+def _event_handles(info: Info, end_time: float) -> list[Any]:
+    """Legend entries for the shading and the step line that the run's span shows."""
+    handles = []
+    if any(start < end_time for start, _, _ in info.get("disturbance_windows", [])):
+        handles.append(Patch(facecolor="tab:red", alpha=0.2, label="disturbance"))
+    if any(t <= end_time for t in info.get("parameter_change_times", [])):
+        handles.append(Line2D([], [], **_STEP, label="parameter step"))
+    return handles
+
+
+def _signal_handles() -> list[Any]:
+    return [
+        Line2D([], [], **_MEASURED, label="measured"),
+        Line2D([], [], **_DESIRED, label="desired"),
+    ]
+
+
+def _position_errors(signals: Signals, info: Info) -> tuple[list[str], np.ndarray]:
+    """Names (E_x, E_y, E_z) and values [mm] of the object's position errors."""
     positions = [label for label in info.get("pose_labels", ("x", "y")) if label in "xyz"]
-    rows = len(order) + len(positions) + (0 if planar else 1)
-    figure, axes = plt.subplots(rows, 1, figsize=(7, max(9, 1.3 * rows)), sharex=True)
-    for axis, index in zip(axes, order, strict=False):
-        axis.plot(t, signals["wrench"][:, index], lw=1.0, label="measured")
-        axis.plot(t, signals["wrench_desired"][:, index], "k--", lw=0.8, label="desired")
-        axis.set_ylabel(f"{labels[index]} [{_UNITS.get(labels[index], '')}]")
-        _mark_events(axis, info, t[-1])
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(title)
     n = len(positions)
     error = signals["object_pose"][:, :n] - signals["object_pose_desired"][:, :n]
-    names = [f"E_{label}" for label in positions]
-    for axis, column, name in zip(axes[len(order) : len(order) + n], range(n), names, strict=True):
-        axis.plot(t, error[:, column], lw=1.0)
-        axis.set_ylabel(f"{name} [m]")
-        _mark_events(axis, info, t[-1])
-    if not planar:
-        from .taskspace import SpatialTaskSpace
+    return [f"E_{label}" for label in positions], _MM * error
 
-        angle = SpatialTaskSpace().orientation_error(
-            signals["object_pose"], signals["object_pose_desired"]
+
+def _orientation_error(signals: Signals) -> np.ndarray:
+    """|log3(R R_d^T)| of the spatial object pose [mrad]."""
+    from .taskspace import SpatialTaskSpace
+
+    angle = SpatialTaskSpace().orientation_error(
+        signals["object_pose"], signals["object_pose_desired"]
+    )
+    return _MRAD * np.asarray(angle)
+
+
+def _run_panels(signals: Signals, info: Info) -> list[tuple[str, np.ndarray, np.ndarray | None]]:
+    """Every panel of a run: (axis label with unit, values, desired values or None).
+
+    Planar wrenches in the paper's order T_z, F_x, F_y, then the position errors.
+    """
+    labels = list(info["wrench_labels"])
+    order = ["T_z", "F_x", "F_y"] if labels == ["F_x", "F_y", "T_z"] else labels
+    panels = []
+    for label in order:
+        index = labels.index(label)
+        panels.append(
+            (
+                f"{label} [{_wrench_unit(label)}]",
+                signals["wrench"][:, index],
+                signals["wrench_desired"][:, index],
+            )
         )
-        axes[-1].plot(t, angle, lw=1.0)
-        axes[-1].set_ylabel("|E_R| [rad]")
-        _mark_events(axes[-1], info, t[-1])
+    names, errors = _position_errors(signals, info)
+    panels += [(f"{name} [mm]", errors[:, i], None) for i, name in enumerate(names)]
+    if len(names) == 3:  # spatial
+        panels.append(("|E_R| [mrad]", _orientation_error(signals), None))
+    return panels
+
+
+def _draw_panel(axis: Axes, t: np.ndarray, panel, info: Info) -> None:
+    label, values, desired = panel
+    axis.plot(t, values, **_MEASURED)
+    if desired is not None:
+        axis.plot(t, desired, **_DESIRED)
+    axis.set_ylabel(label)
+    _mark_events(axis, info, t[-1])
+
+
+def _page(path: Path, t: np.ndarray, panels: list, info: Info, title: str) -> Path:
+    """One figure of stacked panels sharing the time axis, with its legend, saved to ``path``."""
+    figure, axes = plt.subplots(
+        len(panels),
+        1,
+        figsize=(7, 1.9 * len(panels) + 1.2),
+        sharex=True,
+        squeeze=False,
+        layout="constrained",
+    )
+    axes = axes[:, 0]
+    for axis, panel in zip(axes, panels, strict=True):
+        _draw_panel(axis, t, panel, info)
+    handles = _event_handles(info, t[-1])
+    if any(panel[2] is not None for panel in panels):
+        handles = _signal_handles() + handles
+    return _finish(figure, axes, path, title, handles, t)
+
+
+def _finish(figure, axes, path: Path, title: str, handles: list, t: np.ndarray) -> Path:
+    """Title, a legend below the panels (clear of the data), the time axis; save and close."""
+    figure.suptitle(title)
+    if handles:
+        figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8)
     axes[-1].set_xlabel("t [s]")
     axes[-1].set_xlim(t[0], t[-1])
-    figure.tight_layout()
-    paths = [folder / "forces_errors.png"]
-    figure.savefig(paths[0], dpi=110)
+    figure.savefig(path, dpi=_DPI)
     plt.close(figure)
+    return path
+
+
+def plot_run(folder: Path, signals: Signals, info: Info) -> list[Path]:
+    """Write the run's figures into ``folder`` (see the module's docstring); their paths."""
+    t = signals["t"]
+    title = f"{info['scenario'].get('name', '')}: {info['controller']}"
+    panels = _run_panels(signals, info)
+    if list(info["wrench_labels"]) == ["F_x", "F_y", "T_z"]:
+        pages = {"forces_errors.png": panels}
+    else:
+        pages = {
+            "forces.png": [p for p in panels if p[0].startswith("F_")],
+            "torques.png": [p for p in panels if p[0].startswith("T_")],
+            "pose_errors.png": [p for p in panels if p[0].startswith(("E_", "|E_R|"))],
+        }
+    paths = [_page(folder / name, t, page, info, title) for name, page in pages.items()]
     names = info.get("parameter_names", [])
     if names:
-        figure, axes = plt.subplots(len(names), 1, figsize=(7, 2.2 * len(names) + 0.6), sharex=True)
-        axes = np.atleast_1d(axes)
-        for index, (axis, name) in enumerate(zip(axes, names, strict=True)):
-            axis.plot(t, signals["estimate"][:, index], lw=1.2, label="estimate")
-            axis.plot(t, signals["true_parameters"][:, index], "k--", lw=1.0, label="actual")
-            axis.set_ylabel(name)
-            _mark_events(axis, info, t[-1])
-        axes[0].legend(loc="lower right", fontsize=8)
-        axes[0].set_title(f"{title}: estimated vs actual")
-        axes[-1].set_xlabel("t [s]")
-        figure.tight_layout()
-        paths.append(folder / "estimates.png")
-        figure.savefig(paths[-1], dpi=110)
-        plt.close(figure)
+        paths.append(
+            _estimates_page(
+                folder / "estimates.png", signals, info, f"{title}: estimated vs actual"
+            )
+        )
     return paths
+
+
+def _draw_estimates(axes, signals: Signals, info: Info) -> None:
+    t = signals["t"]
+    for index, (axis, name) in enumerate(zip(axes, info["parameter_names"], strict=True)):
+        axis.plot(t, signals["estimate"][:, index], lw=1.2, color="tab:green")
+        axis.plot(t, signals["true_parameters"][:, index], **_ACTUAL)
+        axis.set_ylabel(_parameter_label(name))
+        _mark_events(axis, info, t[-1])
+
+
+def _estimate_handles() -> list[Any]:
+    return [
+        Line2D([], [], lw=1.2, color="tab:green", label="estimate"),
+        Line2D([], [], **_ACTUAL, label="actual"),
+    ]
+
+
+def _estimates_page(path: Path, signals: Signals, info: Info, title: str) -> Path:
+    count = len(info["parameter_names"])
+    figure, axes = plt.subplots(
+        count, 1, figsize=(7, 2.2 * count + 1.0), sharex=True, layout="constrained"
+    )
+    axes = np.atleast_1d(axes)
+    _draw_estimates(axes, signals, info)
+    handles = _estimate_handles() + _event_handles(info, signals["t"][-1])
+    return _finish(figure, axes, path, title, handles, signals["t"])
+
+
+def _note_rms(axis: Axes, panel) -> None:
+    """Write the RMS of a panel's values in its lower right corner, in its unit."""
+    label, values, _ = panel
+    unit = label.rsplit("[", 1)[-1].rstrip("]")
+    rms = float(np.sqrt(np.mean(values**2)))
+    axis.text(
+        0.99,
+        0.06,
+        f"RMS {rms:.3g} {unit}",
+        transform=axis.transAxes,
+        ha="right",
+        va="bottom",
+        fontsize=8,
+        bbox={"facecolor": "white", "alpha": 0.8, "lw": 0},
+    )
+
+
+def _share_ylimits(axes: list[Axes]) -> None:
+    """Give ``axes`` the y-limits that hold all of their data."""
+    low = min(axis.get_ylim()[0] for axis in axes)
+    high = max(axis.get_ylim()[1] for axis in axes)
+    for axis in axes:
+        axis.set_ylim(low, high)
+
+
+def plot_paper_figure(
+    path: Path,
+    baseline: tuple[Signals, Info],
+    adaptive: tuple[Signals, Info],
+    title: str,
+) -> Path:
+    """The paper's figure from two runs of one case, saved to ``path``.
+
+    ``baseline`` (signals and run info of ``inverse-dynamics``) gives panels (a),
+    ``adaptive`` (``adaptive-robust``) panels (b) and, its estimates against the actual
+    parameters, (c). Each signal of (a) and (b) shares its y-limits, so that the two
+    controllers compare at a glance; each position-error panel states its RMS.
+    """
+    runs = {"(a) inverse dynamics": baseline, "(b) adaptive-robust": adaptive}
+    panels = {name: _run_panels(signals, info) for name, (signals, info) in runs.items()}
+    rows = len(next(iter(panels.values())))
+    figure = plt.figure(figsize=(15, 1.75 * rows + 1.6), layout="constrained")
+    columns = figure.subfigures(1, 3, wspace=0.02)
+    axes = {}
+    for column, (name, (signals, info)) in zip(columns, runs.items(), strict=False):
+        axes[name] = column.subplots(rows, 1, sharex=True)
+        for axis, panel in zip(axes[name], panels[name], strict=True):
+            _draw_panel(axis, signals["t"], panel, info)
+            if panel[2] is None:  # an error: its RMS, as the paper's text quotes them
+                _note_rms(axis, panel)
+        column.suptitle(name)
+        axes[name][-1].set_xlabel("t [s]")
+        axes[name][-1].set_xlim(signals["t"][0], signals["t"][-1])
+    for row in range(rows):
+        _share_ylimits([axes[name][row] for name in runs])
+    signals, info = adaptive
+    estimates = np.atleast_1d(columns[2].subplots(len(info["parameter_names"]), 1, sharex=True))
+    _draw_estimates(estimates, signals, info)
+    columns[2].suptitle("(c) estimated vs actual parameters (adaptive-robust)")
+    estimates[-1].set_xlabel("t [s]")
+    estimates[-1].set_xlim(signals["t"][0], signals["t"][-1])
+    handles = _signal_handles() + _estimate_handles() + _event_handles(info, signals["t"][-1])
+    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
+    figure.suptitle(title, fontsize=12)
+    figure.savefig(path, dpi=_DPI)
+    plt.close(figure)
+    return path
