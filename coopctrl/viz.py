@@ -3,7 +3,8 @@
 :func:`play` rebuilds the two-arm system of a run folder, draws every URDF from its visual
 geometry and turns the recorded trajectory into a meshcat animation on the simulation's
 clock (one second in the viewer is one second of the run), served live or saved as one
-offline HTML file.
+offline HTML file (through :mod:`coopctrl.meshcat_page`: each mesh sent once, one legend).
+:func:`arm_page` shows one arm alone.
 """
 
 from __future__ import annotations
@@ -261,10 +262,7 @@ def play(
     if html is not None:
         scene = RecordedScene()
         _draw_scene(meshcat.Visualizer(window=SharedMeshes(scene.store)), record, system, **options)
-        path = Path(html)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(scene.html(_title(record)))
-        return path
+        return _write_page(scene, html, _title(record))
     server = _start_viewer()
     try:
         window = SharedMeshes(server_delivery(server.window))
@@ -334,6 +332,10 @@ def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> 
     title = spec.name if spec is not None else description.urdf_path.stem
     lines = [f"{model.nv} joints, tool frame {description.tool_frame or '(none named)'}"]
     root.window.send(legend_command(root.path.lower(), title, lines))
+    return _write_page(scene, html, title)
+
+
+def _write_page(scene: RecordedScene, html: str | Path, title: str) -> Path:
     path = Path(html)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(scene.html(title))
