@@ -22,7 +22,8 @@ calls again from C++ right after the period (``floor_calls`` in the results give
 most frequent counts). The Python loop's floor is the planar case's call list from
 Python (:func:`floor_calls`), a rough guide in space, where the IK may iterate more.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
-``--quick`` (few iterations, a 0.2 s case) only checks that the script runs.
+``--quick`` (few iterations, fig2 compressed into 0.2 s unless ``--case`` names others)
+only checks that the script runs.
 """
 
 from __future__ import annotations
@@ -322,6 +323,7 @@ def measure_all(quick: bool, case_name: str = CASE, repeats: int = 5) -> dict:
     warmup, iterations = (20, 100) if quick else (300, 3000)
     loop = time_loop(config, warmup, iterations)
     fast = time_compiled(config, warmup, iterations)
+    floor_counts = fast.pop("floor_calls")
     logging = time_logging(config, 50 if quick else 2000)
     cases = time_cases(config, 1 if quick else repeats)
     case = cases["python"]
@@ -354,6 +356,7 @@ def measure_all(quick: bool, case_name: str = CASE, repeats: int = 5) -> dict:
         "memory": memory,
         "compiled": {
             "timings": fast,
+            "floor_calls": floor_counts,
             "case": cases["compiled"],
             "ratios": {
                 "step_over_floor": fast_full / fast["floor"]["median_ns"],
@@ -397,7 +400,7 @@ def print_table(results: dict) -> None:
     for name, value in fast["timings"].items():
         if "median_ns" in value:
             print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
-    typical = fast["timings"]["floor_calls"]
+    typical = fast["floor_calls"]
     print(f"floor: {typical['calls']} ({typical['share_of_periods']:.0%} of the periods)")
     case, ratios, memory = fast["case"], fast["ratios"], fast["memory"]
     print(
@@ -449,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         dest="cases",
         action="append",
         choices=shipped_scenarios(),
-        help="a shipped scenario (repeatable; default: every shipped one)",
+        help="a shipped scenario (repeatable; default: every shipped one, with --quick fig2)",
     )
     parser.add_argument(
         "--repeats", type=int, default=5, help="interleaved runs of each whole case (median)"
@@ -457,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     old = json.loads(args.compare.read_text()) if args.compare else None
     results = {}
-    for case in args.cases or shipped_scenarios():
+    for case in args.cases or ([CASE] if args.quick else shipped_scenarios()):
         results[case] = measure_all(args.quick, case, args.repeats)
         print_table(results[case])
         before = (old or {}).get("cases", {}).get(case)

@@ -30,7 +30,7 @@ def quick(tmp_path_factory) -> tuple[dict, str]:
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    return json.loads(path.read_text()), done.stdout
+    return json.loads(path.read_text())["cases"]["fig2"], done.stdout
 
 
 def test_quick_run_saves_every_measurement(quick) -> None:
@@ -51,6 +51,9 @@ def test_quick_run_saves_every_measurement(quick) -> None:
     assert set(fast["timings"]) >= {"controller_step", "plant_step", "full_step", "call", "floor"}
     for name, stats in fast["timings"].items():
         assert set(stats) >= STATS and stats["n"] > 0, name
+    # The floor makes the calls a period made: some of every kind the loop needs.
+    calls = fast["floor_calls"]["calls"]
+    assert calls["both"]["aba"] == 4 and calls["leader"]["rnea"] == 1
     assert expected_case <= set(fast["case"])
     assert fast["case"]["sim_time_s"] == pytest.approx(0.2)
     assert {
