@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import sys
@@ -442,6 +443,41 @@ def print_comparison(old: dict, new: dict) -> None:
             print(f"{'compiled ' + name:34s} {before:12.2f} {after:12.2f} {after / before:8.3f}")
 
 
+README = Path(__file__).resolve().parents[1] / "README.md"
+MARKER_START, MARKER_END = "<!-- speed-table:start -->", "<!-- speed-table:end -->"
+
+
+def readme_region(results: dict, command: str) -> str:
+    """README's Speed table: per case the compiled step against its floor, the 10 s wall
+    times of both loops (median and range of the interleaved repeats) and their ratios."""
+    lines = [
+        f"Measured with `{command}` on {platform.processor() or platform.machine()}"
+        f" ({os.cpu_count()} cores), Python {platform.python_version()}, Pinocchio"
+        f" {pin.__version__}, {time.strftime('%Y-%m-%d %H:%M')} (adaptive-robust; medians;"
+        " both loops interleaved in one run, so the ratios compare like with like).",
+        "",
+        "| case | compiled step | its floor | step / floor | 10 s case, compiled:"
+        " wall (range) | real-time factor | Python loop: wall (range) | speed-up |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for case, result in results.items():
+        fast = result["compiled"]
+        step, floor = fast["timings"]["full_step"], fast["timings"]["floor"]
+        compiled, python = fast["case"], result["case"]
+        lines.append(
+            f"| {case} | {step['median_ns'] / 1e3:.1f} us | {floor['median_ns'] / 1e3:.1f} us"
+            f" | {fast['ratios']['step_over_floor']:.2f}x | {_walls(compiled)}"
+            f" | {compiled['sim_over_wall']:.1f}x | {_walls(python)}"
+            f" | {fast['ratios']['case_speedup_over_python']:.1f}x |"
+        )
+    return "\n".join(lines)
+
+
+def _walls(case: dict) -> str:
+    walls = case["wall_times_s"]
+    return f"{case['wall_time_s']:.3f} s ({min(walls):.3f}-{max(walls):.3f})"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--save", type=Path, help="write the results to this JSON file")
@@ -457,7 +493,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--repeats", type=int, default=5, help="interleaved runs of each whole case (median)"
     )
+    parser.add_argument(
+        "--update-readme", action="store_true", help="write the Speed table into README.md"
+    )
     args = parser.parse_args(argv)
+    if args.update_readme and args.quick:
+        parser.error("--update-readme needs a full run, not --quick")
     old = json.loads(args.compare.read_text()) if args.compare else None
     results = {}
     for case in args.cases or ([CASE] if args.quick else shipped_scenarios()):
@@ -473,6 +514,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.save:
         args.save.write_text(json.dumps({"cases": results}, indent=2) + "\n")
         print(f"wrote {args.save}")
+    if args.update_readme:
+        command = "benchmarks/speed.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        region = readme_region(results, command.strip())
+        text = README.read_text()
+        head, _, rest = text.partition(MARKER_START)
+        _, _, tail = rest.partition(MARKER_END)
+        README.write_text(f"{head}{MARKER_START}\n{region}\n{MARKER_END}{tail}")
+        print(f"updated the Speed table of {README}")
     return 0
 
 

@@ -42,8 +42,9 @@ from coopctrl.scenario import build_run, load_config
 from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
-CASES = ("fig2", "fig3", "ur5_box", "panda_box")
 SPATIAL = ("ur5_box", "panda_box")
+#: The spatial cases' checks take most of this file's time: marked slow.
+CASES = ("fig2", "fig3", *(pytest.param(case, marks=pytest.mark.slow) for case in SPATIAL))
 CONTROLLER = "adaptive-robust"
 #: Both loops are held to the recording: the Python one and the compiled one (core/).
 ENGINES = ("python", "compiled")
