@@ -9,15 +9,24 @@ Nothing of the arms' dynamics is written by hand; every quantity comes from Pino
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from . import _linalg
-from .errors import DimensionError, FrameNotFoundError, ModelError, SingularityError, StateError
+from .errors import (
+    DimensionError,
+    FrameNotFoundError,
+    InertiaError,
+    ModelError,
+    PlacementError,
+    SingularityError,
+    StateError,
+)
 from .robots import RobotDescription, load_model, resolve
 from .taskspace import TaskSpace, task_space
 
@@ -140,28 +149,72 @@ def _placed(model: pin.Model, base: pin.SE3, name: str) -> pin.Model:
     return placed
 
 
-def as_se3(placement: pin.SE3 | np.ndarray | list[float] | None) -> pin.SE3:
-    """An SE3 from an SE3, a 4x4 matrix, a [x, y, z] or a [x, y, z, roll, pitch, yaw] list."""
+def as_se3(
+    placement: pin.SE3 | np.ndarray | list[float] | None, what: str = "a placement"
+) -> pin.SE3:
+    """An SE3 from an SE3, a 4x4 matrix, a [x, y, z] or a [x, y, z, roll, pitch, yaw] list.
+
+    A placement must be finite, rigid and right-handed: a 4x4 matrix (or an SE3) whose
+    rotation is not orthonormal with determinant +1, or whose last row is not
+    [0, 0, 0, 1], is refused with :class:`PlacementError` (a reflection is not a pose).
+    """
     if placement is None:
         return pin.SE3.Identity()
     if isinstance(placement, pin.SE3):
         array = placement.homogeneous
     else:
-        array = np.asarray(placement, dtype=float)
+        try:
+            array = np.asarray(placement, dtype=float)
+        except (TypeError, ValueError):
+            raise PlacementError(
+                f"{what} must be an SE3, a 4x4 matrix, [x, y, z] or [x, y, z, roll, pitch,"
+                f" yaw] of numbers; got {placement!r}",
+                value=placement,
+            ) from None
     if not np.all(np.isfinite(array)):
-        raise DimensionError(f"a placement must hold finite numbers, got {array.tolist()}")
-    if isinstance(placement, pin.SE3):
-        return placement.copy()
-    if array.shape == (4, 4):
-        return pin.SE3(array)
+        raise PlacementError(
+            f"{what} must hold finite numbers, got {array.tolist()}", value=array.tolist()
+        )
     if array.shape == (3,):
         return pin.SE3(np.eye(3), array)
     if array.shape == (6,):
         return pin.SE3(pin.rpy.rpyToMatrix(*array[3:]), array[:3])
-    raise DimensionError(
-        f"a placement must be an SE3, a 4x4 matrix, [x, y, z] or [x, y, z, roll, pitch, yaw];"
-        f" got shape {array.shape}"
-    )
+    if array.shape != (4, 4):
+        raise DimensionError(
+            f"{what} must be an SE3, a 4x4 matrix, [x, y, z] or [x, y, z, roll, pitch, yaw];"
+            f" got shape {array.shape}",
+            value=array.tolist(),
+        )
+    rotation = array[:3, :3]
+    rigid = np.allclose(rotation.T @ rotation, np.eye(3), atol=RIGID_TOLERANCE)
+    if not rigid or not np.array_equal(array[3], [0.0, 0.0, 0.0, 1.0]):
+        raise PlacementError(
+            f"{what} must be a rigid motion (orthonormal rotation, last row [0, 0, 0, 1]),"
+            f" got {array.tolist()}",
+            value=array.tolist(),
+        )
+    if np.linalg.det(rotation) <= 0:
+        raise PlacementError(
+            f"{what} must be right-handed (rotation determinant +1), got a reflection:"
+            f" {array.tolist()}",
+            value=array.tolist(),
+        )
+    return pin.SE3(array) if not isinstance(placement, pin.SE3) else placement.copy()
+
+
+def as_gravity(gravity: np.ndarray | Sequence[float]) -> np.ndarray:
+    """Gravity as 3 finite numbers [m/s^2], or :class:`PlacementError`."""
+    try:
+        vector = np.asarray(gravity, dtype=float)
+    except (TypeError, ValueError):
+        vector = None
+    if vector is None or vector.shape != (3,) or not np.all(np.isfinite(vector)):
+        raise PlacementError(
+            f"gravity must be 3 finite numbers [m/s^2] in the world frame, got {gravity!r}",
+            key="gravity",
+            value=gravity,
+        )
+    return vector
 
 
 class CombinedArms(NamedTuple):
@@ -193,6 +246,8 @@ class TwoArmSystem:
     object_frame_id: int
     descriptions: dict[str, RobotDescription]
     base_placements: dict[str, pin.SE3]
+    #: How :func:`build_system` made it: enough to make it again (a run folder keeps it).
+    spec: SystemSpec | None = None
 
     @property
     def gravity(self) -> np.ndarray:
@@ -209,6 +264,7 @@ class TwoArmSystem:
             self.object_frame_id,
             dict(self.descriptions),
             {key: value.copy() for key, value in self.base_placements.items()},
+            self.spec,
         )
 
     def arm(self, role: str) -> Arm:
@@ -427,6 +483,153 @@ def manipulability(J: np.ndarray) -> float:
     return float(np.prod(np.linalg.svd(J, compute_uv=False)))
 
 
+#: How far R^T R of a placement's rotation may be from I: rpy angles written out to 16
+#: digits give rotations within about 1e-15 of orthonormal.
+RIGID_TOLERANCE = 1e-9
+#: Relative slack of the triangle inequalities of principal moments of inertia.
+INERTIA_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    """The arguments :func:`build_system` was called with, resolved, as plain data.
+
+    Arms and object are the names or absolute URDF paths given; bases are 4x4 matrices;
+    the tool frames are the ones used (defaults filled in). :meth:`build` makes the same
+    system again, e.g. to play a run folder.
+    """
+
+    leader: str
+    follower: str
+    object: str
+    leader_base: tuple[tuple[float, ...], ...]
+    follower_base: tuple[tuple[float, ...], ...]
+    leader_tool: str
+    follower_tool: str
+    grasp_frame: str
+    contact_frame: str
+    object_frame: str
+    task: str
+    gravity: tuple[float, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        """The spec as JSON-ready data."""
+        return {key: _plain(value) for key, value in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SystemSpec:
+        """The spec of :meth:`as_dict` data; :class:`ModelError` if it is not one."""
+        try:
+            values = {name: data[name] for name in cls.__dataclass_fields__}
+            values = {
+                name: tuple(map(tuple, value)) if name.endswith("_base") else value
+                for name, value in values.items()
+            }
+            values["gravity"] = tuple(values["gravity"])
+        except (KeyError, TypeError) as error:
+            raise ModelError(f"not a system description ({error!r} missing or malformed)") from None
+        return cls(**values)
+
+    def build(self) -> TwoArmSystem:
+        """The system this spec describes."""
+        return build_system(
+            self.leader,
+            self.follower,
+            self.object,
+            leader_base=np.array(self.leader_base, dtype=float),
+            follower_base=np.array(self.follower_base, dtype=float),
+            leader_tool=self.leader_tool,
+            follower_tool=self.follower_tool,
+            grasp_frame=self.grasp_frame,
+            contact_frame=self.contact_frame,
+            object_frame=self.object_frame,
+            task=self.task,
+            gravity=self.gravity,
+        )
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_plain(item) for item in value]
+    return value
+
+
+def _spec_text(spec: str | Path) -> str:
+    """A robot spec as text that resolves the same from any folder (a path made absolute)."""
+    path = Path(str(spec)).expanduser()
+    return str(path.resolve()) if str(spec).endswith(".urdf") or path.is_file() else str(spec)
+
+
+def check_body_inertia(inertia: pin.Inertia, link: str, model_name: str) -> None:
+    """Refuse a moving body without a physical inertia, naming the link.
+
+    Its mass must be finite and > 0 and its inertia about the centre of mass symmetric
+    positive semi-definite with principal moments that satisfy the triangle inequalities
+    (each at most the sum of the other two), as every rigid body's do.
+    """
+    where = f"link '{link}' of '{model_name}'"
+    mass = float(inertia.mass)
+    if not (np.isfinite(mass) and mass > 0):
+        raise InertiaError(
+            f"{where} moves with the joints but has mass {mass!r} kg; expected a mass > 0"
+            " (an <inertial> with a positive <mass>)",
+            link=link,
+            model_name=model_name,
+            value=mass,
+        )
+    central = np.asarray(inertia.inertia, dtype=float)
+    finite = np.all(np.isfinite(central)) and np.all(np.isfinite(inertia.lever))
+    moments = np.sort(np.linalg.eigvalsh(central)) if finite else np.full(3, np.nan)
+    scale = max(float(np.abs(moments).max()), 1e-300) if finite else 1.0
+    physical = (
+        finite
+        and np.allclose(central, central.T, rtol=0, atol=INERTIA_TOLERANCE * scale)
+        and moments[0] >= -INERTIA_TOLERANCE * scale
+        and moments[0] + moments[1] >= moments[2] * (1 - INERTIA_TOLERANCE)
+    )
+    if not physical:
+        raise InertiaError(
+            f"{where} has a non-physical inertia (principal moments {moments.tolist()}"
+            f" kg m^2 about its centre of mass); expected moments >= 0, each at most the sum"
+            " of the other two",
+            link=link,
+            model_name=model_name,
+            value=moments.tolist(),
+        )
+
+
+def _check_moving_bodies(model: pin.Model, model_name: str) -> None:
+    """:func:`check_body_inertia` of each joint's body, as Pinocchio merged the fixed links."""
+    for joint in range(1, model.njoints):
+        link = next(
+            (
+                frame.name
+                for frame in model.frames
+                if frame.type == pin.FrameType.BODY and frame.parentJoint == joint
+            ),
+            model.names[joint],
+        )
+        check_body_inertia(model.inertias[joint], link, model_name)
+
+
+def check_joint_inertia(arm: Arm, q: np.ndarray, where: str) -> None:
+    """Refuse an arm whose joint-space inertia H(q) is not positive definite at ``q``."""
+    H = np.array(pin.crba(arm.model, arm.data, np.asarray(q, dtype=float)))
+    H = np.triu(H) + np.triu(H, 1).T
+    try:
+        if not np.all(np.isfinite(H)):
+            raise np.linalg.LinAlgError
+        np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        smallest = np.linalg.eigvalsh(H).min() if np.all(np.isfinite(H)) else float("nan")
+        raise ModelError(
+            f"{where}: the {arm.name}'s joint-space inertia H(q) is not positive definite"
+            f" (smallest eigenvalue {smallest:.3g}); a URDF link has no or a wrong inertia",
+            key=arm.name,
+            value=float(smallest),
+        ) from None
+
+
 def build_system(
     leader: str | Path = "planar_3dof",
     follower: str | Path = "planar_3dof",
@@ -446,7 +649,9 @@ def build_system(
 
     The object's ``grasp_frame`` is welded to the leader's tool frame; the follower's tool
     touches the object's ``contact_frame``. ``gravity`` is in the world frame [m/s^2]; the
-    default makes the paper's arms move in a vertical x-y plane with y up.
+    default makes the paper's arms move in a vertical x-y plane with y up. Bases must be
+    rigid and right-handed (:func:`as_se3`), every moving body physical
+    (:func:`check_body_inertia`).
     """
     space = task_space(task) if isinstance(task, str) else task
     descriptions = {
@@ -454,46 +659,34 @@ def build_system(
         "follower": resolve(follower),
         "object": resolve(object_),
     }
-    bases = {"leader": as_se3(leader_base), "follower": as_se3(follower_base)}
+    bases = {
+        "leader": as_se3(leader_base, "leader_base"),
+        "follower": as_se3(follower_base, "follower_base"),
+    }
+    gravity_vector = as_gravity(gravity)
     tools = {"leader": leader_tool, "follower": follower_tool}
     arms: dict[str, pin.Model] = {}
     tool_ids: dict[str, int] = {}
     for role in ("leader", "follower"):
-        raw = load_model(descriptions[role])
-        if raw.nq != raw.nv:
-            raise DimensionError(
-                f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv}; only joints with"
-                " nq == nv (revolute, prismatic) are supported"
-            )
-        if raw.nv < space.dim:
-            raise DimensionError(
-                f"{role} arm '{raw.name}' has {raw.nv} DOF but the {space.name} task space has"
-                f" {space.dim} coordinates; an arm with at least {space.dim} DOF is expected"
-            )
-        tool = tools[role] or descriptions[role].tool_frame or "tool"
-        arms[role] = _placed(raw, bases[role], f"{role}:{raw.name}")
-        if not arms[role].existFrame(tool):
-            raise FrameNotFoundError(
-                tool,
-                arms[role].name,
-                (frame.name for frame in arms[role].frames),
-                f" (the {role}'s tool frame: pass {role}_tool=..., scenario key"
-                f" system.{role}_tool{'' if tools[role] else '; the default is tool'})",
-            )
-        tool_ids[role] = frame_id(arms[role], tool, arms[role].name)
+        arms[role], tool_ids[role] = _arm_model(
+            role, descriptions[role], bases[role], tools[role], space
+        )
     object_model = load_model(descriptions["object"])
-    grasp_id = frame_id(object_model, grasp_frame, f"object:{object_model.name}")
-    frame_id(object_model, contact_frame, f"object:{object_model.name}")
-    frame_id(object_model, object_frame, f"object:{object_model.name}")
+    object_name = f"object:{object_model.name}"
+    grasp_id = frame_id(object_model, grasp_frame, object_name)
+    frame_id(object_model, contact_frame, object_name)
+    body = object_model.frames[frame_id(object_model, object_frame, object_name)]
     tool_to_object = object_model.frames[grasp_id].placement.inverse()
     clashes = {f.name for f in object_model.frames[1:]} & {f.name for f in arms["leader"].frames}
     if clashes:
         raise ModelError(
             f"object and leader share frame names {sorted(clashes)}; rename them in a URDF"
         )
+    check_body_inertia(body.inertia, object_frame, object_name)
     carried = pin.appendModel(arms["leader"], object_model, tool_ids["leader"], tool_to_object)
     carried.name = arms["leader"].name
-    gravity_motion = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+    _check_moving_bodies(carried, carried.name)
+    gravity_motion = pin.Motion(gravity_vector, np.zeros(3))
     leader_bodies = _bodies(arms["leader"])
     for name in (object_frame,):
         index = carried.getFrameId(name)
@@ -509,6 +702,20 @@ def build_system(
         built[role] = Arm(
             role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
         )
+    spec = SystemSpec(
+        _spec_text(leader),
+        _spec_text(follower),
+        _spec_text(object_),
+        _plain_matrix(bases["leader"]),
+        _plain_matrix(bases["follower"]),
+        arms["leader"].frames[tool_ids["leader"]].name,
+        arms["follower"].frames[tool_ids["follower"]].name,
+        grasp_frame,
+        contact_frame,
+        object_frame,
+        space.name,
+        tuple(float(g) for g in gravity_vector),
+    )
     return TwoArmSystem(
         built["leader"],
         built["follower"],
@@ -517,4 +724,39 @@ def build_system(
         carried.getFrameId(object_frame),
         descriptions,
         bases,
+        spec,
     )
+
+
+def _plain_matrix(placement: pin.SE3) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(x) for x in row) for row in placement.homogeneous)
+
+
+def _arm_model(
+    role: str, description: RobotDescription, base: pin.SE3, tool: str | None, space: TaskSpace
+) -> tuple[pin.Model, int]:
+    """One arm's model placed at its base, and its tool frame's index (checked)."""
+    raw = load_model(description)
+    if raw.nq != raw.nv:
+        raise DimensionError(
+            f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv}; only joints with"
+            " nq == nv (revolute, prismatic) are supported"
+        )
+    if raw.nv < space.dim:
+        raise DimensionError(
+            f"{role} arm '{raw.name}' has {raw.nv} DOF but the {space.name} task space has"
+            f" {space.dim} coordinates; an arm with at least {space.dim} DOF is expected"
+        )
+    name = tool or description.tool_frame or "tool"
+    model = _placed(raw, base, f"{role}:{raw.name}")
+    if role == "follower":
+        _check_moving_bodies(model, model.name)
+    if not model.existFrame(name):
+        raise FrameNotFoundError(
+            name,
+            model.name,
+            (frame.name for frame in model.frames),
+            f" (the {role}'s tool frame: pass {role}_tool=..., scenario key"
+            f" system.{role}_tool{'' if tool else '; the default is tool'})",
+        )
+    return model, frame_id(model, name, model.name)

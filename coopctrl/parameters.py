@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, ParameterError
-from .model import Arm, TwoArmSystem
+from .errors import DimensionError, InertiaError, ParameterError
+from .model import Arm, TwoArmSystem, check_body_inertia
 
 #: Kinds of parameter, in Pinocchio's dynamic-parameter order where it applies.
 KINDS = ("mass", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
@@ -257,20 +257,53 @@ def set_parameters(system: TwoArmSystem, values: dict[str, float]) -> None:
                 f"parameter '{parameter.name}' = {value!r}; expected a finite value"
                 + (" > 0" if parameter.kind == "mass" else "")
             )
-    for parameter, value in parsed:
-        arm = system.arm(parameter.role)
-        standard = _uses_first_moments(
-            [p for p, _ in parsed if p.role == parameter.role], parameter.body
-        )
+    original = {
+        (p.role, p.body): system.arm(p.role).bodies[p.body].inertia.copy() for p, _ in parsed
+    }
+    try:
+        for parameter, value in parsed:
+            arm = system.arm(parameter.role)
+            standard = _uses_first_moments(
+                [p for p, _ in parsed if p.role == parameter.role], parameter.body
+            )
+            try:
+                inertia = _with(parameter.kind, arm.bodies[parameter.body].inertia, value, standard)
+            except RuntimeError as error:  # Pinocchio refuses a non-positive inertia tensor
+                raise ParameterError(
+                    f"parameter '{parameter.name}' = {value!r} makes the inertia of"
+                    f" '{parameter.body}' non-physical ({error}); expected a positive definite"
+                    " inertia tensor (principal moments > 0)"
+                ) from None
+            arm.set_inertia(parameter.body, inertia)
+        _check_physical(system, parsed)
+    except ParameterError:
+        for (role, body), inertia in original.items():
+            system.arm(role).set_inertia(body, inertia)
+        raise
+
+
+def _check_physical(system: TwoArmSystem, parsed: list[tuple[Parameter, float]]) -> None:
+    """Each body the values changed is a physical rigid body once they are all set.
+
+    In the planar task the bodies turn about z only, so their moments about x and y never
+    enter the dynamics: there a body is physical with a mass and an Izz > 0 (which the
+    values' own checks ensure), whatever the URDF's Ixx and Iyy.
+    """
+    if system.task.name == "planar":
+        return
+    for role, body in dict.fromkeys((p.role, p.body) for p, _ in parsed):
+        arm = system.arm(role)
         try:
-            inertia = _with(parameter.kind, arm.bodies[parameter.body].inertia, value, standard)
-        except RuntimeError as error:  # Pinocchio refuses a non-positive inertia tensor
+            check_body_inertia(arm.bodies[body].inertia, body, arm.name)
+        except InertiaError as error:
+            names = ", ".join(
+                f"'{p.name}' = {value!r}" for p, value in parsed if (p.role, p.body) == (role, body)
+            )
             raise ParameterError(
-                f"parameter '{parameter.name}' = {value!r} makes the inertia of"
-                f" '{parameter.body}' non-physical ({error}); expected a positive definite"
-                " inertia tensor (principal moments > 0)"
+                f"parameters {names} make '{body}' non-physical: {error}",
+                key=next(p.name for p, _ in parsed if (p.role, p.body) == (role, body)),
+                value=error.value,
             ) from None
-        arm.set_inertia(parameter.body, inertia)
 
 
 def _with(kind: str, inertia: pin.Inertia, value: float, standard: bool) -> pin.Inertia:
