@@ -7,6 +7,7 @@ true system beside the loop to log what only a simulation can know: the true par
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 import warnings
@@ -15,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import compiled
+from . import budget, compiled
 from .control import CooperativeController
-from .errors import CoopCtrlError, DivergenceError, GainError, SingularityError
+from .errors import CoopCtrlError, DivergenceError, GainError, PlantError, SingularityError
 from .model import TwoArmSystem
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
@@ -57,7 +58,7 @@ class Trajectory:
         start = 0
         for (key, value), width in zip(values.items(), widths, strict=True):
             column = packed[:, start : start + width].reshape((self.rows, *np.shape(value)))
-            if not np.shares_memory(column, packed):  # pragma: no cover - numpy made a copy
+            if width and not np.shares_memory(column, packed):  # pragma: no cover - a copy
                 raise RuntimeError(f"log column '{key}' is not a view of the packed rows")
             self.columns[key] = column
             start += width
@@ -189,14 +190,14 @@ def simulate(
     the loop below, ``"auto"`` the compiled one where it applies. Both give the same
     trajectory to 1e-9; :attr:`Trajectory.engine` says which ran.
     """
-    if not duration > 0:
-        raise GainError(f"duration must be > 0 s, got {duration!r}")
     if engine not in compiled.ENGINES:
         raise CoopCtrlError(
             f"unknown engine {engine!r}; choose one of {', '.join(compiled.ENGINES)}"
         )
+    require_loop_plant(plant)
     period = controller.period
-    steps = round(duration / period)
+    steps = _steps(duration, period)
+    _check_memory(plant, controller, steps)
     monitor = TruthMonitor(plant, controller)
     log = Trajectory(steps)
     system = plant.system
@@ -253,6 +254,64 @@ def simulate(
     if log.size:
         _after_run(log, monitor, system)
     return log
+
+
+def require_loop_plant(plant: object) -> None:
+    """Refuse a plant the loop cannot drive (:class:`PlantError`, naming what is missing).
+
+    Besides :class:`~coopctrl.plant.PlantInterface` (time, measure, step), this loop
+    reads the plant's true system (``plant.system``, a TwoArmSystem, to log the truth and
+    eq 34) and its sensor stiffness (``plant.stiffness``).
+    """
+    missing = [name for name in ("time", "measure", "step") if not hasattr(plant, name)]
+    if missing:
+        raise PlantError(
+            f"the plant ({type(plant).__name__}) does not implement PlantInterface:"
+            f" no {', '.join(missing)}",
+            value=type(plant).__name__,
+        )
+    if not isinstance(getattr(plant, "system", None), TwoArmSystem) or not hasattr(
+        plant, "stiffness"
+    ):
+        raise PlantError(
+            f"the plant ({type(plant).__name__}) has no .system (its true TwoArmSystem) or"
+            " no .stiffness (K_pp): this loop reads both beside PlantInterface, to log the"
+            " truth and eq 34",
+            value=type(plant).__name__,
+        )
+
+
+def _steps(duration: object, period: float) -> int:
+    """Control periods in ``duration``; :class:`GainError` unless it is a finite number
+    of seconds of at least one period."""
+    if isinstance(duration, bool) or not isinstance(duration, (int, float, np.number)):
+        raise GainError(
+            f"duration must be a number of seconds, got {duration!r}",
+            key="duration",
+            value=duration,
+        )
+    if not math.isfinite(duration) or not duration >= period * (1 - 1e-9):
+        raise GainError(
+            f"duration must be a finite time of at least one control period ({period:g} s),"
+            f" got {duration!r} s",
+            key="duration",
+            value=duration,
+        )
+    return max(1, round(duration / period))
+
+
+def _check_memory(plant, controller: CooperativeController, steps: int) -> None:
+    """Refuse a run whose log and inputs would not fit in the memory available now."""
+    system = plant.system
+    estimate = budget.loop(
+        steps,
+        int(getattr(plant, "substeps", 1)),
+        system.leader.nv,
+        system.follower.nv,
+        system.task.dim,
+        len(controller.parameters),
+    )
+    budget.Budget(steps=math.inf, ik_calls=math.inf).check(estimate)
 
 
 def _after_run(log: Trajectory, monitor: TruthMonitor, system: TwoArmSystem) -> None:
