@@ -28,8 +28,8 @@ import numpy as np
 import pinocchio as pin
 
 from coopctrl.experiment import execute
-from coopctrl.runio import TRAJECTORY, write_json
-from coopctrl.scenario import SCENARIO_DIR, apply_overrides, load_config
+from coopctrl.runio import write_json
+from coopctrl.scenario import SCENARIO_DIR, Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_DIR = REPO / "benchmarks" / "results"
@@ -55,24 +55,24 @@ class Outcome:
     signals: dict[str, np.ndarray] | None  # TRAJECTORY_KEYS, one row per control period
 
 
-def case_config(case: str, overrides: Sequence[str] = (), *, quick: bool = False) -> dict:
+def case_config(case: str, overrides: Sequence[str] = (), *, quick: bool = False) -> Scenario:
     """The shipped scenario ``case`` with ``overrides``; shortened if ``quick``."""
-    config = load_config(case)
+    config = load_scenario(case)
     base = []
     if quick:
         base.append(f"duration={QUICK_DURATION}")
-        if "step" in config.get("object", {}):
+        if config.object.step is not None:
             base.append(f"object.step.t={QUICK_STEP_TIME}")
-    return apply_overrides(config, [*base, *overrides])
+    return config.override([*base, *overrides])
 
 
-def control_period(config: dict[str, Any]) -> float:
-    """The controller's period of a scenario [s] (the library's default is 1 kHz)."""
-    return float(config.get("control_period", 1e-3))
+def control_period(config: Scenario) -> float:
+    """The controller's period of a scenario [s]."""
+    return config.control_period
 
 
 def run(
-    config: dict[str, Any],
+    config: Scenario,
     controller: str,
     *,
     trajectory: bool = False,
@@ -80,21 +80,22 @@ def run(
 ) -> Outcome:
     """Simulate ``config`` with ``controller`` through :func:`coopctrl.experiment.execute`.
 
-    With ``trajectory`` the run is written to a temporary folder and its estimates read
-    back from ``trajectory.npz``. The eq 34 warning is silenced: the metrics carry it.
+    With ``trajectory`` the run folder is written too (to a temporary folder) and its
+    estimates kept. The eq 34 warning is silenced: the metrics carry it.
     ``duration`` stops the run after that many seconds of the scenario's motion.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         start = _ns()
         if not trajectory:
-            metrics = execute(config, controller, None, figures=False, duration=duration)
-            return Outcome(metrics, _since(start), None)
+            result = execute(config, controller, None, figures=False, duration=duration)
+            return Outcome(result.metrics, _since(start), None)
         with tempfile.TemporaryDirectory(prefix="coopctrl-bench-") as folder:
-            metrics = execute(config, controller, Path(folder), figures=False, duration=duration)
-            with np.load(Path(folder) / TRAJECTORY) as data:
-                signals = {key: data[key] for key in TRAJECTORY_KEYS if key in data}
-        return Outcome(metrics, _since(start), signals)
+            result = execute(
+                config, controller, Path(folder) / "run", figures=False, duration=duration
+            )
+        signals = {key: result.signals[key] for key in TRAJECTORY_KEYS if key in result.signals}
+        return Outcome(result.metrics, _since(start), signals)
 
 
 def _since(start_ns: int) -> float:

@@ -54,8 +54,9 @@ from _common import (
     write_readme_region,
 )
 
+from coopctrl.build import build_run
 from coopctrl.control import CONTROLLERS
-from coopctrl.scenario import build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 README = REPO / "README.md"
@@ -101,7 +102,7 @@ def _simulate(job: tuple[str, str, bool]) -> dict[str, Any]:
 
 def fingerprint(case: str) -> dict[str, Any]:
     """The last logged row after FINGERPRINT_TIME of the shipped ``case`` (no overrides)."""
-    built = build_run(load_config(case), FINGERPRINT_CONTROLLER)
+    built = build_run(load_scenario(case), FINGERPRINT_CONTROLLER)
     signals = simulate(built.plant, built.controller, FINGERPRINT_TIME).arrays()
     values = {key: signals[key][-1].tolist() for key in FINGERPRINT_SIGNALS}
     return {"controller": FINGERPRINT_CONTROLLER, "t": float(signals["t"][-1]), **values}

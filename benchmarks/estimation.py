@@ -62,6 +62,8 @@ from _common import (
     summarize,
 )
 
+from coopctrl.scenario import Scenario
+
 CONTROLLER = "adaptive-robust"
 PARAMETERS = ("object.mass", "object.Izz")
 MASSES = (4.0, 10.0, 20.0, 30.0, 40.0)  # [kg] true object mass
@@ -120,10 +122,10 @@ def _overrides(
     return tuple(values)
 
 
-def _change_time(config: dict[str, Any]) -> float:
+def _change_time(config: Scenario) -> float:
     """When the truth last changes: the parameter step, else the start."""
-    step = config.get("object", {}).get("step")
-    return float(step["t"]) if step else 0.0
+    step = config.object.step
+    return step.t if step is not None else 0.0
 
 
 def overshoot(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_change: float) -> float:
@@ -187,7 +189,7 @@ def _plan(quick: bool) -> list[dict[str, Any]]:
                         | {"run_key": run_key}
                     )
     for name, (case, extra) in SWEEPS.items():
-        base = case_config(case)["estimate"]["rates"]
+        base = list(case_config(case).estimate.rates)
         sweep = [(f"x{f:g}", f, [f * rate for rate in base]) for f in grid["rate_factors"]]
         sweep.append(("paper", None, list(PAPER_RATES[case])))
         mass, Izz = SWEEP_TRUTH
@@ -247,9 +249,9 @@ def run_benchmark(*, quick: bool, jobs: int, command: str) -> tuple[dict[str, An
         "scenario_sha256": scenario_sha256(),
         "settings": {
             "controller": CONTROLLER,
-            "duration_s": case_config(CASES[0], quick=quick)["duration"],
+            "duration_s": case_config(CASES[0], quick=quick).duration,
             "grid": _grid(quick),
-            "rates": {case: case_config(case)["estimate"]["rates"] for case in CASES},
+            "rates": {case: list(case_config(case).estimate.rates) for case in CASES},
             "paper_rates": PAPER_RATES,
             "sweeps": {name: list(extra) for name, (_, extra) in SWEEPS.items()},
             "ratio": {
@@ -586,11 +588,11 @@ def plot_trajectories(trajectories: dict, data: dict[str, Any], path: Path) -> N
         config = case_config(
             data["sweeps"][sweep]["case"], data["settings"]["sweeps"][sweep], quick=data["quick"]
         )
-        pulses = [(d["start"], d["end"]) for d in config.get("disturbance", [])]
+        pulses = [(d.start, d.end) for d in config.disturbance]
         for col, name in enumerate(PARAMETERS):
             axis = axes[row, col]
             for start, end in pulses:
-                if start < config["duration"]:
+                if start < config.duration:
                     axis.axvspan(start, end, color="tab:red", alpha=0.08, lw=0)
             truth_drawn = False
             for index, label in enumerate(labels):

@@ -51,7 +51,7 @@ from _common import (
 )
 
 from coopctrl.control import CONTROLLERS
-from coopctrl.scenario import load_config
+from coopctrl.scenario import load_scenario
 
 CASES = ("ur5_box", "panda_box")
 README = REPO / "README.md"
@@ -85,7 +85,7 @@ def _band(signals: dict[str, np.ndarray], window: float) -> dict[str, float]:
 
 def _simulate(job: tuple[str, str, bool]) -> dict[str, Any]:
     case, controller, quick = job
-    config = load_config(case)
+    config = load_scenario(case)
     outcome = run(config, controller, trajectory=True, duration=QUICK_DURATION if quick else None)
     metrics = outcome.metrics
     record: dict[str, Any] = {"case": case, "controller": controller}

@@ -37,7 +37,8 @@ import pinocchio as pin
 
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.build import build_run
+from coopctrl.scenario import load_scenario
 
 CASE = "fig2"
 CONTROLLER = "adaptive-robust"
@@ -56,8 +57,8 @@ def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
 
 
 def _config(quick: bool) -> dict:
-    config = load_config(CASE)
-    return apply_overrides(config, ["duration=0.2"]) if quick else config
+    config = load_scenario(CASE)
+    return config.override(["duration=0.2"]) if quick else config
 
 
 def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:

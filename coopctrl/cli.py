@@ -1,33 +1,88 @@
-"""Command line: ``coopctrl run``, ``coopctrl reproduce``, ``coopctrl play``.
+"""Command line: ``coopctrl run``, ``reproduce``, ``play``, ``bounds``, ``schema``.
 
 Errors that a user can cause are printed on one line (``coopctrl: error: ...``) and the
-command exits with status 2; a run that diverges is reported and exits with status 3.
+command exits with status 2; a run that diverges is reported and exits with status 3;
+Ctrl-C exits with status 130 and leaves the run folder as it was.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from .budget import DEFAULT_MAX_IK, DEFAULT_MAX_STEPS, Budget
 from .compiled import ENGINES
 from .control import CONTROLLERS
 from .errors import CoopCtrlError
-from .runio import write_json
+from .runio import ensure_writable, run_folder, write_json
 
 #: What `coopctrl reproduce` runs: both paper cases, panels (a) and (b).
 REPRODUCE_CASES = ("fig2", "fig3")
 REPRODUCE_CONTROLLERS = ("inverse-dynamics", "adaptive-robust")
+_SIZE = re.compile(r"^\s*([0-9.]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]i?B?|B)?\s*$", re.IGNORECASE)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its usage errors on one ``coopctrl: error:`` line (status 2)."""
+
+    def error(self, message: str) -> None:
+        self.exit(2, f"coopctrl: error: {self.prog}: {message}\n")
+
+
+def _size(text: str) -> float:
+    """--max-memory: bytes, with an optional K, M, G or T (powers of 1024)."""
+    match = _SIZE.match(text)
+    if match is None:
+        raise argparse.ArgumentTypeError(f"expected a size such as 2G or 512M, got {text!r}")
+    scale = {"": 1, "b": 1, "k": 2**10, "m": 2**20, "g": 2**30, "t": 2**40}
+    return float(match.group(1)) * scale[(match.group(2) or "")[:1].lower()]
+
+
+def _count(text: str) -> float:
+    """--max-steps, --max-ik: a number >= 1 (1e9 is fine)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 1 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 1, got {text!r}")
+    return value
+
+
+def _add_budget(command: argparse.ArgumentParser) -> None:
+    command.add_argument(
+        "--max-memory",
+        type=_size,
+        metavar="SIZE",
+        help="refuse a run whose estimated memory exceeds SIZE (default: what is available)",
+    )
+    command.add_argument(
+        "--max-steps",
+        type=_count,
+        default=DEFAULT_MAX_STEPS,
+        metavar="N",
+        help=f"refuse a run of more than N RK4 steps (default {DEFAULT_MAX_STEPS:g})",
+    )
+    command.add_argument(
+        "--max-ik",
+        type=_count,
+        default=DEFAULT_MAX_IK,
+        metavar="N",
+        help=f"refuse more than N inverse-kinematics solves (default {DEFAULT_MAX_IK:g})",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="coopctrl", description="Robust and adaptive control of two cooperating arms."
     )
-    commands = parser.add_subparsers(dest="command", required=True)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = commands.add_parser("run", help="simulate one scenario with one controller")
     run.add_argument("scenario", help="shipped scenario name (fig2, fig3, ...) or a TOML file")
     run.add_argument("--controller", default="adaptive-robust", choices=list(CONTROLLERS))
@@ -49,6 +104,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--play", action="store_true", help="play the run in meshcat when it ends")
     run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    run.add_argument(
+        "--no-trajectory", action="store_true", help="write no trajectory.npz (metrics only)"
+    )
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
     reproduce.add_argument("--quiet", action="store_true", help="no progress line")
@@ -74,25 +133,41 @@ def _parser() -> argparse.ArgumentParser:
     )
     bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
+    for command in (run, reproduce, bounds):
+        _add_budget(command)
     play = commands.add_parser("play", help="play a run's output folder in meshcat")
     play.add_argument("folder", type=Path, help="a run's output folder (DIR/<case>/<controller>)")
     play.add_argument("--html", type=Path, help="write a self-contained HTML file instead")
     play.add_argument("--no-browser", action="store_true", help="do not open a web browser")
+    schema = commands.add_parser("schema", help="print the JSON Schema of scenario files")
+    schema.add_argument(
+        "--markdown", action="store_true", help="print the README's table of scenario keys"
+    )
     return parser
 
 
-def _run_one(
-    config, controller: str, out: Path, quiet: bool, until: float | None = None, engine="auto"
-) -> dict:
+def _budget(args: argparse.Namespace) -> Budget:
+    return Budget(args.max_memory, args.max_steps, args.max_ik)
+
+
+def _run_one(scenario, controller: str, out: Path, args, **options):
     from .experiment import execute
     from .simulate import print_progress
 
-    label = f"{config.get('name', 'scenario')}/{controller}"
-    progress = None if quiet else print_progress(label)
-    metrics = execute(config, controller, out, progress=progress, duration=until, engine=engine)
-    if not quiet:
+    label = f"{scenario.name}/{controller}"
+    progress = None if args.quiet else print_progress(label)
+    result = execute(
+        scenario,
+        controller,
+        out,
+        progress=progress,
+        engine=args.engine,
+        budget=_budget(args),
+        **options,
+    )
+    if not args.quiet:
         sys.stderr.write("\n")
-    return metrics
+    return result
 
 
 def _summary_line(metrics: dict) -> str:
@@ -107,8 +182,8 @@ def _summary_line(metrics: dict) -> str:
     )
     return (
         f"{metrics['scenario']}/{metrics['controller']}: RMS position error"
-        f" {metrics['rms_position_error_m']:.4g} m; RMS force error {forces}; {estimates}"
-        f" ({metrics.get('engine', 'python')} loop)"
+        f" {metrics['rms_position_error_m']:.4g} m; RMS force error {forces}"
+        f"{'; ' + estimates if estimates else ''} ({metrics.get('engine', 'python')} loop)"
     )
 
 
@@ -124,12 +199,15 @@ def _path_line(report: dict) -> str:
 
 
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
-    return f"coopctrl: warning: {message}\n"
+    return f"coopctrl: warning: {' '.join(str(message).split())}\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``coopctrl`` command."""
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exit_:
+        return int(exit_.code or 0)
     warnings.formatwarning = _one_line_warning
     try:
         return _dispatch(args)
@@ -138,52 +216,74 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"coopctrl: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("coopctrl: interrupted", file=sys.stderr)
+        print("coopctrl: interrupted; the run folder was left as it was", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (coopctrl schema | head)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    from .scenario import apply_overrides, load_config
-
     if args.command == "run":
-        config = apply_overrides(load_config(args.scenario), args.overrides)
-        out = args.out / str(config.get("name", Path(args.scenario).stem)) / args.controller
-        if args.until is not None and not args.until > 0:
-            raise CoopCtrlError(f"--until must be > 0 s, got {args.until}")
-        metrics = _run_one(config, args.controller, out, args.quiet, args.until, args.engine)
-        print(_summary_line(metrics))
-        if "path_check" in metrics:
-            print(_path_line(metrics["path_check"]))
-        print(f"wrote {out}")
-        if metrics.get("diverged"):
-            print(
-                f"coopctrl: error: the run diverged: {metrics.get('message', '')}", file=sys.stderr
-            )
-            return 3
-        if args.play:
-            return _play(out, None, open_browser=True)
-        return 0
+        return _run(args)
     if args.command == "reproduce":
-        summary = {}
-        diverged = False
-        for case in REPRODUCE_CASES:
-            config = load_config(case)
-            for controller in REPRODUCE_CONTROLLERS:
-                out = args.out / case / controller
-                metrics = _run_one(config, controller, out, args.quiet, engine=args.engine)
-                summary.setdefault(case, {})[controller] = metrics
-                diverged |= bool(metrics.get("diverged"))
-                print(_summary_line(metrics))
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_json(args.out / "summary.json", summary)
-        print(f"wrote {args.out / 'summary.json'}")
-        print(json.dumps(_ratios(summary), indent=2))
-        return 3 if diverged else 0
+        return _reproduce(args)
     if args.command == "bounds":
-        return _bounds(apply_overrides(load_config(args.scenario), args.overrides), args)
+        from .scenario import load_scenario
+
+        return _bounds(load_scenario(args.scenario, args.overrides), args)
     if args.command == "play":
         return _play(args.folder, args.html, open_browser=not args.no_browser)
+    if args.command == "schema":
+        return _schema(args.markdown)
     raise AssertionError(args.command)  # argparse rejects other commands
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+
+    if args.until is not None and not 0 < args.until < float("inf"):
+        raise CoopCtrlError(f"--until must be a finite time > 0 s, got {args.until}")
+    scenario = load_scenario(args.scenario, args.overrides)
+    out = run_folder(args.out, scenario.name, args.controller)
+    result = _run_one(
+        scenario,
+        args.controller,
+        out,
+        args,
+        duration=args.until,
+        figures=not args.no_figures,
+        trajectory=not args.no_trajectory,
+    )
+    print(_summary_line(result.metrics))
+    if "path_check" in result.metrics:
+        print(_path_line(result.metrics["path_check"]))
+    print(f"wrote {out}")
+    if result.diverged:
+        print(f"coopctrl: error: the run diverged: {result.message}", file=sys.stderr)
+        return 3
+    if args.play:
+        return _play(out, None, open_browser=True)
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+
+    ensure_writable(args.out)
+    summary, diverged = {}, False
+    for case in REPRODUCE_CASES:
+        scenario = load_scenario(case)
+        for controller in REPRODUCE_CONTROLLERS:
+            out = run_folder(args.out, scenario.name, controller)
+            metrics = _run_one(scenario, controller, out, args).metrics
+            summary.setdefault(case, {})[controller] = metrics
+            diverged |= bool(metrics.get("diverged"))
+            print(_summary_line(metrics))
+    write_json(args.out / "summary.json", summary)
+    print(f"wrote {args.out / 'summary.json'}")
+    print(json.dumps(_ratios(summary), indent=2))
+    return 3 if diverged else 0
 
 
 def _ratios(summary: dict) -> dict:
@@ -203,7 +303,7 @@ def _ratios(summary: dict) -> dict:
     return {"improvement_inverse_dynamics_over_adaptive_robust": ratios}
 
 
-def _bounds(config: dict, args: argparse.Namespace) -> int:
+def _bounds(scenario, args: argparse.Namespace) -> int:
     from .control.bounds import estimate_bounds
 
     ranges = {}
@@ -218,10 +318,10 @@ def _bounds(config: dict, args: argparse.Namespace) -> int:
             raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH")
     if args.samples < 2:
         raise CoopCtrlError(f"--samples must be >= 2, got {args.samples}")
-    result = estimate_bounds(config, ranges, samples=args.samples)
-    period = float(config.get("control_period", 1e-3))
+    result = estimate_bounds(scenario, ranges, samples=args.samples, budget=_budget(args))
+    period = scenario.control_period
     for arm, bounds in result.items():
-        eps = float(config["robust"][arm]["eps"])
+        eps = getattr(scenario.robust, arm).eps
         print(
             f"{arm}: b1 = {bounds.b1:.4g}, b2 = {bounds.b2:.4g}, b3 = {bounds.b3:.4g};"
             f" max |Omega_2| (eq 34) = {bounds.eq34_max:.3f}"
@@ -239,6 +339,13 @@ def _play(folder: Path, html: Path | None, *, open_browser: bool) -> int:
         print(f"wrote {result}")
         return 0
     viz.serve_forever()
+    return 0
+
+
+def _schema(markdown: bool) -> int:
+    from .scenario import json_schema, key_table
+
+    print(key_table() if markdown else json.dumps(json_schema(), indent=2))
     return 0
 
 

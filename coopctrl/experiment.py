@@ -1,111 +1,265 @@
-"""Run a scenario with a controller and write its output folder (trajectory, metrics, figures)."""
+"""One run, front to back: :func:`execute` builds, simulates, computes the metrics and
+writes the run folder. The command line, the benchmarks and scripts all call it.
+
+The run is checked before anything is allocated (:mod:`coopctrl.budget`); a value that
+overflows during the run stops it as diverged, at the first period where a logged signal
+is not finite or exceeds :data:`OVERFLOW` in magnitude, so that every number written is
+finite.
+"""
 
 from __future__ import annotations
 
+import importlib.metadata
+import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import budget as sizes
+from .budget import Budget
+from .build import Run, build_run, system_from_scenario
 from .control.lyapunov import ellipsoid, lyapunov
-from .errors import GainError
+from .errors import GainError, ScenarioError
 from .metrics import compute_metrics
-from .runio import METRICS, save_run, write_json
-from .scenario import Run, build_run
-from .simulate import simulate
+from .model import TwoArmSystem
+from .plant import PlantInterface
+from .runio import METRICS, RUN_INFO, TRAJECTORY, RunWriter
+from .scenario import Scenario
+from .simulate import Trajectory, simulate
+
+#: A logged or derived signal beyond this magnitude counts as overflowed: the metrics
+#: square and sum signals over up to 1e8 rows, which stays finite below it.
+OVERFLOW = 1e100
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What :func:`execute` gives back: the metrics, the signals, where the run was written."""
+
+    metrics: dict[str, Any]
+    signals: dict[str, np.ndarray]
+    folder: Path | None
+    diverged: bool
+    message: str
+    engine: str
 
 
 def execute(
-    config: dict[str, Any],
-    controller_name: str,
-    out: Path | None = None,
+    scenario: Scenario,
+    controller: str = "adaptive-robust",
+    out: str | Path | None = None,
     *,
-    progress: Callable[[float], None] | None = None,
+    system: TwoArmSystem | None = None,
+    plant: PlantInterface | None = None,
     figures: bool = True,
+    trajectory: bool = True,
+    progress: Callable[[float], None] | None = None,
     duration: float | None = None,
     engine: str = "auto",
-) -> dict[str, Any]:
-    """Simulate ``config`` with ``controller_name``; write to ``out`` if given; return metrics.
+    budget: Budget | None = None,
+) -> RunResult:
+    """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
 
-    ``duration`` [s] stops the run early: the first seconds of the scenario's motion
-    (whereas ``--set duration=...`` makes the whole motion happen in that time).
-    ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`); the metrics say which ran.
+    ``system`` (from :func:`~coopctrl.model.build_system`) replaces the arms and object of
+    the scenario's ``[system]`` table, and ``plant`` its plant (see
+    :func:`~coopctrl.build.build_run`); the folder records the system, so that ``play``
+    draws it. ``figures`` and ``trajectory`` say whether the PNGs and ``trajectory.npz``
+    are written (a folder without them is still complete). ``duration`` [s] stops the run
+    early: the first seconds of the scenario's motion (``--set duration=...`` instead
+    makes the whole motion happen in that time); beyond the scenario's duration it is cut
+    to it, with a warning. ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`);
+    ``budget`` the limits of :mod:`coopctrl.budget`. ``out`` is checked for writing before
+    the run; a diverged run is written too (without figures).
     """
-    run = build_run(config, controller_name)
-    if duration is not None and not duration >= run.controller.period:
-        raise GainError(
-            f"the run must last at least one control period ({run.controller.period:g} s),"
-            f" got {duration!r} s"
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(
+            f"execute takes a Scenario (coopctrl.scenario.load_scenario), got"
+            f" {type(scenario).__name__}"
         )
-    log = simulate(
-        run.plant,
-        run.controller,
-        run.duration if duration is None else duration,
-        progress=progress,
-        engine=engine,
+    budget = budget or Budget()
+    length = _run_length(scenario, duration)
+    writer = RunWriter(Path(out)) if out is not None else None
+    if writer is not None:
+        writer.check()
+    built = system if system is not None else system_from_scenario(scenario)
+    substeps = getattr(plant, "substeps", 1) if plant is not None else scenario.plant_substeps
+    budget.check(
+        sizes.loop(
+            sizes.periods(length, scenario.control_period),
+            int(substeps),
+            built.leader.nv,
+            built.follower.nv,
+            built.task.dim,
+            len(scenario.estimate.parameters),
+        )
     )
-    signals = log.arrays()
-    if len(signals.get("t", ())):
-        signals["object_pose_desired"] = np.array(
-            [run.object_path.evaluate(t)[0] for t in signals["t"]]
+    run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
+    # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        log = simulate(run.plant, run.controller, length, progress=progress, engine=engine)
+        signals, diverged, message = _signals(run, log)
+        metrics = _metrics(run, log, signals, diverged, message)
+    if writer is None:
+        return RunResult(metrics, signals, None, diverged, message, log.engine)
+    info = run_info(run, log, diverged, message, length)
+    with writer:
+        if trajectory:
+            writer.write_arrays(TRAJECTORY, signals)
+        writer.write_json(RUN_INFO, info)
+        writer.write_json(METRICS, metrics)
+        if figures and not diverged and len(signals.get("t", ())):
+            from .plots import plot_run
+
+            plot_run(writer.folder, signals, info)
+        folder = writer.commit()
+    return RunResult(metrics, signals, folder, diverged, message, log.engine)
+
+
+def _run_length(scenario: Scenario, duration: float | None) -> float:
+    """The simulated time [s]: the scenario's duration, or ``duration`` up to it."""
+    period = scenario.control_period
+    if duration is None:
+        return scenario.duration
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)):
+        raise GainError(
+            f"the run's duration (--until) must be a number of seconds, got {duration!r}",
+            key="duration",
+            value=duration,
         )
+    if not duration < float("inf") or not duration >= period:
+        raise GainError(
+            f"the run's duration (--until) must be a finite time of at least one control"
+            f" period ({period:g} s), got {duration!r} s",
+            key="duration",
+            value=duration,
+        )
+    if duration > scenario.duration:
+        warnings.warn(
+            f"--until {duration:g} s is beyond the scenario's duration; running its"
+            f" {scenario.duration:g} s",
+            UserWarning,
+            stacklevel=3,
+        )
+        return scenario.duration
+    return float(duration)
+
+
+def _signals(run: Run, log: Trajectory) -> tuple[dict[str, np.ndarray], bool, str]:
+    """The logged and derived signals, cut before the first overflow; diverged, message."""
+    signals = log.arrays()
+    diverged, message = log.diverged, log.message
+    if len(signals.get("t", ())):
+        times = signals["t"]
+        signals["object_pose_desired"] = np.array([run.object_path.evaluate(t)[0] for t in times])
         windows = run.disturbance_windows
         signals["disturbance_active"] = np.array(
-            [any(start <= t < end for start, end, _ in windows) for t in signals["t"]]
+            [any(start <= t < end for start, end, _ in windows) for t in times.tolist()]
         )
+        _add_lyapunov(run, signals)
+    found = _first_overflow(signals)
+    if found is not None:
+        row, name, value = found
+        t = float(signals["t"][row])
+        signals = {key: array[:row] for key, array in signals.items()}
+        diverged = True
+        message = (
+            f"t = {t:.4f} s (period {row}): signal '{name}' overflowed ({value:.3g};"
+            f" |x| > {OVERFLOW:g} counts as overflow)"
+        )
+    return signals, diverged, message
+
+
+def _first_overflow(signals: dict[str, np.ndarray]) -> tuple[int, str, float] | None:
+    """(row, signal, value) of the first row with a value that is not finite or too large."""
+    first: tuple[int, str, float] | None = None
+    for name, array in signals.items():
+        if array.dtype.kind != "f" or not len(array):
+            continue
+        bad = ~(np.abs(array.reshape(len(array), -1)) <= OVERFLOW)
+        rows = np.flatnonzero(bad.any(axis=1))
+        if len(rows) and (first is None or rows[0] < first[0]):
+            row = int(rows[0])
+            value = array.reshape(len(array), -1)[row][bad[row]][0]
+            first = (row, name, float(value))
+    return first
+
+
+def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -> dict[str, Any]:
     task = run.plant.system.task
-    lyapunov_summary = _lyapunov(run, signals)
-    metrics = compute_metrics(
-        signals, list(run.controller.parameters.names), task.wrench_labels, log.diverged, task
-    )
+    names = list(run.controller.parameters.names)
+    metrics = compute_metrics(signals, names, task.wrench_labels, diverged, task)
     metrics["path_check"] = run.path_report.as_dict()
-    metrics.update(lyapunov_summary)
+    metrics.update(_lyapunov_summary(run, signals))
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning
     metrics["scenario"] = run.name
-    metrics["controller"] = controller_name
+    metrics["controller"] = run.controller_name
     metrics["engine"] = log.engine
-    if log.diverged:
-        metrics["message"] = log.message
-    if out is not None:
-        info = {
-            "scenario": config,
-            "controller": controller_name,
-            "engine": log.engine,
-            "diverged": log.diverged,
-            "message": log.message,
-            "control_period": run.controller.period,
-            "parameter_names": list(run.controller.parameters.names),
-            "pose_labels": list(task.pose_labels),
-            "wrench_labels": list(task.wrench_labels),
-            "sensor_stiffness": run.plant.stiffness,
-            "disturbance_windows": [list(w) for w in run.disturbance_windows],
-            "parameter_change_times": run.change_times,
-        }
-        save_run(out, info, signals)
-        write_json(out / METRICS, metrics)
-        if figures and not log.diverged:
-            from .plots import plot_run
-
-            plot_run(out, signals, info)
+    if diverged:
+        metrics["message"] = message
     return metrics
 
 
-def _lyapunov(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
-    """V(t) of eq 26 into ``signals``; the ellipsoid of eq 37 and time spent inside it."""
+def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: float) -> dict:
+    """run.json: the resolved scenario, the system, the controller and what happened."""
+    task = run.plant.system.task
+    spec = run.system.spec
+    return {
+        "format": 1,
+        "coopctrl": _version(),
+        "scenario": run.scenario.as_dict(),
+        "scenario_digest": run.scenario.digest(),
+        "system": spec.as_dict() if spec is not None else None,
+        "controller": run.controller_name,
+        "engine": log.engine,
+        "diverged": diverged,
+        "message": message,
+        "duration_s": length,
+        "control_period": run.controller.period,
+        "parameter_names": list(run.controller.parameters.names),
+        "pose_labels": list(task.pose_labels),
+        "wrench_labels": list(task.wrench_labels),
+        "sensor_stiffness": run.plant.stiffness,
+        "disturbance_windows": [list(window) for window in run.disturbance_windows],
+        "parameter_change_times": run.change_times,
+    }
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("coopctrl")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - not installed
+        return "unknown"
+
+
+def _add_lyapunov(run: Run, signals: dict[str, np.ndarray]) -> None:
+    """V(t) of eq 26 into ``signals``."""
+    damping, stiffness = _gain_diagonals(run)
+    rates = np.asarray(run.rates, dtype=float)
+    error = signals["estimate"] - signals["true_parameters"]
+    gamma = 1.0 / rates if rates.size == error.shape[1] else np.zeros(error.shape[1])
+    signals["lyapunov"] = lyapunov(signals["X"], signals["Y"], damping, stiffness, error, gamma)
+
+
+def _gain_diagonals(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """The diagonals of C and G of eq 26: the leader's joints, then the follower's task."""
     controller = run.controller
-    if not len(signals.get("t", ())):
-        return {}
     nb = controller.system.leader.nv
     na = controller.system.task.dim  # the follower's errors live in task space
     position, force = controller.position_gains, controller.force_gains
     damping = np.r_[np.full(nb, position.K_db), np.full(na, force.K_df)]
     stiffness = np.r_[np.full(nb, position.K_pb), np.full(na, force.K_pf)]
-    rates = np.asarray(run.rates, dtype=float)
-    error = signals["estimate"] - signals["true_parameters"]
-    gamma = 1.0 / rates if rates.size == error.shape[1] else np.zeros(error.shape[1])
-    signals["lyapunov"] = lyapunov(signals["X"], signals["Y"], damping, stiffness, error, gamma)
+    return damping, stiffness
+
+
+def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
+    """V of eq 26 (initial, final, max) and the ellipsoid of eq 37 with the time inside it."""
+    controller = run.controller
+    if not len(signals.get("t", ())):
+        return {}
     summary: dict[str, Any] = {
         "lyapunov": {
             "initial": float(signals["lyapunov"][0]),
@@ -114,6 +268,9 @@ def _lyapunov(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
         }
     }
     if controller.robust:
+        nb = controller.system.leader.nv
+        na = controller.system.task.dim
+        position, force = controller.position_gains, controller.force_gains
         regions = {}
         for arm, rows, gains, K_d, K_p in (
             ("leader", slice(0, nb), controller.robust_leader, position.K_db, position.K_pb),
@@ -130,3 +287,6 @@ def _lyapunov(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any]:
             }
         summary["ellipsoid_eq37"] = regions
     return summary
+
+
+__all__ = ["OVERFLOW", "RunResult", "execute", "run_info"]

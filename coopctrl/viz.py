@@ -13,6 +13,7 @@ import copy
 import functools
 import html as html_text
 import io
+import os
 import signal
 import threading
 import time
@@ -31,11 +32,10 @@ from meshcat.animation import Animation, AnimationFrameVisualizer
 from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
-from .errors import UrdfError
+from .errors import CoopCtrlError, OutputError, RunFolderError, UrdfError
 from .model import TwoArmSystem
 from .robots import RobotDescription, load_model
-from .runio import RunFolderError, RunRecord, load_run
-from .scenario import system_from_config
+from .runio import RunRecord, ensure_writable, load_run
 
 FRAME_RATE = 30.0  # [frames/s] of the animation keys; three.js interpolates between them
 STEP_MARKER_HOLD = 1.0  # [s] a parameter step is instantaneous; its marker stays this long
@@ -232,16 +232,18 @@ def play(
     and scrubs; meshcat's time slider acts once the animation has been played).
     ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run if ``None``.
 
-    A folder that is not a run, or holds a diverged run, raises :class:`RunFolderError`.
+    A folder that holds no complete run, or a diverged one, raises :class:`RunFolderError`;
+    an ``html`` path that cannot be written, :class:`OutputError`, before anything is drawn.
     """
     record = load_run(run_folder)
-    _signals(record)  # refuse a partial run before starting a server
-    system = system_from_config(record.config)
-    vis = _start_viewer()
+    target = None if html is None else _html_target(Path(html))
+    system = run_system(record)
+    _signals(record, system)  # refuse a partial run before starting a server
+    vis = start_viewer()
     try:
         playback = draw_run(vis, record, system, force_scale=force_scale)
         vis.set_animation(playback.animation, play=realtime, repetitions=1)
-        if html is None:
+        if target is None:
             _LIVE.append(vis)
             url = vis.url()
             print(
@@ -252,13 +254,40 @@ def play(
             if open_server:
                 webbrowser.open(url, new=2)
             return url
-        path = Path(html)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_offline_page(vis.static_html(), record, playback))
-        return path
+        _write_page(target, _offline_page(vis.static_html(), record, playback))
+        return target
     finally:
         if vis not in _LIVE:
-            _stop(vis)
+            stop_viewer(vis)
+
+
+def run_system(record: RunRecord) -> TwoArmSystem:
+    """The two-arm system of a run folder, from its recorded description."""
+    try:
+        return record.system_spec.build()
+    except CoopCtrlError as error:
+        raise RunFolderError(
+            f"the system of the run in '{record.folder}' cannot be built: {error}"
+        ) from None
+
+
+def _html_target(path: Path) -> Path:
+    """``--html FILE``: refuse a folder, a path under a file or an unwritable folder first."""
+    if path.is_dir():
+        raise OutputError(f"--html '{path}' is a folder; give a file name", value=str(path))
+    ensure_writable(path.parent)
+    return path
+
+
+def _write_page(path: Path, page: str) -> None:
+    """Write the page whole: into a temporary file beside it, then renamed."""
+    temporary = path.with_name(f".{path.name}.partial.{os.getpid()}")
+    try:
+        temporary.write_text(page)
+        os.replace(temporary, path)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise OutputError(f"cannot write '{path}': {error.strerror or error}") from None
 
 
 def serve_forever() -> None:
@@ -287,7 +316,7 @@ def _interrupt(signum: int, frame: object) -> None:
 def close() -> None:
     """Stop every meshcat server started by :func:`play`."""
     while _LIVE:
-        _stop(_LIVE.pop())
+        stop_viewer(_LIVE.pop())
 
 
 def draw_run(
@@ -307,7 +336,7 @@ def draw_run(
     the base of an arm while a disturbance acts on it and a purple sphere above the object
     for :data:`STEP_MARKER_HOLD` after a parameter step.
     """
-    signals = _signals(record)
+    signals = _signals(record, system)
     t = signals["t"]
     # Keys every 1 / frame_rate from t = 0 and one at the last sample, each showing the last
     # control period that started at or before its time: the viewer's clock is the run's.
@@ -364,19 +393,41 @@ def draw_run(
     return Playback(animation, frame_rate, float(frame_times[-1]), float(force_scale))
 
 
-def _signals(record: RunRecord) -> dict[str, np.ndarray]:
+def _signals(record: RunRecord, system: TwoArmSystem) -> dict[str, np.ndarray]:
+    """The signals playback needs, with the shapes ``system`` gives them, or an error."""
+    where = f"the run in '{record.folder}'"
+    if not record.has_trajectory:
+        raise RunFolderError(f"{where} was written without its trajectory; nothing to play")
     missing = [name for name in _SIGNALS if name not in record.signals]
     if missing:
         raise RunFolderError(
-            f"the run in '{record.folder}' has no signal {', '.join(missing)} to play"
+            f"{where} has no signal {', '.join(missing)} to play"
             " (expected a trajectory.npz written by `coopctrl run`)"
         )
-    if len(record.signals["t"]) == 0:
-        raise RunFolderError(f"the run in '{record.folder}' holds no samples; nothing to play")
-    return record.signals
+    signals = record.signals
+    rows = len(signals["t"])
+    if rows == 0:
+        raise RunFolderError(f"{where} holds no samples; nothing to play")
+    widths = {
+        "q_leader": system.leader.nv,
+        "q_follower": system.follower.nv,
+        "wrench": system.task.dim,
+        "object_pose": system.task.dim,
+        "object_pose_desired": system.task.dim,
+    }
+    if signals["t"].shape != (rows,) or np.any(np.diff(signals["t"]) < 0):
+        raise RunFolderError(f"{where}: its times t are not one increasing column")
+    for name, width in widths.items():
+        if signals[name].shape != (rows, width):
+            raise RunFolderError(
+                f"{where}: signal {name} has shape {signals[name].shape}, expected"
+                f" ({rows}, {width}) for its arms",
+                value=name,
+            )
+    return signals
 
 
-def _start_viewer() -> meshcat.Visualizer:
+def start_viewer() -> meshcat.Visualizer:
     """A meshcat server on localhost and its client (meshcat's own URL banner is muted)."""
     with contextlib.redirect_stdout(io.StringIO()):
         vis = meshcat.Visualizer()
@@ -384,7 +435,8 @@ def _start_viewer() -> meshcat.Visualizer:
     return vis
 
 
-def _stop(vis: meshcat.Visualizer) -> None:
+def stop_viewer(vis: meshcat.Visualizer) -> None:
+    """Stop a viewer of :func:`start_viewer`: its socket and its server process."""
     vis.window.zmq_socket.close(linger=0)
     process = vis.window.server_proc
     if process is not None and process.poll() is None:
@@ -601,7 +653,7 @@ def _camera_distance(corners: np.ndarray, towards_camera: np.ndarray) -> float:
 def _offline_page(page: str, record: RunRecord, playback: Playback) -> str:
     """meshcat's static page, titled after the run and with a legend of what is drawn."""
     name = html_text.escape(
-        f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
+        f"{record.info['scenario'].get('name', 'run')} / {record.info['controller']}"
     )
     legend = (
         '<div id="coopctrl-legend" style="position:absolute;left:8px;bottom:8px;'

@@ -110,9 +110,10 @@ def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None
     spec = importlib.util.spec_from_file_location("speed", SCRIPT)
     speed = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(speed)
-    from coopctrl.scenario import build_run, load_config
+    from coopctrl.build import build_run
+    from coopctrl.scenario import load_scenario
 
-    config = load_config(speed.CASE)
+    config = load_scenario(speed.CASE)
     run = build_run(config, speed.CONTROLLER)
     plant, controller = run.plant, run.controller
     for _ in range(20):

@@ -19,7 +19,10 @@ from coopctrl.scenario import SCENARIO_DIR
         (["run", "fig2", "--set", "object.mass=-3", "--out", "OUT"], "object.mass"),
         (["run", "fig2", "--set", "gains.K_pb=-1", "--out", "OUT"], "K_pb"),
         (["run", "fig2", "--set", "robust.leader.eps=0", "--out", "OUT"], "eps"),
-        (["run", "fig2", "--set", "sensor.stiffness=[1.0,0.0,1.0]", "--out", "OUT"], "K_pp"),
+        (
+            ["run", "fig2", "--set", "sensor.stiffness=[1.0,0.0,1.0]", "--out", "OUT"],
+            "sensor.stiffness",
+        ),
         (["run", "fig2", "--set", "duration=-1", "--out", "OUT"], "duration"),
         (["run", "fig2", "--set", "objectmass", "--out", "OUT"], "key=value"),
         (["run", "fig2", "--until", "-1", "--out", "OUT"], "--until"),
@@ -28,7 +31,7 @@ from coopctrl.scenario import SCENARIO_DIR
         (["run", "ur5_box", "--set", "system.follower_base=[nan,0,0]", "--out", "OUT"], "finite"),
         (["run", "ur5_box", "--set", "reference.x=[[0.03,nan]]", "--out", "OUT"], "reference.x"),
         (["run", "ur5_box", "--set", "estimate.initial=[nan]", "--out", "OUT"], "estimate.initial"),
-        (["play", "OUT"], "not"),
+        (["play", "OUT"], "no complete run"),
         (["bounds", "fig2", "--range", "object.mass=3"], "LOW:HIGH"),
         # Spatial arms: anisotropic rotational stiffness, a grasp out of reach, a held
         # joint that does not exist, a path that leaves the workspace half-way.
@@ -126,12 +129,12 @@ def test_set_may_add_a_documented_key_the_file_leaves_out(tmp_path, capsys):
 
 def test_relative_urdf_paths_resolve_against_the_scenario_file(tmp_path):
     from coopctrl.robots import shipped_urdf
-    from coopctrl.scenario import load_config
+    from coopctrl.scenario import load_scenario
 
     (tmp_path / "arms").mkdir()
     (tmp_path / "arms" / "my_arm.urdf").write_text(shipped_urdf("planar_3dof").read_text())
     text = (Path(SCENARIO_DIR) / "fig2.toml").read_text()
     text = text.replace('follower = "planar_3dof"', 'follower = "arms/my_arm.urdf"')
     (tmp_path / "mine.toml").write_text(text)
-    config = load_config(tmp_path / "mine.toml")
-    assert config["system"]["follower"] == str((tmp_path / "arms" / "my_arm.urdf").resolve())
+    scenario = load_scenario(tmp_path / "mine.toml")
+    assert scenario.system.follower == str((tmp_path / "arms" / "my_arm.urdf").resolve())

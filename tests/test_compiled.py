@@ -15,10 +15,11 @@ import pinocchio as pin
 import pytest
 
 from coopctrl import compiled
+from coopctrl.build import build_run
 from coopctrl.control import CooperativeController
 from coopctrl.errors import CoopCtrlError, DimensionError, StateError
 from coopctrl.plant import ParameterChange
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 TOLERANCE = 1e-9
@@ -59,7 +60,7 @@ def _assert_twin(model: pin.Model, frames: list[int]) -> None:
 
 
 def test_twins_of_the_paper_models_match_pinocchio():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     both = run.plant.system.combined()
     _assert_twin(both.model, [both.tool_frame_id, both.contact_frame_id])
     leader = run.controller.system.leader  # with the object folded in
@@ -95,7 +96,7 @@ def test_a_joint_it_does_not_take_is_refused_by_name():
 
 
 def _both(case: str, controller: str, duration: float, overrides=(), config=None):
-    config = apply_overrides(config or load_config(case), list(overrides))
+    config = (config or load_scenario(case)).override(list(overrides))
     logs = {}
     for engine in ("python", "compiled"):
         run = build_run(config, controller)
@@ -126,8 +127,7 @@ def test_both_loops_give_the_same_trajectory(case, controller):
 def test_both_loops_agree_with_several_rk4_steps_per_period():
     # Two RK4 steps per period, across fig2's first disturbance pulse (2.0-2.5 s, moved
     # to the start here): the disturbance is read at each substep's start and middle.
-    config = load_config("fig2")
-    config["disturbance"][0].update(start=0.05, end=0.25)
+    config = load_scenario("fig2", ["disturbance[0].start=0.05", "disturbance[0].end=0.25"])
     python, compiled_log = _both("fig2", "adaptive-robust", 0.3, ["plant_substeps=2"], config)
     _assert_same(python, compiled_log)
     # The pulse moved the leader off its reference: it was felt.
@@ -159,7 +159,7 @@ def test_a_parameter_change_reaches_the_compiled_plant():
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])
 def test_a_measurement_that_is_not_finite_is_a_state_error(engine):
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     run.plant.v_follower[1] = np.nan
     with pytest.raises(StateError, match="v_follower"):
         simulate(run.plant, run.controller, 0.01, engine=engine)
@@ -168,7 +168,7 @@ def test_a_measurement_that_is_not_finite_is_a_state_error(engine):
 def test_a_run_can_go_on_in_the_other_loop():
     # The compiled loop hands back the plant's state and time, Phat and the reference's
     # warm start, so that the Python loop continues the same run.
-    config = load_config("fig2")
+    config = load_scenario("fig2")
     whole = build_run(config, "adaptive-robust")
     expected = simulate(whole.plant, whole.controller, 0.4, engine="python").arrays()
     split = build_run(config, "adaptive-robust")
@@ -183,7 +183,7 @@ def test_a_run_can_go_on_in_the_other_loop():
 
 
 def test_what_it_cannot_run_goes_to_python_with_the_reason():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
 
     class Mine(CooperativeController):
         """A researcher's variant: it must run as written, in Python."""
@@ -198,19 +198,19 @@ def test_what_it_cannot_run_goes_to_python_with_the_reason():
 
 
 def test_the_spatial_case_runs_in_python():
-    run = build_run(apply_overrides(load_config("ur5_box"), ["duration=0.2"]), "adaptive-robust")
+    run = build_run(load_scenario("ur5_box").override(["duration=0.2"]), "adaptive-robust")
     assert "spatial" in compiled.unsupported(run.plant, run.controller)
     assert simulate(run.plant, run.controller, 0.01).engine == "python"
 
 
 def test_an_unknown_engine_is_refused():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     with pytest.raises(CoopCtrlError, match=r"unknown engine 'fast'.*auto, compiled, python"):
         simulate(run.plant, run.controller, 0.01, engine="fast")
 
 
 def test_the_scenario_disturbance_in_batches_is_the_same_as_one_at_a_time():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     disturbance = run.plant.disturbance
     times = np.linspace(0.0, 10.0, 4001)
     rows = disturbance.many(times)
@@ -220,14 +220,14 @@ def test_the_scenario_disturbance_in_batches_is_the_same_as_one_at_a_time():
 
 
 def test_progress_is_reported():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     seen = []
     simulate(run.plant, run.controller, 1.2, progress=seen.append, engine="compiled")
     assert len(seen) >= 2 and seen == sorted(seen) and seen[-1] <= 1.2
 
 
 def test_a_case_it_runs_warns_nothing():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert simulate(run.plant, run.controller, 0.01).engine == "compiled"
@@ -239,7 +239,7 @@ def test_without_the_extension_auto_warns_once_and_runs_python(monkeypatch):
     monkeypatch.setattr(compiled, "_loop", None)
     monkeypatch.setattr(compiled, "_IMPORT_ERROR", message)
     monkeypatch.setattr(compiled, "_warned", False)
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     with pytest.warns(RuntimeWarning, match="not built.*running the Python loop"):
         assert simulate(run.plant, run.controller, 0.01).engine == "python"
     with warnings.catch_warnings():
@@ -253,13 +253,13 @@ def test_without_the_extension_auto_warns_once_and_runs_python(monkeypatch):
 def test_an_error_between_stretches_leaves_the_run_where_it_stopped(engine):
     # A parameter change is checked when it applies; the compiled loop applies it between
     # two stretches, and must still hand the state back as the Python loop leaves it.
-    run = build_run(load_config("fig2"), "inverse-dynamics")
+    run = build_run(load_scenario("fig2"), "inverse-dynamics")
     run.plant._pending.append(ParameterChange(0.05, {"object.mass": -1.0}))
     with pytest.raises(CoopCtrlError, match="mass"):
         simulate(run.plant, run.controller, 0.2, engine=engine)
     assert run.plant.time == pytest.approx(0.05, abs=1e-12)
     # The Python loop's state there, for both engines.
-    again = build_run(load_config("fig2"), "inverse-dynamics")
+    again = build_run(load_scenario("fig2"), "inverse-dynamics")
     simulate(again.plant, again.controller, 0.05, engine="python")
     np.testing.assert_allclose(run.plant.state, again.plant.state, rtol=0, atol=TOLERANCE)
 
@@ -281,7 +281,7 @@ def _subclass(value):
     ],
 )
 def test_what_the_compiled_twin_would_not_see_runs_in_python(change, expected):
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     controller = run.controller
     if change == "parameters":
         controller.parameters = _subclass(controller.parameters)
@@ -298,7 +298,7 @@ def test_what_the_compiled_twin_would_not_see_runs_in_python(change, expected):
 
 
 def test_a_disturbance_of_the_wrong_shape_is_refused():
-    run = build_run(load_config("fig2"), "adaptive-robust")
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
     pulses = run.plant.disturbance
 
     class Transposed:
@@ -317,7 +317,7 @@ def test_the_compiled_controller_never_reads_the_plant_truth():
     # Its twin models are built from the controller's nominal system; only the plant's twin
     # sees the truth. A 500 kg object in the plant changes nothing the controller commands
     # in the first period (same measurement), but does change where the plant goes.
-    runs = [build_run(load_config("fig2"), "adaptive-robust") for _ in range(2)]
+    runs = [build_run(load_scenario("fig2"), "adaptive-robust") for _ in range(2)]
     runs[1].plant.system.leader.set_inertia(
         "object", pin.Inertia(500.0, np.zeros(3), np.diag([50.0, 50.0, 50.0]))
     )

@@ -6,25 +6,24 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from coopctrl.build import build_run
 from coopctrl.control import RobustGains
 from coopctrl.control.robust import robust_bound, robust_control
 from coopctrl.errors import CoopCtrlError, GainError
 from coopctrl.plant import Measurement
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import Scenario, load_scenario
 from coopctrl.simulate import simulate
 
 HELD_TORQUE_ERROR = 5e-3  # [rad] bound on the zero-order-hold error of the paper's motion, 2 ms
 
 
-def _config(*overrides: str) -> dict:
-    return apply_overrides(load_config("fig2"), list(overrides))
+def _config(*overrides: str) -> Scenario:
+    return load_scenario("fig2", overrides)
 
 
-def _quiet(*overrides: str) -> dict:
+def _quiet(*overrides: str) -> Scenario:
     """fig2 without disturbances, with exact estimates."""
-    config = _config("estimate.initial=[20.0,3.0]", *overrides)
-    config["disturbance"] = []
-    return config
+    return _config("estimate.initial=[20.0,3.0]", "disturbance=[]", *overrides)
 
 
 def _decoupled_leader_error(period: float) -> float:
@@ -165,7 +164,7 @@ def test_divergence_is_reported_not_written_as_numbers():
 def test_adaptive_update_is_eq_29_with_the_regressor_of_eq_24(case):
     # The controller never forms W; rebuild W = blockdiag(Hbar_b^-1 W_b, K_pp J_a Hbar_a^-1
     # W_f) from its definition and check one period's update of Phat against eq 29.
-    run = build_run(load_config(case), "adaptive-robust")
+    run = build_run(load_scenario(case), "adaptive-robust")
     plant, controller = run.plant, run.controller
     for _ in range(50):
         out = controller.step(plant.measure())

@@ -16,10 +16,11 @@ import pytest
 from conftest import STIFFNESS, Contact, make_system
 
 from coopctrl import _linalg
+from coopctrl.build import build_run
 from coopctrl.model import invert_jacobian
 from coopctrl.plant import SimulatedPlant
 from coopctrl.reference import CompositeSinusoid, LeaderReference, TaskReference
-from coopctrl.scenario import build_run, load_config
+from coopctrl.scenario import load_scenario
 
 ZERO = np.zeros(3)
 SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
@@ -205,7 +206,7 @@ def test_invert_jacobian_still_refuses_a_singular_pose(n: int) -> None:
 
 
 def test_leader_reference_reuses_nothing_after_its_guess_is_replaced() -> None:
-    run = build_run(load_config("fig2"), "inverse-dynamics")
+    run = build_run(load_scenario("fig2"), "inverse-dynamics")
     reference = run.controller.leader_reference
     for t in (0.0, 0.001, 0.002):
         reference.evaluate(t)
@@ -234,7 +235,7 @@ def test_after_run_helpers_are_the_per_state_calls(contact: Contact) -> None:
 def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> None:
     # Along fig2's path: each q_db from the predicted start puts the tool on its target to
     # the IK tolerance, agrees with a plain warm-started solve, and took one kinematics pass.
-    run = build_run(load_config("fig2"), "inverse-dynamics")
+    run = build_run(load_scenario("fig2"), "inverse-dynamics")
     reference = run.controller.leader_reference
     arm, task = reference.system.leader, reference.system.task
     passes = {"count": 0}
@@ -267,7 +268,7 @@ def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> Non
 def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
     # The controller's period makes both references compute the path ahead on the plant's
     # clock; a time off that clock, or after a jump, is computed on its own.
-    run = build_run(load_config("fig3"), "inverse-dynamics")
+    run = build_run(load_scenario("fig3"), "inverse-dynamics")
     period = run.controller.period
     path = run.controller.leader_reference.object_path
     times, t = [], 0.0

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from coopctrl.build import build_run
 from coopctrl.control import RobustGains
 from coopctrl.control.bounds import estimate_bounds
 from coopctrl.control.lyapunov import ellipsoid, lyapunov
 from coopctrl.experiment import execute
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 
@@ -36,7 +37,7 @@ def test_ellipsoid_shrinks_with_eps():
 
 
 def test_bounds_vanish_with_exact_estimates_and_grow_with_uncertainty():
-    config = apply_overrides(load_config("fig2"), ["estimate.initial=[20.0,3.0]"])
+    config = load_scenario("fig2", ["estimate.initial=[20.0,3.0]"])
     exact = estimate_bounds(
         config, {"object.mass": (20.0, 20.0), "object.Izz": (3.0, 3.0)}, samples=8
     )
@@ -53,7 +54,7 @@ def test_bounds_vanish_with_exact_estimates_and_grow_with_uncertainty():
 
 
 def test_eq34_violation_warns():
-    config = apply_overrides(load_config("fig2"), ["estimate.initial=[80.0,12.0]"])
+    config = load_scenario("fig2", ["estimate.initial=[80.0,12.0]"])
     run = build_run(config, "inverse-dynamics")
     with pytest.warns(RuntimeWarning, match="eq 34"):
         log = simulate(run.plant, run.controller, 0.01)
@@ -61,8 +62,8 @@ def test_eq34_violation_warns():
 
 
 def test_run_metrics_hold_lyapunov_and_ellipsoid(tmp_path):
-    config = apply_overrides(load_config("fig2"), ["duration=0.3"])
-    metrics = execute(config, "adaptive-robust", tmp_path, figures=False)
+    config = load_scenario("fig2").override(["duration=0.3"])
+    metrics = execute(config, "adaptive-robust", tmp_path, figures=False).metrics
     assert metrics["lyapunov"]["initial"] > 0
     for arm in ("leader", "follower"):
         region = metrics["ellipsoid_eq37"][arm]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -31,24 +32,20 @@ def test_setup_has_exactly_two_commands_and_ci_runs_the_test_one():
     assert "reproduce" in commands[0]
 
 
-def test_every_scenario_key_is_documented():
-    """README's "Scenario files" names every key the scenario schema accepts."""
-    from coopctrl.scenario import SCHEMA
+def test_the_scenario_key_table_is_the_model_s():
+    """README's key table is what the typed model generates (`coopctrl schema --markdown`)."""
+    from coopctrl.scenario import key_table
 
     text = _section("Scenario files")
+    start, end = "<!-- scenario-keys:start -->\n", "\n<!-- scenario-keys:end -->"
+    region = text[text.index(start) + len(start) : text.index(end)]
+    assert region == key_table(), "regenerate with: coopctrl schema --markdown"
+    for key in ("gains.K_db", "disturbance[].torque", "object.step.t", "estimate.initial"):
+        assert f"| `{key}` |" in region
 
-    def keys(schema, prefix=""):
-        for key, value in schema.items():
-            yield key
-            if isinstance(value, dict):
-                yield from keys(value)
-            elif isinstance(value, list):
-                yield from keys(value[0])
 
-    # A key is named as `key`, a table as [table], [[table]] or [parent.table].
-    missing = sorted(
-        {key for key in keys(SCHEMA) if not re.search(rf"[`\[.]{re.escape(key)}[`\].]", text)}
-    )
-    # Kinds and labels are documented as ranges (`mx` ... `mz`, `F_x` ... `T_z`).
-    ranges = {"my", "Ixy", "Iyy", "Ixz", "Iyz", "F_y", "F_z", "T_x", "T_y"}
-    assert not set(missing) - ranges, f"README does not name scenario keys {missing}"
+def test_the_shipped_json_schema_is_current():
+    """scenarios/scenario.schema.json is what the model generates (`coopctrl schema`)."""
+    from coopctrl.scenario import SCHEMA_FILE, json_schema
+
+    assert json.loads(SCHEMA_FILE.read_text()) == json_schema(), "regenerate: coopctrl schema"

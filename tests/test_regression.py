@@ -34,9 +34,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coopctrl.build import build_run
 from coopctrl.experiment import execute
 from coopctrl.plant import SimulatedPlant
-from coopctrl.scenario import build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
@@ -81,7 +82,7 @@ def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
     recorded = np.load(DATA / "regression_samples.npz")
     t = recorded[f"{case}/t"]
     kept = t <= HORIZON + 1e-9
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
     log = simulate(
         run.plant, run.controller, float(t[kept][-1]) + run.controller.period, engine=engine
@@ -168,7 +169,7 @@ def test_one_period_from_every_recorded_state_matches(case, warmed, engine):
     count = len(steps["k"])
     assert count > 500
     assert steps["in/t"][-1] > 9.9  # the whole 10 s run
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     truth = run.plant.system.copy()  # before any parameter change
     controller, period = run.controller, run.controller.period
     parameters = controller.parameters
@@ -273,7 +274,7 @@ def _tolerance(name: str) -> float:
 @pytest.mark.parametrize("case", CASES)
 def test_ten_second_metrics_match_the_recorded_ones(case, engine):
     recorded = _flatten(json.loads((DATA / "regression_metrics.json").read_text())[case])
-    metrics = execute(load_config(case), CONTROLLER, figures=False, engine=engine)
+    metrics = execute(load_scenario(case), CONTROLLER, figures=False, engine=engine).metrics
     assert metrics["engine"] == engine
     got = _flatten(metrics)
     # Metrics added since the recording (the path check of issue 6) are not compared.

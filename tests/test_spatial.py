@@ -20,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from coopctrl.build import Run, build_run, system_from_scenario
 from coopctrl.errors import GainError, JointLimitError, ReachabilityError, SingularityError
 from coopctrl.kinematics import solve_ik, spatial_frame_rates
 from coopctrl.model import (
@@ -35,7 +36,7 @@ from coopctrl.parameters import ParameterSet, set_parameters
 from coopctrl.pathcheck import check_joint_limits
 from coopctrl.plant import SimulatedPlant, sensor_stiffness
 from coopctrl.reference import rigid_point_motion, rpy_motion
-from coopctrl.scenario import Run, apply_overrides, build_run, load_config, system_from_config
+from coopctrl.scenario import Scenario, load_scenario
 from coopctrl.simulate import simulate
 from coopctrl.taskspace import PlanarTaskSpace, SpatialTaskSpace
 
@@ -232,12 +233,12 @@ def _plant(
 @pytest.fixture(scope="module")
 def ur5_run() -> Run:
     """The shipped ur5_box scenario (its reference is warm-started by the tests that use it)."""
-    return build_run(load_config("ur5_box"))
+    return build_run(load_scenario("ur5_box"))
 
 
 @pytest.fixture(scope="module")
 def panda_run() -> Run:
-    return build_run(load_config("panda_box"))
+    return build_run(load_scenario("panda_box"))
 
 
 # --- 1. The spatial sensor spring -------------------------------------------------------------
@@ -518,15 +519,15 @@ POSE_LABELS = ("x", "y", "z", "roll", "pitch", "yaw")
 REFERENCE_TIMES = [0.35, 2.6, 7.3]  # [s] within the shipped 10 s
 
 
-def _desired_object(config: dict, t: float) -> pin.SE3:
+def _desired_object(scenario: Scenario, t: float) -> pin.SE3:
     """The box's desired placement from the scenario's numbers (reference.py's formula):
     x(t) = x_i + (x_f - x_i) (t/T - sin(2 pi t/T) / 2 pi) + sum A (1 - cos(2 pi f t))."""
-    section, duration = config["reference"], float(config["duration"])
-    start, end = np.array(section["start"]), np.array(section["end"])
+    section, duration = scenario.reference, scenario.duration
+    start, end = np.array(section.start), np.array(section.end)
     s = t / duration - math.sin(2 * math.pi * t / duration) / (2 * math.pi)
     pose = start + (end - start) * s
     for i, label in enumerate(POSE_LABELS):
-        for amplitude, frequency in section.get(label, []):
+        for amplitude, frequency in getattr(section, label):
             pose[i] += amplitude * (1 - math.cos(2 * math.pi * frequency * t))
     return pin.SE3(pin.rpy.rpyToMatrix(*pose[3:]), pose[:3])
 
@@ -540,10 +541,10 @@ def test_spatial_leader_reference_is_exact(name: str, ur5_run: Run, panda_run: R
     object_frame = run.controller.system.object_frame_id
     held = [
         leader.model.joints[leader.model.getJointId(joint)].idx_v
-        for joint in run.config["system"].get("leader_held_joints", [])
+        for joint in run.scenario.system.leader_held_joints
     ]
     assert len(held) == leader.nv - 6
-    start = np.array(run.config["system"]["leader_guess"])
+    start = np.array(run.scenario.system.leader_guess)
     h = REFERENCE_STEP
     for t in REFERENCE_TIMES:
         # In time order, so that each IK is warm-started on the same branch.
@@ -552,7 +553,7 @@ def test_spatial_leader_reference_is_exact(name: str, ur5_run: Run, panda_run: R
         )
         for time, q_k in ((t - h, q_m), (t, q), (t + h, q_p)):
             placement = _placement(leader, object_frame, q_k)
-            target = _desired_object(run.config, time)
+            target = _desired_object(run.scenario, time)
             assert np.linalg.norm(placement.translation - target.translation) < POSE_TOL
             assert np.linalg.norm(pin.log3(placement.rotation @ target.rotation.T)) < POSE_TOL
             # The held joints stay at their start values, exactly.
@@ -570,7 +571,7 @@ def test_panda_reference_holds_joint_3(panda_run: Run) -> None:
     np.testing.assert_array_equal(
         panda_run.controller.leader_reference.free, np.delete(np.arange(7), index)
     )
-    assert panda_run.plant.q_leader[index] == panda_run.config["system"]["leader_guess"][index]
+    assert panda_run.plant.q_leader[index] == panda_run.scenario.system.leader_guess[index]
 
 
 # --- 6. Damped pseudo-inverse and the redundant follower -----------------------------------
@@ -726,12 +727,11 @@ SHORT = "duration=0.3"  # [s] the path check samples 31 points
 _WHERE = re.compile(r"^(leader|follower) at t = (\d+\.\d{3}) s")
 
 
-def _short_config(name: str, overrides: list[str], min_manipulability: float | None) -> dict:
-    config = apply_overrides(load_config(name), [SHORT, *overrides])
+def _short_config(name: str, overrides: list[str], min_manipulability: float | None) -> Scenario:
     if min_manipulability is not None:
-        # ``path_check`` is not in the shipped files, so apply_overrides refuses it.
-        config["path_check"] = {"min_manipulability": min_manipulability}
-    return config
+        # ``path_check`` is not in the shipped files: the override makes the table.
+        overrides = [*overrides, f"path_check.min_manipulability={min_manipulability!r}"]
+    return load_scenario(name, [SHORT, *overrides])
 
 
 def test_unreachable_reference_names_the_arm_and_the_time() -> None:
@@ -773,7 +773,7 @@ def test_joint_limit_on_the_path_names_the_joint() -> None:
     )
     assert found is not None, message
     name, value, lower, upper = found.group(1), *map(float, found.groups()[1:])
-    arm = system_from_config(config).arm(where.group(1))
+    arm = system_from_scenario(config).arm(where.group(1))
     index = arm.model.joints[arm.model.getJointId(name)].idx_q
     assert lower == pytest.approx(arm.model.lowerPositionLimit[index], abs=1e-4)
     assert upper == pytest.approx(arm.model.upperPositionLimit[index], abs=1e-4)
@@ -830,7 +830,7 @@ def test_manipulability_minimum_names_the_arm_and_the_time() -> None:
 
 def _peaks(name: str, controller: str) -> tuple[np.ndarray, float, np.ndarray, str]:
     """Force error peaks per component, leader joint error peak, F_x, eq 34 warning."""
-    run = build_run(load_config(name), controller)
+    run = build_run(load_scenario(name), controller)
     log = simulate(run.plant, run.controller, SMOKE_DURATION)
     assert not log.diverged, log.message
     assert log.size == round(SMOKE_DURATION / run.controller.period)
@@ -867,10 +867,14 @@ def mixed_run() -> Run:
     system = build_system(
         "ur5", "panda", box, follower_base=FOLLOWER_BASE, task="spatial", gravity=GRAVITY
     )
-    config = load_config("ur5_box")
-    config["system"]["follower_guess"] = MIXED_FOLLOWER_GUESS
-    config["reference"]["yaw"] = [[0.05, 0.4]]  # the Panda's wrist 7 reaches its limit at 0.15
-    config["disturbance"][1]["torque"] = [0.1] * 7
+    config = load_scenario(
+        "ur5_box",
+        {
+            "system.follower_guess": MIXED_FOLLOWER_GUESS,
+            "reference.yaw": [[0.05, 0.4]],  # the Panda's wrist 7 reaches its limit at 0.15
+            "disturbance[1].torque": [0.1] * 7,
+        },
+    )
     return build_run(config, "adaptive-robust", system=system)
 
 

@@ -21,7 +21,6 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
-import meshcat
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -29,10 +28,11 @@ import umsgpack
 from meshcat.animation import Animation
 
 from coopctrl import viz
+from coopctrl.errors import RunFolderError
 from coopctrl.experiment import execute
 from coopctrl.robots import RobotDescription, resolve
-from coopctrl.runio import RunFolderError, load_run
-from coopctrl.scenario import apply_overrides, load_config, system_from_config
+from coopctrl.runio import load_run, write_manifest
+from coopctrl.scenario import load_scenario
 
 DURATION = 0.2  # [s] of the test run
 DISTURBANCE = (0.05, 0.1)  # [s] window of a leader disturbance inside the run
@@ -49,11 +49,15 @@ COLLADA = "{http://www.collada.org/2005/11/COLLADASchema}"
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory) -> Path:
     """A short fig2 run with a leader disturbance and a parameter step inside it."""
-    config = apply_overrides(load_config("fig2"), [f"duration={DURATION}"])
-    config["disturbance"] = [
-        {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1], "torque": [5.0, 2.0, 0.5]}
-    ]
-    config["object"]["step"] = {"t": STEP_TIME, "mass": 25.0}
+    pulse = {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1]}
+    config = load_scenario(
+        "fig2",
+        {
+            "duration": DURATION,
+            "disturbance": [{**pulse, "torque": [5.0, 2.0, 0.5]}],
+            "object.step": {"t": STEP_TIME, "mass": 25.0},
+        },
+    )
     folder = tmp_path_factory.mktemp("run")
     execute(config, "inverse-dynamics", folder, figures=False)
     return folder
@@ -74,7 +78,7 @@ def spatial_runs(tmp_path_factory) -> Callable[[str], tuple[Path, str]]:
 
     @functools.cache
     def make(name: str) -> tuple[Path, str]:
-        config = apply_overrides(load_config(name), [f"duration={DURATION}"])
+        config = load_scenario(name).override([f"duration={DURATION}"])
         folder = tmp_path_factory.mktemp(name)
         execute(config, "adaptive-robust", folder, figures=False)
         page = viz.play(folder, html=folder / "run.html", force_scale=FORCE_SCALE)
@@ -201,7 +205,7 @@ def test_object_follows_its_recorded_pose(played):
     """The keyed object, read in the task's coordinates (x, y, phi or x, y, z, rpy)."""
     run_folder, page = played
     record = load_run(run_folder)
-    task = system_from_config(record.config).task
+    task = viz.run_system(record).task
     node = tracks(page)[f"{ROOT}/object"]
     times, _ = node[".position"]
     for index, time in enumerate(times):
@@ -221,7 +225,7 @@ def test_arm_geometry_sits_where_the_urdf_puts_it(played, role):
     """
     run_folder, page = played
     record = load_run(run_folder)
-    system = system_from_config(record.config)
+    system = viz.run_system(record)
     arm = system.arm(role)
     model, geometry = full_visuals(system.descriptions[role])
     data, geometry_data = model.createData(), geometry.createData()
@@ -250,7 +254,7 @@ def test_arm_geometry_sits_where_the_urdf_puts_it(played, role):
 def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(played):
     run_folder, page = played
     record = load_run(run_folder)
-    system = system_from_config(record.config)
+    system = viz.run_system(record)
     follower = system.follower
     labels = system.task.wrench_labels
     animated = tracks(page)
@@ -298,8 +302,8 @@ def test_markers_show_only_while_events_are_active(page):
 
 def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
     run_folder, page = spatial
-    config = load_run(run_folder).config
-    system = system_from_config(config)
+    record = load_run(run_folder)
+    system = viz.run_system(record)
     objects = scene_objects(page)
     for role in ("leader", "follower"):
         _, geometry = full_visuals(system.descriptions[role])
@@ -312,7 +316,7 @@ def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
     (geometry,) = box["geometries"]
     assert geometry["type"] == "BoxGeometry"
     size = [geometry[key] for key in ("width", "height", "depth")]
-    np.testing.assert_allclose(size, config["system"]["box"]["size"])
+    np.testing.assert_allclose(size, record.scenario.system.box.size)
     (material,) = box["materials"]
     assert material["transparent"] and 0.0 < material["opacity"] < 1.0  # its paths show
 
@@ -320,7 +324,7 @@ def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
 def test_follower_base_is_turned_to_face_the_leader(spatial):
     """The follower's node carries the scenario's base: 1.1 m along x, turned by yaw pi."""
     run_folder, page = spatial
-    x, y, z, roll, pitch, yaw = load_run(run_folder).config["system"]["follower_base"]
+    x, y, z, roll, pitch, yaw = load_run(run_folder).scenario.system.follower_base
     base = placed(page, f"{ROOT}/follower")
     np.testing.assert_allclose(base.translation, [x, y, z], atol=1e-12)
     np.testing.assert_allclose(base.rotation, pin.rpy.rpyToMatrix(roll, pitch, yaw), atol=1e-12)
@@ -344,7 +348,7 @@ def test_collada_meshes_are_sent_one_mesh_per_document(spatial):
     document; alone in its document, the mesh keeps its materials.
     """
     run_folder, page = spatial
-    system = system_from_config(load_run(run_folder).config)
+    system = viz.run_system(load_run(run_folder))
     objects = scene_objects(page)
     checked = 0
     for role in ("leader", "follower"):
@@ -413,6 +417,7 @@ def test_a_diverged_run_is_refused(run_folder, tmp_path):
     info = json.loads((folder / "run.json").read_text())
     info.update(diverged=True, message="state became NaN at t = 0.1 s")
     (folder / "run.json").write_text(json.dumps(info))
+    write_manifest(folder)  # sealed again, as if written so
     with pytest.raises(RunFolderError, match="diverged") as error:
         viz.play(folder, html=tmp_path / "never.html")
     assert "\n" not in str(error.value)
@@ -424,6 +429,7 @@ def test_a_run_without_joint_angles_is_refused(run_folder, tmp_path):
     with np.load(folder / "trajectory.npz") as data:
         signals = {key: data[key] for key in data.files if key != "q_follower"}
     np.savez_compressed(folder / "trajectory.npz", **signals)
+    write_manifest(folder)
     with pytest.raises(RunFolderError, match="q_follower"):
         viz.play(folder, html=tmp_path / "never.html")
 
@@ -434,15 +440,14 @@ def test_mesh_robot_from_example_robot_data_is_drawn():
     # package://example-robot-data/... resolves against the folder above example-robot-data.
     share = next(p for p in description.urdf_path.parents if (p / "example-robot-data").is_dir())
     description = dataclasses.replace(description, package_dirs=(*description.package_dirs, share))
-    vis = meshcat.Visualizer()
+    vis = viz.start_viewer()
     try:
         drawn = viz.UrdfVisual(vis, description, "ur5")
         animation = Animation()
         drawn.keyframe(animation.at_frame(vis, 0), pin.neutral(drawn.viewer.model))
         scene = commands(vis.static_html())
     finally:
-        vis.window.server_proc.kill()
-        vis.window.server_proc.wait()
+        viz.stop_viewer(vis)
     meshes = [item.meshPath for item in drawn.viewer.visual_model.geometryObjects]
     assert meshes and all(Path(mesh).is_file() for mesh in meshes)
     drawn_paths = {c["path"] for c in scene if c["type"] == "set_object"}

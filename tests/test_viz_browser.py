@@ -33,7 +33,7 @@ from coopctrl import viz
 from coopctrl.experiment import execute
 from coopctrl.robots import load_model
 from coopctrl.runio import load_run
-from coopctrl.scenario import apply_overrides, load_config, system_from_config
+from coopctrl.scenario import load_scenario
 
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -151,10 +151,10 @@ def chromium(tmp_path_factory) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory) -> Path:
     """A short fig2 run with a leader disturbance in it."""
-    config = apply_overrides(load_config("fig2"), ["duration=0.2"])
-    config["disturbance"] = [
-        {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1], "torque": [5.0, 2.0, 0.5]}
-    ]
+    pulse = {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1]}
+    config = load_scenario(
+        "fig2", {"duration": 0.2, "disturbance": [{**pulse, "torque": [5.0, 2.0, 0.5]}]}
+    )
     folder = tmp_path_factory.mktemp("run")
     execute(config, "inverse-dynamics", folder, figures=False)
     return folder
@@ -165,7 +165,7 @@ def urdf_meshes(run_folder: Path) -> dict[str, int]:
 
     One per mesh a COLLADA file places (they are sent one per document), else one.
     """
-    system = system_from_config(load_run(run_folder).config)
+    system = viz.run_system(load_run(run_folder))
     counts = {}
     for role, description in system.descriptions.items():
         geometry = pin.buildGeomFromUrdf(
@@ -293,7 +293,7 @@ def test_live_viewer_draws_moving_arms(chromium, run_folder):
 @pytest.fixture(scope="module")
 def panda_folder(tmp_path_factory) -> Path:
     """A short run of the two Pandas (fingers locked) carrying the box."""
-    config = apply_overrides(load_config("panda_box"), ["duration=0.2"])
+    config = load_scenario("panda_box").override(["duration=0.2"])
     folder = tmp_path_factory.mktemp("panda")
     execute(config, "adaptive-robust", folder, figures=False)
     return folder

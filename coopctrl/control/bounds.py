@@ -19,14 +19,17 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from .. import budget as sizes
+from ..budget import Budget
 from ..errors import ScenarioError
+from ..keys import HUGE, TINY
 from ..kinematics import joint_rates, solve_ik
 from ..model import invert_jacobian
 from ..parameters import set_parameters
+from ..scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -40,37 +43,47 @@ class RobustBounds:
 
 
 def estimate_bounds(
-    config: dict[str, Any],
+    scenario: Scenario,
     parameter_bounds: dict[str, tuple[float, float]],
     *,
     samples: int = 40,
     disturbance_bound: tuple[np.ndarray, np.ndarray] | None = None,
+    budget: Budget | None = None,
 ) -> dict[str, RobustBounds]:
     """b1..b3 for the leader and the follower of a scenario, over a box of true parameters.
 
     ``parameter_bounds`` maps parameter names (``object.mass``) to (low, high) true values;
     ``disturbance_bound`` is the largest |D_b|, |D_a| per joint (default: the scenario's
-    pulses added up).
+    pulses added up). ``budget`` limits the samples' memory and work (:mod:`coopctrl.budget`).
     """
-    from ..scenario import build_run
+    from ..build import build_run
 
-    run = build_run(config, "inverse-dynamics")
+    for name, (low, high) in parameter_bounds.items():
+        if not (TINY <= low <= high <= HUGE):
+            raise ScenarioError(
+                f"bounds of '{name}' must satisfy {TINY:g} <= low <= high <= {HUGE:g},"
+                f" got {low}, {high}",
+                key=name,
+                value=(low, high),
+            )
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 2:
+        raise ScenarioError(f"samples must be a whole number >= 2, got {samples!r}", value=samples)
+    budget = budget or Budget()
+    run = build_run(scenario, "inverse-dynamics", budget=budget)
     controller, truth = run.controller, run.plant.system
     nominal = controller.system
     K_pp = run.plant.stiffness
-    for name, (low, high) in parameter_bounds.items():
-        if not 0 < low <= high:
-            raise ScenarioError(
-                f"bounds of '{name}' must satisfy 0 < low <= high, got {low}, {high}"
-            )
     corners = list(itertools.product(*parameter_bounds.values())) or [()]
+    budget.check(
+        sizes.bounds(samples, len(corners), truth.leader.nv, truth.follower.nv, truth.task.dim)
+    )
     names = list(parameter_bounds)
     if disturbance_bound is None:
         d_b = np.zeros(truth.leader.nv)
         d_a = np.zeros(truth.follower.nv)
-        for pulse in config.get("disturbance", []):
-            target = d_b if pulse["arm"] == "leader" else d_a
-            target += np.abs(np.asarray(pulse["torque"], dtype=float))
+        for pulse in scenario.disturbance:
+            target = d_b if pulse.arm == "leader" else d_a
+            target += np.abs(np.asarray(pulse.torque, dtype=float))
         disturbance_bound = (d_b, d_a)
     d_b, d_a = disturbance_bound
     position, force = controller.position_gains, controller.force_gains

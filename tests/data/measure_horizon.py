@@ -21,8 +21,9 @@ import json
 import numpy as np
 
 from coopctrl import experiment
+from coopctrl.build import build_run
 from coopctrl.experiment import execute
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 CASES = ("fig2", "fig3")
@@ -52,7 +53,7 @@ def perturbations(nv: int = 3) -> list[tuple[str, int, float]]:
 
 
 def _run(case: str, seconds: float, change: tuple[str, int, float] | None) -> dict:
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     if change is not None:
         name, index, direction = change
         q = getattr(run.plant, name)
@@ -89,8 +90,8 @@ def _flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
 def _perturbed_build(change: tuple[str, int, float]):
     """build_run with one start coordinate of the plant moved by one ulp."""
 
-    def build(config, controller_name):
-        run = build_run(config, controller_name)
+    def build(config, controller_name, **options):
+        run = build_run(config, controller_name, **options)
         name, index, direction = change
         q = getattr(run.plant, name)
         q[index] = np.nextafter(q[index], direction)
@@ -102,20 +103,20 @@ def _perturbed_build(change: tuple[str, int, float]):
 def metric_spread(case: str) -> dict[str, float]:
     """Largest change of every metric (relative, or absolute where it is 0) over the
     one-ulp changes of the start and of the true mass and Izz."""
-    config = load_config(case)
-    base = _flatten(execute(config, CONTROLLER, figures=False))
+    config = load_scenario(case)
+    base = _flatten(execute(config, CONTROLLER, figures=False).metrics)
     others = []
     for change in perturbations():
         experiment.build_run = _perturbed_build(change)
         try:
-            others.append(_flatten(execute(config, CONTROLLER, figures=False)))
+            others.append(_flatten(execute(config, CONTROLLER, figures=False).metrics))
         finally:
             experiment.build_run = build_run
     for key in ("object.mass", "object.Izz"):
-        value = float(config["object"][key.split(".")[1]])
+        value = getattr(config.object, key.split(".")[1])
         for direction in (np.inf, -np.inf):
-            changed = apply_overrides(config, [f"{key}={float(np.nextafter(value, direction))!r}"])
-            others.append(_flatten(execute(changed, CONTROLLER, figures=False)))
+            changed = config.override([f"{key}={float(np.nextafter(value, direction))!r}"])
+            others.append(_flatten(execute(changed, CONTROLLER, figures=False).metrics))
     spread = dict.fromkeys(base, 0.0)
     for other in others:
         for name, reference in base.items():

@@ -34,8 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coopctrl.build import build_run
 from coopctrl.experiment import execute
-from coopctrl.scenario import build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 HERE = Path(__file__).parent
@@ -76,14 +77,14 @@ OUTPUTS = ("tau_leader", "tau_follower", "q_desired", "wrench_desired", "X", "Y"
 
 
 def record(case: str) -> dict[str, np.ndarray]:
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     log = simulate(run.plant, run.controller, SECONDS).arrays()
     return {f"{case}/{name}": log[name][::EVERY] for name in ("t", *SIGNALS)}
 
 
 def record_steps(case: str) -> dict[str, np.ndarray]:
     """The transitions of ``case`` at the sampled periods, observed inside ``simulate``."""
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     plant, controller = run.plant, run.controller
     steps = round(run.duration / controller.period)
     wanted = set(range(0, steps, STEP_EVERY)) | {k for k in STEP_EXTRA[case] if k < steps}
@@ -144,7 +145,7 @@ def record_steps(case: str) -> dict[str, np.ndarray]:
 
 def record_metrics(case: str) -> dict:
     """metrics.json of the 10 s run of ``case``."""
-    return execute(load_config(case), CONTROLLER, figures=False)
+    return execute(load_scenario(case), CONTROLLER, figures=False).metrics
 
 
 def main(argv: list[str] | None = None) -> int:

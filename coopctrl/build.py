@@ -1,0 +1,404 @@
+"""From a scenario to a run: the plant with the true object, the controller with its
+estimates and gains, the references, the follower's start in contact, the path check.
+
+:func:`build_run` takes a :class:`~coopctrl.scenario.Scenario` (never a raw dict); the
+scenario has checked its values already, so what is checked here is what needs the arms:
+vector sizes against their joints, and the physical inertias that the parameters make.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .budget import Budget
+from .budget import path_check as path_check_estimate
+from .control import (
+    CONTROLLERS,
+    ForceGains,
+    PositionGains,
+    PostureGains,
+    RobustGains,
+    make_controller,
+)
+from .control.cooperative import CooperativeController
+from .errors import CoopCtrlError, PlantError, ScenarioError, ScenarioValueError
+from .kinematics import solve_ik
+from .model import TwoArmSystem, build_system, check_joint_inertia
+from .parameters import ParameterSet, set_parameters
+from .pathcheck import PathReport, check_path
+from .plant import ParameterChange, PlantInterface, SimulatedPlant, sensor_stiffness
+from .reference import (
+    LeaderReference,
+    Sinusoid,
+    SpatialLeaderReference,
+    TaskReference,
+    task_reference,
+)
+from .scenario import Scenario
+from .simulate import require_loop_plant
+
+
+@dataclass
+class Run:
+    """Everything one run needs: plant (with the truth), controller (with estimates), duration.
+
+    ``system`` is the arms and object as built (before the scenario's true parameters),
+    whose :attr:`~coopctrl.model.TwoArmSystem.spec` a run folder keeps for playback.
+    """
+
+    scenario: Scenario
+    controller_name: str
+    plant: SimulatedPlant
+    controller: CooperativeController
+    duration: float
+    object_path: TaskReference
+    disturbance_windows: list[tuple[float, float, str]]
+    change_times: list[float]
+    rates: np.ndarray
+    path_report: PathReport
+    system: TwoArmSystem
+
+    @property
+    def name(self) -> str:
+        """The scenario's name (a label)."""
+        return self.scenario.name
+
+
+def system_from_scenario(scenario: Scenario) -> TwoArmSystem:
+    """The two-arm system named by a scenario's ``[system]`` table (URDF parameters)."""
+    section = scenario.system
+    return build_system(
+        section.leader,
+        section.follower,
+        _object_description(scenario),
+        leader_base=section.leader_base,
+        follower_base=section.follower_base,
+        leader_tool=section.leader_tool,
+        follower_tool=section.follower_tool,
+        grasp_frame=section.grasp_frame,
+        contact_frame=section.contact_frame,
+        task=section.task,
+        gravity=section.gravity,
+    )
+
+
+def _object_description(scenario: Scenario) -> str:
+    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``."""
+    box = scenario.system.box
+    if box is None:
+        return scenario.system.object or "object"
+    from .objects import box_urdf
+
+    return str(
+        box_urdf(
+            box.size, box.mass, box.inertia, grasp_rpy=box.grasp_rpy, contact_rpy=box.contact_rpy
+        )
+    )
+
+
+@dataclass(frozen=True)
+class PulseDisturbance:
+    """Half-sine torque pulses: D(t) = sin(pi (t - start) / (end - start)) torque in [start, end).
+
+    ``pulses`` are (arm, start, end, torque) with arm ``leader`` or ``follower``.
+    """
+
+    pulses: tuple[tuple[str, float, float, np.ndarray], ...]
+    nb: int
+    na: int
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(D_b(t), D_a(t))."""
+        d_b, d_a = np.zeros(self.nb), np.zeros(self.na)
+        for arm, start, end, torque in self.pulses:
+            if start <= t < end:
+                shape = math.sin(math.pi * (t - start) / (end - start))
+                if arm == "leader":
+                    d_b = d_b + shape * torque
+                else:
+                    d_a = d_a + shape * torque
+        return d_b, d_a
+
+    def many(self, times: np.ndarray) -> np.ndarray:
+        """[D_b, D_a] at each of ``times``: one row each (the same sums as a call)."""
+        times = np.asarray(times, dtype=float)
+        rows = np.zeros((len(times), self.nb + self.na))
+        for arm, start, end, torque in self.pulses:
+            inside = (start <= times) & (times < end)
+            shape = np.sin(np.pi * (times[inside] - start) / (end - start))
+            columns = slice(0, self.nb) if arm == "leader" else slice(self.nb, None)
+            rows[inside, columns] = rows[inside, columns] + shape[:, None] * torque
+        return rows
+
+
+def build_run(
+    scenario: Scenario,
+    controller_name: str = "adaptive-robust",
+    *,
+    system: TwoArmSystem | None = None,
+    plant: PlantInterface | None = None,
+    budget: Budget | None = None,
+) -> Run:
+    """Build plant and controller for ``scenario``; bad values raise a :class:`CoopCtrlError`.
+
+    ``system`` (from :func:`~coopctrl.model.build_system`) replaces the arms and object
+    that the scenario's ``[system]` table names; it is copied, never changed. The
+    scenario's other values (reference, sensor, gains, ...) must fit it. ``plant``
+    replaces the scenario's plant (its truth, disturbances and parameter steps): it must
+    start where the scenario's start puts the arms. ``budget`` bounds the path check's
+    samples (:mod:`coopctrl.budget`).
+    """
+    if controller_name not in CONTROLLERS:
+        raise CoopCtrlError(
+            f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}",
+            key="controller",
+            value=controller_name,
+        )
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(
+            f"build_run takes a Scenario (coopctrl.scenario.load_scenario), got"
+            f" {type(scenario).__name__}",
+            value=type(scenario).__name__,
+        )
+    built = system_from_scenario(scenario) if system is None else system
+    _check_system(scenario, built)
+    (budget or Budget()).check(path_check_estimate(scenario.duration, scenario.path_check.spacing))
+    truth, nominal = built.copy(), built.copy()
+    stiffness = sensor_stiffness(scenario.sensor.stiffness, truth.task.dim, truth.task)
+    true_values = scenario.object.values()
+    _set(truth, true_values, "object")
+    parameters, rates = _estimates(scenario, controller_name, nominal, true_values)
+    path = _path(scenario.reference, truth.task.pose_labels, scenario.duration)
+    force_path = _path(scenario.force_reference, truth.task.wrench_labels, scenario.duration)
+    reference = _leader_reference(scenario, nominal, path)
+    q_b, qd_b, _ = reference.evaluate(0.0)
+    reference.q_guess = q_b.copy()
+    q_a = _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b)
+    for model in (truth, nominal):
+        check_joint_inertia(model.leader, q_b, "leader at its start pose")
+        check_joint_inertia(model.follower, q_a, "follower at its start pose")
+    check = _leader_reference(scenario, nominal, path)
+    report = check_path(
+        truth.copy(),
+        lambda t: check.evaluate(t)[0],
+        force_path,
+        stiffness,
+        q_a,
+        scenario.duration,
+        spacing=scenario.path_check.spacing,
+        min_manipulability=scenario.path_check.min_manipulability,
+    )
+    if plant is None:
+        plant, windows, changes = _plant(scenario, truth, stiffness, q_b, qd_b, q_a)
+    else:
+        _check_plant(plant, nominal)
+        windows, changes = [], []
+    controller = _controller(
+        scenario, controller_name, nominal, parameters, reference, force_path, stiffness, q_a, rates
+    )
+    return Run(
+        scenario,
+        controller_name,
+        plant,
+        controller,
+        scenario.duration,
+        path,
+        windows,
+        changes,
+        rates,
+        report,
+        built,
+    )
+
+
+def _check_system(scenario: Scenario, system: TwoArmSystem) -> None:
+    """The vectors that depend on the arms have their sizes; the task spaces agree."""
+    if system.task.name != scenario.system.task:
+        raise ScenarioValueError(
+            "system.task",
+            scenario.system.task,
+            f"the task space of the system given ('{system.task.name}')",
+        )
+    sizes = {"leader": system.leader.nv, "follower": system.follower.nv}
+    for role, nv in sizes.items():
+        guess = getattr(scenario.system, f"{role}_guess")
+        if guess is not None and len(guess) != nv:
+            raise ScenarioValueError(
+                f"system.{role}_guess", list(guess), f"a list of {nv} numbers (the {role}'s joints)"
+            )
+    for index, pulse in enumerate(scenario.disturbance):
+        if len(pulse.torque) != sizes[pulse.arm]:
+            raise ScenarioValueError(
+                f"disturbance[{index}].torque",
+                list(pulse.torque),
+                f"a list of {sizes[pulse.arm]} numbers (the {pulse.arm}'s joints)",
+            )
+
+
+def _set(system: TwoArmSystem, values: dict[str, float], table: str) -> None:
+    """:func:`set_parameters`, its error naming the scenario table the values came from."""
+    try:
+        set_parameters(system, values)
+    except CoopCtrlError as error:
+        raise ScenarioError(f"[{table}]: {error}", key=table, value=dict(values)) from None
+
+
+def _estimates(
+    scenario: Scenario,
+    controller_name: str,
+    nominal: TwoArmSystem,
+    true_values: dict[str, float],
+) -> tuple[ParameterSet, np.ndarray]:
+    """The adapted parameters with the controller's model set to Pbar, and the rates."""
+    names = list(scenario.estimate.parameters)
+    parameters = ParameterSet(nominal, names)
+    initial = scenario.estimate.initial
+    if initial == "known":
+        initial = [
+            true_values.get(n, v) for n, v in zip(names, parameters.values(nominal), strict=True)
+        ]
+    _set(nominal, dict(zip(names, np.asarray(initial, dtype=float), strict=True)), "estimate")
+    rates = np.asarray(scenario.estimate.rates, dtype=float)
+    adaptive, _ = CONTROLLERS[controller_name]
+    if adaptive and names and rates.shape != (len(names),):
+        raise ScenarioValueError(
+            "estimate.rates",
+            list(scenario.estimate.rates),
+            f"a list of {len(names)} numbers > 0 for the '{controller_name}' controller",
+        )
+    return ParameterSet(nominal, names), rates
+
+
+def _path(section, labels: tuple[str, ...], duration: float) -> TaskReference:
+    """A reference (the object's pose or F_da) from a [reference]-like table."""
+    terms = [tuple(Sinusoid(a, f) for a, f in getattr(section, label)) for label in labels]
+    return task_reference(
+        np.asarray(section.start, dtype=float),
+        np.asarray(section.end, dtype=float),
+        duration,
+        terms,
+    )
+
+
+def _guess(scenario: Scenario, role: str, system: TwoArmSystem) -> np.ndarray:
+    guess = getattr(scenario.system, f"{role}_guess")
+    model = system.arm(role).model
+    return pin.neutral(model) if guess is None else np.asarray(guess, dtype=float)
+
+
+def _leader_reference(
+    scenario: Scenario, nominal: TwoArmSystem, path: TaskReference
+) -> LeaderReference | SpatialLeaderReference:
+    guess = _guess(scenario, "leader", nominal)
+    held = scenario.system.leader_held_joints
+    if nominal.task.nonlinear_rate:
+        return SpatialLeaderReference(nominal, path, guess, held)
+    return LeaderReference(nominal, path, guess)
+
+
+def _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b) -> np.ndarray:
+    """The follower in contact at t = 0, its sensor already reading F_da(0)."""
+    contact, _, _ = truth.contact_kinematics(q_b, qd_b)
+    F_0 = force_path.evaluate(0.0)[0]
+    target = truth.task.displaced(contact, F_0 / stiffness)
+    return solve_ik(
+        truth,
+        "follower",
+        truth.follower.tool_frame_id,
+        target,
+        _guess(scenario, "follower", truth),
+        what="follower start",
+    )
+
+
+def _warn_after_the_end(scenario: Scenario) -> None:
+    """Say so when a parameter step or a pulse starts at or after the run's end."""
+    late = [
+        f"disturbance[{index}] at {pulse.start:g} s"
+        for index, pulse in enumerate(scenario.disturbance)
+        if pulse.start >= scenario.duration
+    ]
+    if scenario.object.step is not None and scenario.object.step.t >= scenario.duration:
+        late.insert(0, f"object.step at {scenario.object.step.t:g} s")
+    if late:
+        warnings.warn(
+            f"{', '.join(late)} never act: the run ends at {scenario.duration:g} s",
+            UserWarning,
+            stacklevel=4,
+        )
+
+
+def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
+    """The simulated plant with the scenario's disturbances and parameter step."""
+    _warn_after_the_end(scenario)
+    step = scenario.object.step
+    changes = [] if step is None else [ParameterChange(step.t, step.values())]
+    if changes:
+        # The step's values must make a physical body too (checked on a copy now).
+        _set(truth.copy(), step.values(), "object.step")
+    nb, na = truth.leader.nv, truth.follower.nv
+    pulses = tuple(
+        (pulse.arm, pulse.start, pulse.end, np.asarray(pulse.torque, dtype=float))
+        for pulse in scenario.disturbance
+    )
+    plant = SimulatedPlant(
+        truth,
+        stiffness,
+        q_b,
+        q_a,
+        qd_b,
+        None,
+        disturbance=PulseDisturbance(pulses, nb, na) if pulses else None,
+        changes=changes,
+        substeps=scenario.plant_substeps,
+    )
+    windows = [(start, end, arm) for arm, start, end, _ in pulses]
+    return plant, windows, [change.t for change in changes]
+
+
+def _check_plant(plant: object, nominal: TwoArmSystem) -> None:
+    """A plant given to :func:`build_run`: one the loop can drive, with the scenario's arms."""
+    require_loop_plant(plant)
+    for role in ("leader", "follower"):
+        nv = plant.system.arm(role).nv
+        if nv != nominal.arm(role).nv:
+            raise PlantError(
+                f"the plant's {role} has {nv} joints, the scenario's {nominal.arm(role).nv}",
+                key=role,
+                value=nv,
+            )
+
+
+def _controller(
+    scenario, name, nominal, parameters, reference, force_path, stiffness, q_a, rates
+) -> CooperativeController:
+    robust = scenario.robust
+    gains = scenario.gains
+    return make_controller(
+        name,
+        nominal=nominal,
+        parameters=parameters,
+        leader_reference=reference,
+        force_reference=force_path,
+        stiffness=stiffness,
+        period=scenario.control_period,
+        position_gains=PositionGains(gains.K_db, gains.K_pb),
+        force_gains=ForceGains(gains.K_df, gains.K_pf),
+        robust_leader=RobustGains(
+            robust.leader.eps, robust.leader.b1, robust.leader.b2, robust.leader.b3
+        ),
+        robust_follower=RobustGains(
+            robust.follower.eps, robust.follower.b1, robust.follower.b2, robust.follower.b3
+        ),
+        posture=PostureGains(scenario.posture.K_p, scenario.posture.K_d),
+        posture_rest=q_a,
+        rates=rates,
+    )
+
+
+__all__ = ["PulseDisturbance", "Run", "build_run", "system_from_scenario"]
