@@ -8,6 +8,7 @@ offline HTML file.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import copy
 import functools
@@ -15,6 +16,9 @@ import html as html_text
 import io
 import os
 import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 import uuid
@@ -32,7 +36,7 @@ from meshcat.animation import Animation, AnimationFrameVisualizer
 from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
-from .errors import CoopCtrlError, OutputError, RunFolderError, UrdfError
+from .errors import CoopCtrlError, OutputError, RunFolderError, UrdfError, ViewerError
 from .model import TwoArmSystem
 from .robots import RobotDescription, load_model
 from .runio import RunRecord, ensure_writable, load_run
@@ -428,20 +432,54 @@ def _signals(record: RunRecord, system: TwoArmSystem) -> dict[str, np.ndarray]:
 
 
 def start_viewer() -> meshcat.Visualizer:
-    """A meshcat server on localhost and its client (meshcat's own URL banner is muted)."""
-    with contextlib.redirect_stdout(io.StringIO()):
-        vis = meshcat.Visualizer()
+    """A meshcat viewer served on loopback only (:mod:`coopctrl.meshcat_server`).
+
+    The server runs in its own session (Ctrl-C in a terminal reaches this process only,
+    which stops it) and ends by itself when this process does.
+    """
+    with tempfile.TemporaryFile() as errors:
+        process = subprocess.Popen(
+            [sys.executable, "-u", "-m", "coopctrl.meshcat_server"],
+            stdout=subprocess.PIPE,
+            stderr=errors,
+            start_new_session=True,
+        )
+        urls = {}
+        while len(urls) < 2:
+            line = process.stdout.readline().decode(errors="replace").strip()
+            if not line and process.poll() is not None:
+                errors.seek(0)
+                lines = errors.read().decode(errors="replace").strip().splitlines()
+                raise ViewerError(
+                    f"the meshcat server stopped at its start (status {process.returncode}):"
+                    f" {lines[-1] if lines else 'no message'}"
+                )
+            name, sep, value = line.partition("=")
+            if sep and name in ("zmq_url", "web_url"):
+                urls[name] = value
+    atexit.register(_kill, process)
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat's URL banner is muted
+        window = meshcat.visualizer.ViewerWindow(urls["zmq_url"], False, [])
+    window.server_proc = process
+    vis = meshcat.Visualizer(window=window)
     vis.delete()
     return vis
+
+
+def _kill(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.kill()
+        process.wait()
 
 
 def stop_viewer(vis: meshcat.Visualizer) -> None:
     """Stop a viewer of :func:`start_viewer`: its socket and its server process."""
     vis.window.zmq_socket.close(linger=0)
     process = vis.window.server_proc
-    if process is not None and process.poll() is None:
-        process.kill()
-        process.wait()
+    if process is not None:
+        _kill(process)
+        if process.stdout is not None:
+            process.stdout.close()
 
 
 def _up(gravity: np.ndarray) -> np.ndarray:

@@ -14,15 +14,19 @@ import functools
 import json
 import re
 import shutil
+import subprocess
+import sys
 import urllib.error
 import urllib.request
 import xml.etree.ElementTree as ElementTree
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from time import monotonic, sleep
 
 import numpy as np
 import pinocchio as pin
+import psutil
 import pytest
 import umsgpack
 from meshcat.animation import Animation
@@ -30,6 +34,7 @@ from meshcat.animation import Animation
 from coopctrl import viz
 from coopctrl.errors import RunFolderError
 from coopctrl.experiment import execute
+from coopctrl.meshcat_server import LOOPBACK, PARENT_POLL
 from coopctrl.robots import RobotDescription, resolve
 from coopctrl.runio import load_run, write_manifest
 from coopctrl.scenario import load_scenario
@@ -401,6 +406,52 @@ def test_live_viewer_serves_the_run_until_closed(run_folder):
         viz.close()
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(url, timeout=10)
+
+
+def _server_processes() -> list[psutil.Process]:
+    """The meshcat servers this test process started (coopctrl.meshcat_server)."""
+    return [
+        child
+        for child in psutil.Process().children(recursive=True)
+        if "coopctrl.meshcat_server" in " ".join(child.cmdline())
+    ]
+
+
+def test_the_live_viewer_listens_on_loopback_only(run_folder):
+    """Every listening socket of the server (web and ZeroMQ) is bound to a loopback
+    address; the test only reads the sockets' addresses, it sends nothing."""
+    url = viz.play(run_folder, open_server=False, realtime=False)
+    try:
+        (server,) = _server_processes()
+        listening = [c for c in server.net_connections("inet") if c.status == psutil.CONN_LISTEN]
+        addresses = {c.laddr.ip for c in listening}
+        assert addresses and addresses <= set(LOOPBACK), addresses
+        assert "127.0.0.1" in addresses
+        web_port = int(re.fullmatch(r"http://127\.0\.0\.1:(\d+)/static/", url).group(1))
+        bound = {c.laddr.port for c in listening}
+        assert web_port in bound and len(bound) >= 2  # the web server and the ZeroMQ socket
+    finally:
+        viz.close()
+    assert not _server_processes()
+
+
+def test_the_viewer_server_stops_when_its_parent_does(tmp_path):
+    """A server whose parent dies (a killed `coopctrl play`) stops by itself."""
+    script = (
+        "import subprocess, sys; "
+        "p = subprocess.Popen([sys.executable, '-u', '-m', 'coopctrl.meshcat_server'],"
+        " stdout=subprocess.PIPE, start_new_session=True); "
+        "print(p.pid, flush=True); p.stdout.readline()"
+    )
+    parent = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    )
+    server = int(parent.stdout.split()[0])
+    deadline = monotonic() + 10 * PARENT_POLL + 10
+    while psutil.pid_exists(server) and monotonic() < deadline:
+        sleep(0.2)
+    alive = psutil.pid_exists(server) and psutil.Process(server).status() != psutil.STATUS_ZOMBIE
+    assert not alive
 
 
 def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
