@@ -27,6 +27,7 @@ from .control import (
 )
 from .control.cooperative import CooperativeController
 from .errors import CoopCtrlError, PlantError, ScenarioError, ScenarioValueError
+from .keys import numbers
 from .kinematics import solve_ik
 from .model import TwoArmSystem, build_system, check_joint_inertia
 from .parameters import ParameterSet, set_parameters
@@ -147,24 +148,13 @@ def build_run(
     """Build plant and controller for ``scenario``; bad values raise a :class:`CoopCtrlError`.
 
     ``system`` (from :func:`~coopctrl.model.build_system`) replaces the arms and object
-    that the scenario's ``[system]` table names; it is copied, never changed. The
+    that the scenario's ``[system]`` table names; it is copied, never changed. The
     scenario's other values (reference, sensor, gains, ...) must fit it. ``plant``
-    replaces the scenario's plant (its truth, disturbances and parameter steps): it must
-    start where the scenario's start puts the arms. ``budget`` bounds the path check's
-    samples (:mod:`coopctrl.budget`).
+    replaces the scenario's plant (its truth, disturbances and parameter steps); the
+    controller's references start where the scenario puts the arms. ``budget`` bounds
+    the path check's samples (:mod:`coopctrl.budget`).
     """
-    if controller_name not in CONTROLLERS:
-        raise CoopCtrlError(
-            f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}",
-            key="controller",
-            value=controller_name,
-        )
-    if not isinstance(scenario, Scenario):
-        raise ScenarioError(
-            f"build_run takes a Scenario (coopctrl.scenario.load_scenario), got"
-            f" {type(scenario).__name__}",
-            value=type(scenario).__name__,
-        )
+    _check_inputs(scenario, controller_name)
     built = system_from_scenario(scenario) if system is None else system
     _check_system(scenario, built)
     (budget or Budget()).check(path_check_estimate(scenario.duration, scenario.path_check.spacing))
@@ -182,17 +172,7 @@ def build_run(
     for model in (truth, nominal):
         check_joint_inertia(model.leader, q_b, "leader at its start pose")
         check_joint_inertia(model.follower, q_a, "follower at its start pose")
-    check = _leader_reference(scenario, nominal, path)
-    report = check_path(
-        truth.copy(),
-        lambda t: check.evaluate(t)[0],
-        force_path,
-        stiffness,
-        q_a,
-        scenario.duration,
-        spacing=scenario.path_check.spacing,
-        min_manipulability=scenario.path_check.min_manipulability,
-    )
+    report = _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
     if plant is None:
         plant, windows, changes = _plant(scenario, truth, stiffness, q_b, qd_b, q_a)
     else:
@@ -216,6 +196,37 @@ def build_run(
     )
 
 
+def _check_inputs(scenario: object, controller_name: str) -> None:
+    if controller_name not in CONTROLLERS:
+        raise CoopCtrlError(
+            f"unknown controller '{controller_name}'; choose one of {', '.join(CONTROLLERS)}",
+            key="controller",
+            value=controller_name,
+        )
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(
+            f"build_run takes a Scenario (coopctrl.scenario.load_scenario), got"
+            f" {type(scenario).__name__}",
+            value=type(scenario).__name__,
+        )
+
+
+def _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a) -> PathReport:
+    """The path check (:mod:`coopctrl.pathcheck`) with a reference of its own, so that
+    the run's reference keeps its warm start."""
+    check = _leader_reference(scenario, nominal, path)
+    return check_path(
+        truth.copy(),
+        lambda t: check.evaluate(t)[0],
+        force_path,
+        stiffness,
+        q_a,
+        scenario.duration,
+        spacing=scenario.path_check.spacing,
+        min_manipulability=scenario.path_check.min_manipulability,
+    )
+
+
 def _check_system(scenario: Scenario, system: TwoArmSystem) -> None:
     """The vectors that depend on the arms have their sizes; the task spaces agree."""
     if system.task.name != scenario.system.task:
@@ -229,14 +240,14 @@ def _check_system(scenario: Scenario, system: TwoArmSystem) -> None:
         guess = getattr(scenario.system, f"{role}_guess")
         if guess is not None and len(guess) != nv:
             raise ScenarioValueError(
-                f"system.{role}_guess", list(guess), f"a list of {nv} numbers (the {role}'s joints)"
+                f"system.{role}_guess", list(guess), f"{numbers(nv)} (the {role}'s joints)"
             )
     for index, pulse in enumerate(scenario.disturbance):
         if len(pulse.torque) != sizes[pulse.arm]:
             raise ScenarioValueError(
                 f"disturbance[{index}].torque",
                 list(pulse.torque),
-                f"a list of {sizes[pulse.arm]} numbers (the {pulse.arm}'s joints)",
+                f"{numbers(sizes[pulse.arm])} (the {pulse.arm}'s joints)",
             )
 
 
@@ -269,7 +280,7 @@ def _estimates(
         raise ScenarioValueError(
             "estimate.rates",
             list(scenario.estimate.rates),
-            f"a list of {len(names)} numbers > 0 for the '{controller_name}' controller",
+            f"{numbers(len(names))} > 0 for the '{controller_name}' controller",
         )
     return ParameterSet(nominal, names), rates
 

@@ -83,31 +83,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="coopctrl", description="Robust and adaptive control of two cooperating arms."
     )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    run = commands.add_parser("run", help="simulate one scenario with one controller")
-    run.add_argument("scenario", help="shipped scenario name (fig2, fig3, ...) or a TOML file")
-    run.add_argument("--controller", default="adaptive-robust", choices=list(CONTROLLERS))
-    run.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario value, e.g. --set object.mass=35 (repeatable)",
-    )
-    run.add_argument("--out", type=Path, required=True, help="output folder")
-    run.add_argument(
-        "--until",
-        type=float,
-        metavar="SECONDS",
-        help="stop after this much of the scenario's motion (--set duration=... instead"
-        " makes the whole motion happen in that time)",
-    )
-    run.add_argument("--play", action="store_true", help="play the run in meshcat when it ends")
-    run.add_argument("--quiet", action="store_true", help="no progress line")
-    run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
-    run.add_argument(
-        "--no-trajectory", action="store_true", help="write no trajectory.npz (metrics only)"
-    )
+    run = _add_run(commands)
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
     reproduce.add_argument("--quiet", action="store_true", help="no progress line")
@@ -144,6 +120,35 @@ def _parser() -> argparse.ArgumentParser:
         "--markdown", action="store_true", help="print the README's table of scenario keys"
     )
     return parser
+
+
+def _add_run(commands) -> argparse.ArgumentParser:
+    run = commands.add_parser("run", help="simulate one scenario with one controller")
+    run.add_argument("scenario", help="shipped scenario name (fig2, fig3, ...) or a TOML file")
+    run.add_argument("--controller", default="adaptive-robust", choices=list(CONTROLLERS))
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value, e.g. --set object.mass=35 (repeatable)",
+    )
+    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument(
+        "--until",
+        type=float,
+        metavar="SECONDS",
+        help="stop after this much of the scenario's motion (--set duration=... instead"
+        " makes the whole motion happen in that time)",
+    )
+    run.add_argument("--play", action="store_true", help="play the run in meshcat when it ends")
+    run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    run.add_argument(
+        "--no-trajectory", action="store_true", help="write no trajectory.npz (metrics only)"
+    )
+    return run
 
 
 def _budget(args: argparse.Namespace) -> Budget:

@@ -105,17 +105,22 @@ def execute(
     if writer is None:
         return RunResult(metrics, signals, None, diverged, message, log.engine)
     info = run_info(run, log, diverged, message, length)
+    folder = _write(writer, info, metrics, signals, trajectory=trajectory, figures=figures)
+    return RunResult(metrics, signals, folder, diverged, message, log.engine)
+
+
+def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figures: bool) -> Path:
+    """The run folder, whole: trajectory, run.json, metrics.json, figures (not diverged)."""
     with writer:
         if trajectory:
             writer.write_arrays(TRAJECTORY, signals)
         writer.write_json(RUN_INFO, info)
         writer.write_json(METRICS, metrics)
-        if figures and not diverged and len(signals.get("t", ())):
+        if figures and not info["diverged"] and len(signals.get("t", ())):
             from .plots import plot_run
 
             plot_run(writer.folder, signals, info)
-        folder = writer.commit()
-    return RunResult(metrics, signals, folder, diverged, message, log.engine)
+        return writer.commit()
 
 
 def _run_length(scenario: Scenario, duration: float | None) -> float:

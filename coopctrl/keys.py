@@ -328,6 +328,11 @@ class KeyInfo:
     doc: str = ""
 
 
+def numbers(count: int) -> str:
+    """'a list of 1 number', 'a list of 3 numbers': what a vector key of that size holds."""
+    return f"a list of {count} number{'' if count == 1 else 's'}"
+
+
 def key(kind: Kind, default: Any = REQUIRED, *, unit: str = "", doc: str = "") -> Any:
     """A table field holding one value of ``kind`` (``None`` as default: optional)."""
     return dataclasses.field(default=default, metadata={"key": KeyInfo(kind, unit, doc)})

@@ -399,7 +399,7 @@ class TwoArmSystem:
         xd_c: np.ndarray,
         xdd_c: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """rho_1, rho_2 and R of eq 17 (see NOTES.md for the corrected reading).
+        """rho_1, rho_2 and R of eq 17 (the corrected reading: README, "Conventions").
 
         rho_1 = H_a J_a^-1, rho_2 = H_a d(J_a^-1)/dt = -H_a J_a^-1 Jdot_a J_a^-1,
         R = H_a (J_a^-1 xdd_c + d(J_a^-1)/dt xd_c), with x_c the contact point on the object.
@@ -671,21 +671,8 @@ def build_system(
         arms[role], tool_ids[role] = _arm_model(
             role, descriptions[role], bases[role], tools[role], space
         )
-    object_model = load_model(descriptions["object"])
-    object_name = f"object:{object_model.name}"
-    grasp_id = frame_id(object_model, grasp_frame, object_name)
-    frame_id(object_model, contact_frame, object_name)
-    body = object_model.frames[frame_id(object_model, object_frame, object_name)]
-    tool_to_object = object_model.frames[grasp_id].placement.inverse()
-    clashes = {f.name for f in object_model.frames[1:]} & {f.name for f in arms["leader"].frames}
-    if clashes:
-        raise ModelError(
-            f"object and leader share frame names {sorted(clashes)}; rename them in a URDF"
-        )
-    check_body_inertia(body.inertia, object_frame, object_name)
-    carried = pin.appendModel(arms["leader"], object_model, tool_ids["leader"], tool_to_object)
-    carried.name = arms["leader"].name
-    _check_moving_bodies(carried, carried.name)
+    frames = (grasp_frame, contact_frame, object_frame)
+    carried = _carried(arms["leader"], tool_ids["leader"], descriptions["object"], frames)
     gravity_motion = pin.Motion(gravity_vector, np.zeros(3))
     leader_bodies = _bodies(arms["leader"])
     for name in (object_frame,):
@@ -703,16 +690,10 @@ def build_system(
             role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
         )
     spec = SystemSpec(
-        _spec_text(leader),
-        _spec_text(follower),
-        _spec_text(object_),
-        _plain_matrix(bases["leader"]),
-        _plain_matrix(bases["follower"]),
-        arms["leader"].frames[tool_ids["leader"]].name,
-        arms["follower"].frames[tool_ids["follower"]].name,
-        grasp_frame,
-        contact_frame,
-        object_frame,
+        *(_spec_text(spec) for spec in (leader, follower, object_)),
+        *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
+        *(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower")),
+        *frames,
         space.name,
         tuple(float(g) for g in gravity_vector),
     )
@@ -726,6 +707,33 @@ def build_system(
         bases,
         spec,
     )
+
+
+def _carried(
+    leader: pin.Model, tool: int, description: RobotDescription, frames: tuple[str, str, str]
+) -> pin.Model:
+    """The leader's model with the object's model welded to its tool at the grasp frame.
+
+    ``frames`` are the object's grasp, contact and body frames; they must exist, the
+    object's frames must not clash with the leader's, and its body must be physical.
+    """
+    grasp_frame, contact_frame, object_frame = frames
+    object_model = load_model(description)
+    object_name = f"object:{object_model.name}"
+    grasp_id = frame_id(object_model, grasp_frame, object_name)
+    frame_id(object_model, contact_frame, object_name)
+    body = object_model.frames[frame_id(object_model, object_frame, object_name)]
+    clashes = {f.name for f in object_model.frames[1:]} & {f.name for f in leader.frames}
+    if clashes:
+        raise ModelError(
+            f"object and leader share frame names {sorted(clashes)}; rename them in a URDF"
+        )
+    check_body_inertia(body.inertia, object_frame, object_name)
+    tool_to_object = object_model.frames[grasp_id].placement.inverse()
+    carried = pin.appendModel(leader, object_model, tool, tool_to_object)
+    carried.name = leader.name
+    _check_moving_bodies(carried, carried.name)
+    return carried
 
 
 def _plain_matrix(placement: pin.SE3) -> tuple[tuple[float, ...], ...]:

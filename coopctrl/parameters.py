@@ -205,7 +205,8 @@ class ParameterSet:
         """W with tau = W p + rest, for the parameters of ``role`` at state (q, v, a).
 
         W_b of eq 11 is ``regressor('leader', ..., a=qdd_db)``; W_f of eq 19 is
-        ``regressor('follower', ..., a=alpha)`` (NOTES.md: an inverse-dynamics regressor).
+        ``regressor('follower', ..., a=alpha)``, an inverse-dynamics regressor (README,
+        "Conventions").
         """
         blocks = self._blocks[role]
         if not blocks:

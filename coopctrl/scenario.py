@@ -51,6 +51,7 @@ from .keys import (
     VectorOrWord,
     default_text,
     key,
+    numbers,
     table,
     tables,
 )
@@ -263,11 +264,11 @@ class EstimateTable(Table):
             raise ScenarioValueError(
                 f"{where}initial",
                 list(self.initial),
-                f"a list of {count} numbers (one per parameter) or 'known'",
+                f"{numbers(count)} (one per parameter) or 'known'",
             )
         if self.rates and len(self.rates) != count:
             raise ScenarioValueError(
-                f"{where}rates", list(self.rates), f"a list of {count} numbers (one per parameter)"
+                f"{where}rates", list(self.rates), f"{numbers(count)} (one per parameter)"
             )
 
 
@@ -381,7 +382,7 @@ class Scenario(Table):
         for name, vector in sized.items():
             if len(vector) != dim:
                 raise ScenarioValueError(
-                    name, list(vector), f"a list of {dim} numbers (the {self.system.task} task)"
+                    name, list(vector), f"{numbers(dim)} (the {self.system.task} task)"
                 )
         for table_name, allowed in labels.items():
             section = getattr(self, table_name)
