@@ -392,11 +392,7 @@ def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:
     if not folder.is_dir():
         raise RunFolderError(f"'{folder}' is not a folder", value=str(folder))
     if not (folder / MANIFEST).exists() and not (folder / RUN_INFO).exists():
-        inside = sorted(
-            path.parent
-            for path in folder.glob(f"*/*/{MANIFEST}")
-            if not any(part.startswith(".") for part in path.relative_to(folder).parts)
-        )
+        inside = [path for path in find_runs(folder) if path.parent.parent == folder]
         if len(inside) == 1:
             return load_run(inside[0], allow_diverged=allow_diverged)
         if inside:
@@ -421,6 +417,20 @@ def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:
             f"the run in '{folder}' diverged ({info.get('message', 'no message')}); nothing to play"
         )
     return record
+
+
+def find_runs(root: str | Path) -> list[Path]:
+    """Every folder below ``root`` (or ``root`` itself) that holds a manifest, sorted.
+
+    Temporary and set-aside folders of writers (names starting with '.') are skipped;
+    :func:`load_run` then says whether each is complete.
+    """
+    root = Path(root)
+    return sorted(
+        path.parent
+        for path in root.rglob(MANIFEST)
+        if not any(part.startswith(".") for part in path.relative_to(root).parts)
+    )
 
 
 def _read_object(folder: Path, name: str) -> dict[str, Any]:
