@@ -518,3 +518,25 @@ def test_the_out_folder_of_one_run_stands_for_that_run(run_folder, tmp_path):
     with pytest.raises(RunFolderError, match="holds 2 runs") as error:
         load_run(tmp_path / "out")
     assert "\n" not in str(error.value)
+
+
+def test_a_run_of_a_system_built_in_python_is_written_and_played_as_built(tmp_path):
+    """execute(system=...) records that system, not the scenario's [system] table, and
+    play redraws it: here gravity and the follower's base differ from fig2's."""
+    from coopctrl import build_system
+
+    system = build_system(follower_base=[2.76, 0.0, 0.0, 0.0, 0.0, 0.0], gravity=[0.0, -9.0, 0.0])
+    scenario = load_scenario("fig2", [f"duration={DURATION}"])
+    result = execute(scenario, "inverse-dynamics", tmp_path / "run", system=system, figures=False)
+    assert not result.diverged, result.message
+    record = load_run(result.folder)
+    assert record.info["system"]["gravity"] == [0.0, -9.0, 0.0]
+    assert scenario.system.gravity == (0.0, -9.81, 0.0)
+    played = viz.run_system(record)
+    np.testing.assert_array_equal(played.gravity, system.gravity)
+    for role in ("leader", "follower"):
+        np.testing.assert_array_equal(
+            played.base_placements[role].homogeneous, system.base_placements[role].homogeneous
+        )
+    page = viz.play(result.folder, html=tmp_path / "page.html", force_scale=FORCE_SCALE)
+    assert "fig2 / inverse-dynamics" in page.read_text()
