@@ -9,6 +9,8 @@ Nothing of the arms' dynamics is written by hand; every quantity comes from Pino
 from __future__ import annotations
 
 import copy
+import hashlib
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -488,6 +490,7 @@ def manipulability(J: np.ndarray) -> float:
 RIGID_TOLERANCE = 1e-9
 #: Relative slack of the triangle inequalities of principal moments of inertia.
 INERTIA_TOLERANCE = 1e-9
+_KEPT_URDF_BYTES = 200_000  # a run folder keeps the text of a mesh-free URDF up to this size
 
 
 @dataclass(frozen=True)
@@ -495,8 +498,10 @@ class SystemSpec:
     """The arguments :func:`build_system` was called with, resolved, as plain data.
 
     Arms and object are the names or absolute URDF paths given; bases are 4x4 matrices;
-    the tool frames are the ones used (defaults filled in). :meth:`build` makes the same
-    system again, e.g. to play a run folder.
+    the tool frames are the ones used (defaults filled in). ``urdfs`` keeps the text of
+    each URDF given by a path that draws no meshes (a box object from
+    :func:`~coopctrl.objects.box_urdf` lives in a temporary folder): :meth:`build` makes
+    the same system again, e.g. to play a run folder, on another machine too.
     """
 
     leader: str
@@ -511,6 +516,7 @@ class SystemSpec:
     object_frame: str
     task: str
     gravity: tuple[float, ...]
+    urdfs: tuple[tuple[str, str], ...] = ()  # (role, URDF text)
 
     def as_dict(self) -> dict[str, Any]:
         """The spec as JSON-ready data."""
@@ -520,22 +526,28 @@ class SystemSpec:
     def from_dict(cls, data: Mapping[str, Any]) -> SystemSpec:
         """The spec of :meth:`as_dict` data; :class:`ModelError` if it is not one."""
         try:
-            values = {name: data[name] for name in cls.__dataclass_fields__}
+            values = {name: data[name] for name in cls.__dataclass_fields__ if name in data}
             values = {
-                name: tuple(map(tuple, value)) if name.endswith("_base") else value
+                name: tuple(map(tuple, value))
+                if name.endswith("_base") or name == "urdfs"
+                else value
                 for name, value in values.items()
             }
             values["gravity"] = tuple(values["gravity"])
-        except (KeyError, TypeError) as error:
+            spec = cls(**values)
+        except (KeyError, TypeError, ValueError) as error:
             raise ModelError(f"not a system description ({error!r} missing or malformed)") from None
-        return cls(**values)
+        return spec
 
     def build(self) -> TwoArmSystem:
-        """The system this spec describes."""
+        """The system this spec describes (a kept URDF is written back if its file is gone)."""
+        kept = dict(self.urdfs)
+        specs = [
+            _restored(getattr(self, role), kept.get(role))
+            for role in ("leader", "follower", "object")
+        ]
         return build_system(
-            self.leader,
-            self.follower,
-            self.object,
+            *specs,
             leader_base=np.array(self.leader_base, dtype=float),
             follower_base=np.array(self.follower_base, dtype=float),
             leader_tool=self.leader_tool,
@@ -552,6 +564,28 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return [_plain(item) for item in value]
     return value
+
+
+def _restored(spec: str, text: str | None) -> str:
+    """``spec``, or a copy of its kept URDF ``text`` when the file it names is gone."""
+    if text is None or Path(spec).is_file():
+        return spec
+    folder = Path(tempfile.gettempdir()) / "coopctrl-urdf"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{hashlib.sha256(text.encode()).hexdigest()[:16]}-{Path(spec).name}"
+    path.write_text(text)
+    return str(path)
+
+
+def _kept_urdfs(descriptions: dict[str, RobotDescription], specs: dict[str, str]) -> tuple:
+    """(role, text) of each URDF given by a path whose file draws no meshes."""
+    kept = []
+    for role, spec in specs.items():
+        if Path(spec).is_file():
+            text = descriptions[role].urdf_path.read_text()
+            if "<mesh" not in text and len(text) < _KEPT_URDF_BYTES:
+                kept.append((role, text))
+    return tuple(kept)
 
 
 def _spec_text(spec: str | Path) -> str:
@@ -689,13 +723,16 @@ def build_system(
         built[role] = Arm(
             role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
         )
+    given = {"leader": leader, "follower": follower, "object": object_}
+    specs = {role: _spec_text(spec) for role, spec in given.items()}
     spec = SystemSpec(
-        *(_spec_text(spec) for spec in (leader, follower, object_)),
+        *specs.values(),
         *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
         *(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower")),
         *frames,
         space.name,
         tuple(float(g) for g in gravity_vector),
+        _kept_urdfs(descriptions, specs),
     )
     return TwoArmSystem(
         built["leader"],

@@ -378,7 +378,7 @@ class RunRecord:
 
 
 #: What run.json must hold, and of which type, for a reader to trust it.
-_INFO_KEYS = {"scenario": dict, "controller": str, "diverged": bool, "system": dict}
+_INFO_KEYS = {"scenario": dict, "controller": str, "diverged": bool}
 
 
 def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:

@@ -8,6 +8,7 @@ inverse kinematics are compared with finite differences.
 
 from __future__ import annotations
 
+import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -316,3 +317,27 @@ def test_copies_are_independent() -> None:
     assert other.leader.model.inertias[3].mass == pytest.approx(36.0, rel=1e-12)
     np.testing.assert_allclose(system.gravity, [0.0, -9.81, 0.0])
     np.testing.assert_allclose(other.follower.model.gravity.linear, np.zeros(3))
+
+
+def test_a_system_spec_builds_the_same_system_again_even_when_a_urdf_file_is_gone(tmp_path):
+    """SystemSpec keeps the text of a mesh-free URDF given by a path (a box object), so that
+    a run folder can be played after the temporary file is gone."""
+    from coopctrl.model import SystemSpec
+    from coopctrl.objects import box_urdf
+
+    box = box_urdf([0.134, 0.1, 0.1], 20.0, folder=tmp_path)
+    system = build_system(
+        object_=box, follower_base=[2.76, 0, 0, 0, 0, 0.1], gravity=[0.0, -9.0, 0.0]
+    )
+    data = json.loads(json.dumps(system.spec.as_dict()))  # as run.json holds it
+    assert [role for role, _ in data["urdfs"]] == ["object"]
+    box.unlink()
+    again = SystemSpec.from_dict(data).build()
+    assert again.spec.as_dict()["urdfs"] == data["urdfs"]
+    np.testing.assert_array_equal(again.gravity, system.gravity)
+    for role in ("leader", "follower"):
+        np.testing.assert_array_equal(
+            again.base_placements[role].homogeneous, system.base_placements[role].homogeneous
+        )
+    q = np.array([-0.5, 1.0, -0.5])
+    np.testing.assert_allclose(again.leader_dynamics(q, q)[0], system.leader_dynamics(q, q)[0])
