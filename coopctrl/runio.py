@@ -377,8 +377,44 @@ class RunRecord:
         return bool(self.signals)
 
 
-#: What run.json must hold, and of which type, for a reader to trust it.
-_INFO_KEYS = {"scenario": dict, "controller": str, "diverged": bool}
+def _is_window(item: Any) -> bool:
+    return (
+        isinstance(item, list)
+        and len(item) == 3
+        and all(isinstance(x, (int, float)) for x in item[:2])
+        and isinstance(item[2], str)
+    )
+
+
+#: What run.json must hold for a reader to trust it: a check and what it expects.
+_INFO_KEYS = {
+    "scenario": (lambda v: isinstance(v, dict), "a JSON object"),
+    "controller": (lambda v: isinstance(v, str), "a string"),
+    "diverged": (lambda v: isinstance(v, bool), "true or false"),
+    "system": (lambda v: v is None or isinstance(v, dict), "a JSON object or null"),
+    "disturbance_windows": (
+        lambda v: isinstance(v, list) and all(map(_is_window, v)),
+        "a list of [start, end, arm]",
+    ),
+    "parameter_change_times": (
+        lambda v: isinstance(v, list) and all(isinstance(t, (int, float)) for t in v),
+        "a list of times",
+    ),
+}
+
+
+#: Keys run.json may leave out, and what that means.
+_ABSENT = {"disturbance_windows": [], "parameter_change_times": []}
+
+
+def _check_info(folder: Path, info: dict[str, Any]) -> None:
+    """run.json holds what the readers use, of the types they use it as."""
+    for name, (valid, expected) in _INFO_KEYS.items():
+        if not valid(info.get(name, _ABSENT.get(name))):
+            raise RunFolderError(
+                f"'{folder}/{RUN_INFO}' is not a run description: '{name}' must be {expected}",
+                value=name,
+            )
 
 
 def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:
@@ -402,13 +438,7 @@ def load_run(folder: str | Path, *, allow_diverged: bool = False) -> RunRecord:
             )
     manifest = check_complete(folder)
     info = _read_object(folder, RUN_INFO)
-    for name, kind in _INFO_KEYS.items():
-        if not isinstance(info.get(name), kind):
-            raise RunFolderError(
-                f"'{folder}/{RUN_INFO}' is not a run description: '{name}' must be"
-                f" a JSON {'object' if kind is dict else kind.__name__}",
-                value=name,
-            )
+    _check_info(folder, info)
     metrics = _read_object(folder, METRICS)
     signals = _read_signals(folder) if TRAJECTORY in manifest["files"] else {}
     record = RunRecord(folder, info, metrics, signals)

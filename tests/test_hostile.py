@@ -243,6 +243,11 @@ def _broken_runs(tmp_path: Path) -> dict[str, tuple[Path, str]]:
         del info["scenario"]
         (folder / RUN_INFO).write_text(json.dumps(info))
 
+    def bad_windows(folder: Path) -> None:
+        info = json.loads((folder / RUN_INFO).read_text())
+        info["disturbance_windows"] = [[2.0, "later", "leader"]]
+        (folder / RUN_INFO).write_text(json.dumps(info))
+
     def arrays(change):
         def write(folder: Path) -> None:
             changed = {key: value.copy() for key, value in signals.items()}
@@ -264,6 +269,7 @@ def _broken_runs(tmp_path: Path) -> dict[str, tuple[Path, str]]:
         "run-json-list": (variant("l", as_list, seal=False), "no complete run: run.json"),
         "run-json-list-sealed": (variant("ls", as_list, seal=True), "holds a JSON list"),
         "no-scenario": (variant("s", without_scenario, seal=True), "'scenario' must be"),
+        "bad-windows": (variant("b", bad_windows, seal=True), "'disturbance_windows' must be"),
         "nan-in-q": (variant("n", arrays(nan_q), seal=True), "non-finite"),
         "q-width": (variant("w", arrays(narrow_q), seal=True), "shape"),
         "no-manifest": (variant("m", lambda f: (f / MANIFEST).unlink(), seal=False), "no complete"),
