@@ -395,11 +395,6 @@ class Scenario(Table):
                         f" task ({', '.join(allowed)})",
                     )
 
-    @property
-    def task_labels(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
-        """The pose and the wrench coordinates of the scenario's task space."""
-        return TASKS[self.system.task]
-
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], where: str = "") -> Scenario:
         """The scenario from TOML-like data (a dict as :meth:`as_dict` gives)."""
