@@ -54,6 +54,7 @@ def committed(controllers) -> dict:
     return json.loads(controllers.RESULTS.read_text())
 
 
+@pytest.mark.slow
 def test_estimation_quick_runs_as_a_script(tmp_path):
     save, out = tmp_path / "estimation.json", tmp_path / "figures"
     command = [sys.executable, str(BENCHMARKS / "estimation.py"), "--quick", "--jobs", "2"]
@@ -184,6 +185,7 @@ def spatial_committed(spatial) -> dict:
     return json.loads(spatial.RESULTS.read_text())
 
 
+@pytest.mark.slow
 def test_spatial_quick_runs_every_case_and_controller(spatial, tmp_path, capsys):
     path = tmp_path / "spatial.json"
     assert spatial.main(["--quick", "--jobs", "1", "--save", str(path)]) == 0

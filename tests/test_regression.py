@@ -270,6 +270,7 @@ def _tolerance(name: str) -> float:
     return EXACT
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
 def test_ten_second_metrics_match_the_recorded_ones(case, engine):

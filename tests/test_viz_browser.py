@@ -304,6 +304,7 @@ def drawn_by(shown: np.ndarray, hidden: np.ndarray) -> np.ndarray:
     return np.abs(shown - hidden).sum(axis=-1) > CHANGED
 
 
+@pytest.mark.slow
 def test_offline_html_draws_both_pandas_and_the_box(chromium, panda_folder, tmp_path):
     """Every mesh of every link arrives with real materials; the arms flank the box."""
     page_path = viz.play(panda_folder, html=tmp_path / "panda.html")
