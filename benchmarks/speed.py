@@ -44,7 +44,8 @@ import pinocchio as pin
 
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
-from coopctrl.scenario import apply_overrides, build_run, load_config, shipped_scenarios
+from coopctrl.build import build_run
+from coopctrl.scenario import load_scenario, shipped_scenarios
 
 CASE = "fig2"
 CONTROLLER = "adaptive-robust"
@@ -62,9 +63,9 @@ def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
     }
 
 
-def _config(case: str, quick: bool) -> dict:
-    config = load_config(case)
-    return apply_overrides(config, ["duration=0.2"]) if quick else config
+def _config(case: str, quick: bool):
+    config = load_scenario(case)
+    return config.override(["duration=0.2"]) if quick else config
 
 
 def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:

@@ -9,11 +9,16 @@ offline HTML file (through :mod:`coopctrl.meshcat_page`: each mesh sent once, on
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import copy
 import functools
 import io
+import os
 import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 import uuid
@@ -33,7 +38,7 @@ from pinocchio.visualize import MeshcatVisualizer
 from pinocchio.visualize.meshcat_visualizer import DaeMeshGeometry
 
 from .arms import ARMS
-from .errors import UrdfError
+from .errors import CoopCtrlError, OutputError, RunFolderError, UrdfError, ViewerError
 from .meshcat_page import (
     RecordedScene,
     SharedMeshes,
@@ -43,8 +48,7 @@ from .meshcat_page import (
 )
 from .model import TwoArmSystem
 from .robots import RobotDescription, configuration, load_model, resolve
-from .runio import RunFolderError, RunRecord, load_run
-from .scenario import system_from_config
+from .runio import RunRecord, ensure_writable, load_run
 
 FRAME_RATE = 30.0  # [frames/s] of the animation keys; three.js interpolates between them
 STEP_MARKER_HOLD = 1.0  # [s] a parameter step is instantaneous; its marker stays this long
@@ -253,22 +257,25 @@ def play(
     been played). ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run
     if ``None``. Meshes shared by identical arms are sent once (:class:`SharedMeshes`).
 
-    A folder that is not a run, or holds a diverged run, raises :class:`RunFolderError`.
+    A folder that holds no complete run, or a diverged one, raises :class:`RunFolderError`;
+    an ``html`` path that cannot be written, :class:`OutputError`, before anything is drawn.
     """
     record = load_run(run_folder)
-    _signals(record)  # refuse a partial run before starting a server
-    system = system_from_config(record.config)
+    target = None if html is None else _html_target(Path(html))
+    system = run_system(record)
+    _signals(record, system)  # refuse a partial run before starting a server
     options = {"realtime": realtime, "force_scale": force_scale}
-    if html is not None:
+    if target is not None:
         scene = RecordedScene()
         _draw_scene(meshcat.Visualizer(window=SharedMeshes(scene.store)), record, system, **options)
-        return _write_page(scene, html, _title(record))
-    server = _start_viewer()
+        _write_page(target, scene.html(_title(record)))
+        return target
+    server = start_viewer()
     try:
         window = SharedMeshes(server_delivery(server.window))
         playback = _draw_scene(meshcat.Visualizer(window=window), record, system, **options)
     except BaseException:
-        _stop(server)
+        stop_viewer(server)
         raise
     _LIVE.append(server)
     url = server.url()
@@ -280,6 +287,16 @@ def play(
     if open_server:
         webbrowser.open(url, new=2)
     return url
+
+
+def run_system(record: RunRecord) -> TwoArmSystem:
+    """The two-arm system of a run folder, from its recorded description."""
+    try:
+        return record.system_spec.build()
+    except CoopCtrlError as error:
+        raise RunFolderError(
+            f"the system of the run in '{record.folder}' cannot be built: {error}"
+        ) from None
 
 
 def _draw_scene(
@@ -306,7 +323,7 @@ def _draw_scene(
 
 
 def _title(record: RunRecord) -> str:
-    return f"{record.config.get('name', 'run')} / {record.info.get('controller', '?')}"
+    return f"{record.info['scenario'].get('name', 'run')} / {record.info.get('controller', '?')}"
 
 
 def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> Path:
@@ -315,6 +332,7 @@ def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> 
     The arm stands at its base at ``q`` (one value per joint), by default its IK seed
     (:data:`coopctrl.arms.ARMS`) or else its neutral posture; the legend names it.
     """
+    target = _html_target(Path(html))
     description = resolve(arm)
     scene = RecordedScene()
     vis = meshcat.Visualizer(window=SharedMeshes(scene.store))
@@ -332,14 +350,27 @@ def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> 
     title = spec.name if spec is not None else description.urdf_path.stem
     lines = [f"{model.nv} joints, tool frame {description.tool_frame or '(none named)'}"]
     root.window.send(legend_command(root.path.lower(), title, lines))
-    return _write_page(scene, html, title)
+    _write_page(target, scene.html(title))
+    return target
 
 
-def _write_page(scene: RecordedScene, html: str | Path, title: str) -> Path:
-    path = Path(html)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(scene.html(title))
+def _html_target(path: Path) -> Path:
+    """``--html FILE``: refuse a folder, a path under a file or an unwritable folder first."""
+    if path.is_dir():
+        raise OutputError(f"--html '{path}' is a folder; give a file name", value=str(path))
+    ensure_writable(path.parent)
     return path
+
+
+def _write_page(path: Path, page: str) -> None:
+    """Write the page whole: into a temporary file beside it, then renamed."""
+    temporary = path.with_name(f".{path.name}.partial.{os.getpid()}")
+    try:
+        temporary.write_text(page)
+        os.replace(temporary, path)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        raise OutputError(f"cannot write '{path}': {error.strerror or error}") from None
 
 
 def _mesh_corners(viewer: MeshcatVisualizer) -> np.ndarray:
@@ -381,7 +412,7 @@ def _interrupt(signum: int, frame: object) -> None:
 def close() -> None:
     """Stop every meshcat server started by :func:`play`."""
     while _LIVE:
-        _stop(_LIVE.pop())
+        stop_viewer(_LIVE.pop())
 
 
 def draw_run(
@@ -401,7 +432,7 @@ def draw_run(
     the base of an arm while a disturbance acts on it and a purple sphere above the object
     for :data:`STEP_MARKER_HOLD` after a parameter step.
     """
-    signals = _signals(record)
+    signals = _signals(record, system)
     t = signals["t"]
     # Keys every 1 / frame_rate from t = 0 and one at the last sample, each showing the last
     # control period that started at or before its time: the viewer's clock is the run's.
@@ -460,32 +491,89 @@ def draw_run(
     return Playback(animation, frame_rate, float(frame_times[-1]), float(force_scale))
 
 
-def _signals(record: RunRecord) -> dict[str, np.ndarray]:
+def _signals(record: RunRecord, system: TwoArmSystem) -> dict[str, np.ndarray]:
+    """The signals playback needs, with the shapes ``system`` gives them, or an error."""
+    where = f"the run in '{record.folder}'"
+    if not record.has_trajectory:
+        raise RunFolderError(f"{where} was written without its trajectory; nothing to play")
     missing = [name for name in _SIGNALS if name not in record.signals]
     if missing:
         raise RunFolderError(
-            f"the run in '{record.folder}' has no signal {', '.join(missing)} to play"
+            f"{where} has no signal {', '.join(missing)} to play"
             " (expected a trajectory.npz written by `coopctrl run`)"
         )
-    if len(record.signals["t"]) == 0:
-        raise RunFolderError(f"the run in '{record.folder}' holds no samples; nothing to play")
-    return record.signals
+    signals = record.signals
+    rows = len(signals["t"])
+    if rows == 0:
+        raise RunFolderError(f"{where} holds no samples; nothing to play")
+    widths = {
+        "q_leader": system.leader.nv,
+        "q_follower": system.follower.nv,
+        "wrench": system.task.dim,
+        "object_pose": system.task.dim,
+        "object_pose_desired": system.task.dim,
+    }
+    if signals["t"].shape != (rows,) or np.any(np.diff(signals["t"]) < 0):
+        raise RunFolderError(f"{where}: its times t are not one increasing column")
+    for name, width in widths.items():
+        if signals[name].shape != (rows, width):
+            raise RunFolderError(
+                f"{where}: signal {name} has shape {signals[name].shape}, expected"
+                f" ({rows}, {width}) for its arms",
+                value=name,
+            )
+    return signals
 
 
-def _start_viewer() -> meshcat.Visualizer:
-    """A meshcat server on localhost and its client (meshcat's own URL banner is muted)."""
-    with contextlib.redirect_stdout(io.StringIO()):
-        vis = meshcat.Visualizer()
+def start_viewer() -> meshcat.Visualizer:
+    """A meshcat viewer served on loopback only (:mod:`coopctrl.meshcat_server`).
+
+    The server runs in its own session (Ctrl-C in a terminal reaches this process only,
+    which stops it) and ends by itself when this process does.
+    """
+    with tempfile.TemporaryFile() as errors:
+        process = subprocess.Popen(
+            [sys.executable, "-u", "-m", "coopctrl.meshcat_server"],
+            stdout=subprocess.PIPE,
+            stderr=errors,
+            start_new_session=True,
+        )
+        urls = {}
+        while len(urls) < 2:
+            line = process.stdout.readline().decode(errors="replace").strip()
+            if not line and process.poll() is not None:
+                errors.seek(0)
+                lines = errors.read().decode(errors="replace").strip().splitlines()
+                raise ViewerError(
+                    f"the meshcat server stopped at its start (status {process.returncode}):"
+                    f" {lines[-1] if lines else 'no message'}"
+                )
+            name, sep, value = line.partition("=")
+            if sep and name in ("zmq_url", "web_url"):
+                urls[name] = value
+    atexit.register(_kill, process)
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat's URL banner is muted
+        window = meshcat.visualizer.ViewerWindow(urls["zmq_url"], False, [])
+    window.server_proc = process
+    vis = meshcat.Visualizer(window=window)
     vis.delete()
     return vis
 
 
-def _stop(vis: meshcat.Visualizer) -> None:
-    vis.window.zmq_socket.close(linger=0)
-    process = vis.window.server_proc
-    if process is not None and process.poll() is None:
+def _kill(process: subprocess.Popen) -> None:
+    if process.poll() is None:
         process.kill()
         process.wait()
+
+
+def stop_viewer(vis: meshcat.Visualizer) -> None:
+    """Stop a viewer of :func:`start_viewer`: its socket and its server process."""
+    vis.window.zmq_socket.close(linger=0)
+    process = vis.window.server_proc
+    if process is not None:
+        _kill(process)
+        if process.stdout is not None:
+            process.stdout.close()
 
 
 def _up(gravity: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from coopctrl.cli import main
 from coopctrl.experiment import execute
 from coopctrl.plots import plot_paper_figure
 from coopctrl.runio import load_run
-from coopctrl.scenario import apply_overrides, load_config
+from coopctrl.scenario import load_scenario
 
 DURATION = 3.0  # [s] long enough for fig2's pulses (2-3 s) and fig3's step (2 s)
 PAPER_ROWS = ["T_z [N m]", "F_x [N]", "F_y [N]", "E_x [mm]", "E_y [mm]"]
@@ -45,7 +45,7 @@ def runs(tmp_path_factory) -> dict[str, dict[str, Path]]:
     """The paper's two cases, both controllers, first seconds, without figures."""
     folders = {}
     for case in ("fig2", "fig3"):
-        config = apply_overrides(load_config(case), [f"duration={DURATION}"])
+        config = load_scenario(case).override([f"duration={DURATION}"])
         for controller in CONTROLLERS:
             folder = tmp_path_factory.mktemp(f"{case}-{controller}")
             execute(config, controller, folder, figures=False)
@@ -119,7 +119,7 @@ def test_planar_run_page_has_units_mm_and_the_events_in_its_legend(runs, saved, 
 
 
 def test_spatial_run_is_split_into_force_torque_and_pose_pages(saved, tmp_path):
-    config = apply_overrides(load_config("ur5_box"), ["duration=0.3"])
+    config = load_scenario("ur5_box").override(["duration=0.3"])
     execute(config, "adaptive-robust", tmp_path)
     labels = {name: [axis.get_ylabel() for axis in saved[name].axes] for name in saved}
     assert labels["forces.png"] == ["F_x [N]", "F_y [N]", "F_z [N]"]
@@ -134,9 +134,11 @@ def test_spatial_run_is_split_into_force_torque_and_pose_pages(saved, tmp_path):
 
 def test_reproduce_writes_the_two_paper_figures(tmp_path, monkeypatch, capsys):
     """`coopctrl reproduce` (here on the cases' first 0.3 s) writes DIR/fig2.png, fig3.png."""
-    shipped = scenario.load_config
+    shipped = scenario.load_scenario
     monkeypatch.setattr(
-        scenario, "load_config", lambda spec: apply_overrides(shipped(spec), ["duration=0.3"])
+        scenario,
+        "load_scenario",
+        lambda spec, overrides=(): shipped(spec, [*overrides, "duration=0.3"]),
     )
     assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 0
     out = capsys.readouterr().out

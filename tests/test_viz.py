@@ -16,26 +16,31 @@ import itertools
 import json
 import re
 import shutil
+import subprocess
+import sys
 import urllib.error
 import urllib.request
 import xml.etree.ElementTree as ElementTree
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from time import monotonic, sleep
 
-import meshcat
 import numpy as np
 import pinocchio as pin
+import psutil
 import pytest
 import umsgpack
 from meshcat.animation import Animation
 
 from coopctrl import viz
+from coopctrl.errors import RunFolderError
 from coopctrl.experiment import execute
 from coopctrl.meshcat_page import RecordedScene, SharedMeshes
+from coopctrl.meshcat_server import LOOPBACK, PARENT_POLL
 from coopctrl.robots import RobotDescription, resolve
-from coopctrl.runio import RunFolderError, load_run
-from coopctrl.scenario import apply_overrides, load_config, system_from_config
+from coopctrl.runio import load_run, write_manifest
+from coopctrl.scenario import load_scenario
 
 DURATION = 0.2  # [s] of the test run
 DISTURBANCE = (0.05, 0.1)  # [s] window of a leader disturbance inside the run
@@ -52,11 +57,15 @@ COLLADA = "{http://www.collada.org/2005/11/COLLADASchema}"
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory) -> Path:
     """A short fig2 run with a leader disturbance and a parameter step inside it."""
-    config = apply_overrides(load_config("fig2"), [f"duration={DURATION}"])
-    config["disturbance"] = [
-        {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1], "torque": [5.0, 2.0, 0.5]}
-    ]
-    config["object"]["step"] = {"t": STEP_TIME, "mass": 25.0}
+    pulse = {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1]}
+    config = load_scenario(
+        "fig2",
+        {
+            "duration": DURATION,
+            "disturbance": [{**pulse, "torque": [5.0, 2.0, 0.5]}],
+            "object.step": {"t": STEP_TIME, "mass": 25.0},
+        },
+    )
     folder = tmp_path_factory.mktemp("run")
     execute(config, "inverse-dynamics", folder, figures=False)
     return folder
@@ -77,7 +86,7 @@ def spatial_runs(tmp_path_factory) -> Callable[[str], tuple[Path, str]]:
 
     @functools.cache
     def make(name: str) -> tuple[Path, str]:
-        config = apply_overrides(load_config(name), [f"duration={DURATION}"])
+        config = load_scenario(name).override([f"duration={DURATION}"])
         folder = tmp_path_factory.mktemp(name)
         execute(config, "adaptive-robust", folder, figures=False)
         page = viz.play(folder, html=folder / "run.html", force_scale=FORCE_SCALE)
@@ -272,7 +281,7 @@ def test_object_follows_its_recorded_pose(played):
     """The keyed object, read in the task's coordinates (x, y, phi or x, y, z, rpy)."""
     run_folder, page = played
     record = load_run(run_folder)
-    task = system_from_config(record.config).task
+    task = viz.run_system(record).task
     node = tracks(page)[f"{ROOT}/object"]
     times, _ = node[".position"]
     for index, time in enumerate(times):
@@ -292,7 +301,7 @@ def test_arm_geometry_sits_where_the_urdf_puts_it(played, role):
     """
     run_folder, page = played
     record = load_run(run_folder)
-    system = system_from_config(record.config)
+    system = viz.run_system(record)
     arm = system.arm(role)
     model, geometry = full_visuals(system.descriptions[role])
     data, geometry_data = model.createData(), geometry.createData()
@@ -321,7 +330,7 @@ def test_arm_geometry_sits_where_the_urdf_puts_it(played, role):
 def test_force_arrow_ends_at_the_tool_and_scales_with_the_force(played):
     run_folder, page = played
     record = load_run(run_folder)
-    system = system_from_config(record.config)
+    system = viz.run_system(record)
     follower = system.follower
     labels = system.task.wrench_labels
     animated = tracks(page)
@@ -369,8 +378,8 @@ def test_markers_show_only_while_events_are_active(page):
 
 def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
     run_folder, page = spatial
-    config = load_run(run_folder).config
-    system = system_from_config(config)
+    record = load_run(run_folder)
+    system = viz.run_system(record)
     objects = scene_objects(page)
     for role in ("leader", "follower"):
         _, geometry = full_visuals(system.descriptions[role])
@@ -383,7 +392,7 @@ def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
     (geometry,) = box["geometries"]
     assert geometry["type"] == "BoxGeometry"
     size = [geometry[key] for key in ("width", "height", "depth")]
-    np.testing.assert_allclose(size, config["system"]["box"]["size"])
+    np.testing.assert_allclose(size, record.scenario.system.box.size)
     (material,) = box["materials"]
     assert material["transparent"] and 0.0 < material["opacity"] < 1.0  # its paths show
 
@@ -391,7 +400,7 @@ def test_spatial_scene_holds_every_link_of_both_arms_and_the_box(spatial):
 def test_follower_base_is_turned_to_face_the_leader(spatial):
     """The follower's node carries the scenario's base: 1.1 m along x, turned by yaw pi."""
     run_folder, page = spatial
-    x, y, z, roll, pitch, yaw = load_run(run_folder).config["system"]["follower_base"]
+    x, y, z, roll, pitch, yaw = load_run(run_folder).scenario.system.follower_base
     base = placed(page, f"{ROOT}/follower")
     np.testing.assert_allclose(base.translation, [x, y, z], atol=1e-12)
     np.testing.assert_allclose(base.rotation, pin.rpy.rpyToMatrix(roll, pitch, yaw), atol=1e-12)
@@ -415,7 +424,7 @@ def test_collada_meshes_are_sent_one_mesh_per_document(spatial):
     document; alone in its document, the mesh keeps its materials.
     """
     run_folder, page = spatial
-    system = system_from_config(load_run(run_folder).config)
+    system = viz.run_system(load_run(run_folder))
     objects = scene_objects(page)
     checked = 0
     for role in ("leader", "follower"):
@@ -505,6 +514,52 @@ def test_live_viewer_serves_the_run_until_closed(run_folder):
         urllib.request.urlopen(url, timeout=10)
 
 
+def _server_processes() -> list[psutil.Process]:
+    """The meshcat servers this test process started (coopctrl.meshcat_server)."""
+    return [
+        child
+        for child in psutil.Process().children(recursive=True)
+        if "coopctrl.meshcat_server" in " ".join(child.cmdline())
+    ]
+
+
+def test_the_live_viewer_listens_on_loopback_only(run_folder):
+    """Every listening socket of the server (web and ZeroMQ) is bound to a loopback
+    address; the test only reads the sockets' addresses, it sends nothing."""
+    url = viz.play(run_folder, open_server=False, realtime=False)
+    try:
+        (server,) = _server_processes()
+        listening = [c for c in server.net_connections("inet") if c.status == psutil.CONN_LISTEN]
+        addresses = {c.laddr.ip for c in listening}
+        assert addresses and addresses <= set(LOOPBACK), addresses
+        assert "127.0.0.1" in addresses
+        web_port = int(re.fullmatch(r"http://127\.0\.0\.1:(\d+)/static/", url).group(1))
+        bound = {c.laddr.port for c in listening}
+        assert web_port in bound and len(bound) >= 2  # the web server and the ZeroMQ socket
+    finally:
+        viz.close()
+    assert not _server_processes()
+
+
+def test_the_viewer_server_stops_when_its_parent_does(tmp_path):
+    """A server whose parent dies (a killed `coopctrl play`) stops by itself."""
+    script = (
+        "import subprocess, sys; "
+        "p = subprocess.Popen([sys.executable, '-u', '-m', 'coopctrl.meshcat_server'],"
+        " stdout=subprocess.PIPE, start_new_session=True); "
+        "print(p.pid, flush=True); p.stdout.readline()"
+    )
+    parent = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    )
+    server = int(parent.stdout.split()[0])
+    deadline = monotonic() + 10 * PARENT_POLL + 10
+    while psutil.pid_exists(server) and monotonic() < deadline:
+        sleep(0.2)
+    alive = psutil.pid_exists(server) and psutil.Process(server).status() != psutil.STATUS_ZOMBIE
+    assert not alive
+
+
 def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
     for folder in (tmp_path / "missing", tmp_path):
         with pytest.raises(RunFolderError) as error:
@@ -519,6 +574,7 @@ def test_a_diverged_run_is_refused(run_folder, tmp_path):
     info = json.loads((folder / "run.json").read_text())
     info.update(diverged=True, message="state became NaN at t = 0.1 s")
     (folder / "run.json").write_text(json.dumps(info))
+    write_manifest(folder)  # sealed again, as if written so
     with pytest.raises(RunFolderError, match="diverged") as error:
         viz.play(folder, html=tmp_path / "never.html")
     assert "\n" not in str(error.value)
@@ -530,6 +586,7 @@ def test_a_run_without_joint_angles_is_refused(run_folder, tmp_path):
     with np.load(folder / "trajectory.npz") as data:
         signals = {key: data[key] for key in data.files if key != "q_follower"}
     np.savez_compressed(folder / "trajectory.npz", **signals)
+    write_manifest(folder)
     with pytest.raises(RunFolderError, match="q_follower"):
         viz.play(folder, html=tmp_path / "never.html")
 
@@ -565,3 +622,25 @@ def test_the_out_folder_of_one_run_stands_for_that_run(run_folder, tmp_path):
     with pytest.raises(RunFolderError, match="holds 2 runs") as error:
         load_run(tmp_path / "out")
     assert "\n" not in str(error.value)
+
+
+def test_a_run_of_a_system_built_in_python_is_written_and_played_as_built(tmp_path):
+    """execute(system=...) records that system, not the scenario's [system] table, and
+    play redraws it: here gravity and the follower's base differ from fig2's."""
+    from coopctrl import build_system
+
+    system = build_system(follower_base=[2.76, 0.0, 0.0, 0.0, 0.0, 0.0], gravity=[0.0, -9.0, 0.0])
+    scenario = load_scenario("fig2", [f"duration={DURATION}"])
+    result = execute(scenario, "inverse-dynamics", tmp_path / "run", system=system, figures=False)
+    assert not result.diverged, result.message
+    record = load_run(result.folder)
+    assert record.info["system"]["gravity"] == [0.0, -9.0, 0.0]
+    assert scenario.system.gravity == (0.0, -9.81, 0.0)
+    played = viz.run_system(record)
+    np.testing.assert_array_equal(played.gravity, system.gravity)
+    for role in ("leader", "follower"):
+        np.testing.assert_array_equal(
+            played.base_placements[role].homogeneous, system.base_placements[role].homogeneous
+        )
+    page = viz.play(result.folder, html=tmp_path / "page.html", force_scale=FORCE_SCALE)
+    assert "fig2 / inverse-dynamics" in page.read_text()

@@ -35,7 +35,7 @@ from coopctrl.arms import ARMS
 from coopctrl.experiment import execute
 from coopctrl.robots import RobotDescription, load_model, resolve
 from coopctrl.runio import load_run
-from coopctrl.scenario import apply_overrides, load_config, system_from_config
+from coopctrl.scenario import load_scenario
 
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -161,18 +161,21 @@ def chromium(tmp_path_factory) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory) -> Path:
     """A short fig2 run with a leader disturbance in it."""
-    config = apply_overrides(load_config("fig2"), ["duration=0.2"])
-    config["disturbance"] = [
-        {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1], "torque": [5.0, 2.0, 0.5]}
-    ]
+    pulse = {"arm": "leader", "start": DISTURBANCE[0], "end": DISTURBANCE[1]}
+    config = load_scenario(
+        "fig2", {"duration": 0.2, "disturbance": [{**pulse, "torque": [5.0, 2.0, 0.5]}]}
+    )
     folder = tmp_path_factory.mktemp("run")
     execute(config, "inverse-dynamics", folder, figures=False)
     return folder
 
 
 def urdf_meshes(run_folder: Path) -> dict[str, int]:
-    """Three.js meshes each visual geometry of a run's URDFs makes, by ``role/node``."""
-    system = system_from_config(load_run(run_folder).config)
+    """Three.js meshes each visual geometry of a run's URDFs makes, by ``role/node``.
+
+    One per mesh a COLLADA file places (they are sent one per document), else one.
+    """
+    system = viz.run_system(load_run(run_folder))
     counts = {}
     for role, description in system.descriptions.items():
         counts.update(description_meshes(description, role))
@@ -327,7 +330,7 @@ def test_live_viewer_draws_moving_arms(chromium, run_folder, offline_legend):
 @pytest.fixture(scope="module")
 def panda_folder(tmp_path_factory) -> Path:
     """A short run of the two Pandas (fingers locked) carrying the box."""
-    config = apply_overrides(load_config("panda_box"), ["duration=0.2"])
+    config = load_scenario("panda_box").override(["duration=0.2"])
     folder = tmp_path_factory.mktemp("panda")
     execute(config, "adaptive-robust", folder, figures=False)
     return folder
@@ -338,6 +341,7 @@ def drawn_by(shown: np.ndarray, hidden: np.ndarray) -> np.ndarray:
     return np.abs(shown - hidden).sum(axis=-1) > CHANGED
 
 
+@pytest.mark.slow
 def test_offline_html_draws_both_pandas_and_the_box(chromium, panda_folder, tmp_path):
     """Every mesh of every link arrives with real materials; the arms flank the box."""
     page_path = viz.play(panda_folder, html=tmp_path / "panda.html")

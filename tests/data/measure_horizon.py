@@ -22,8 +22,9 @@ import json
 import numpy as np
 
 from coopctrl import experiment
+from coopctrl.build import build_run
 from coopctrl.experiment import execute
-from coopctrl.scenario import apply_overrides, build_run, load_config
+from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 CASES = ("fig2", "fig3")
@@ -44,7 +45,7 @@ THRESHOLD = 1e-9
 
 def perturbations(case: str) -> list[tuple[str, int, float]]:
     """(plant attribute, index, direction) for one ulp on every joint position of ``case``."""
-    plant = build_run(load_config(case), CONTROLLER).plant
+    plant = build_run(load_scenario(case), CONTROLLER).plant
     return [
         (name, index, direction)
         for name in ("q_leader", "q_follower")
@@ -54,7 +55,7 @@ def perturbations(case: str) -> list[tuple[str, int, float]]:
 
 
 def _run(case: str, seconds: float, change: tuple[str, int, float] | None) -> dict:
-    run = build_run(load_config(case), CONTROLLER)
+    run = build_run(load_scenario(case), CONTROLLER)
     if change is not None:
         name, index, direction = change
         q = getattr(run.plant, name)
@@ -91,8 +92,8 @@ def _flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
 def _perturbed_build(change: tuple[str, int, float]):
     """build_run with one start coordinate of the plant moved by one ulp."""
 
-    def build(config, controller_name):
-        run = build_run(config, controller_name)
+    def build(config, controller_name, **options):
+        run = build_run(config, controller_name, **options)
         name, index, direction = change
         q = getattr(run.plant, name)
         q[index] = np.nextafter(q[index], direction)
@@ -104,22 +105,22 @@ def _perturbed_build(change: tuple[str, int, float]):
 def metric_spread(case: str) -> dict[str, float]:
     """Largest change of every metric (relative, or absolute where it is 0) over the
     one-ulp changes of the start and of the true mass and Izz."""
-    config = load_config(case)
-    base = _flatten(execute(config, CONTROLLER, figures=False))
+    config = load_scenario(case)
+    base = _flatten(execute(config, CONTROLLER, figures=False).metrics)
     others = []
     for change in perturbations(case):
         experiment.build_run = _perturbed_build(change)
         try:
-            others.append(_flatten(execute(config, CONTROLLER, figures=False)))
+            others.append(_flatten(execute(config, CONTROLLER, figures=False).metrics))
         finally:
             experiment.build_run = build_run
     for key in ("object.mass", "object.Izz"):
-        if key.split(".")[1] not in config["object"]:
+        value = getattr(config.object, key.split(".")[1])
+        if value is None:
             continue
-        value = float(config["object"][key.split(".")[1]])
         for direction in (np.inf, -np.inf):
-            changed = apply_overrides(config, [f"{key}={float(np.nextafter(value, direction))!r}"])
-            others.append(_flatten(execute(changed, CONTROLLER, figures=False)))
+            changed = config.override([f"{key}={float(np.nextafter(value, direction))!r}"])
+            others.append(_flatten(execute(changed, CONTROLLER, figures=False).metrics))
     spread = dict.fromkeys(base, 0.0)
     for other in others:
         for name, reference in base.items():
