@@ -58,8 +58,6 @@ class BuildPy(build_py):
         shutil.copytree(HERE / "urdf", target, dirs_exist_ok=True)
 
 
-
-
 def _stale(obj: str, src: str) -> bool:
     """Whether a unit's object is older than the unit or than any header of core/."""
     if naive_recompile(obj, src):

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from time import monotonic, sleep
 
+import meshcat
 import numpy as np
 import pinocchio as pin
 import psutil
