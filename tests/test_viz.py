@@ -496,6 +496,7 @@ def test_force_scale_follows_the_typical_sensor_force_not_its_peaks(run_folder, 
         peak = np.isin(np.arange(len(t)), [row_at(t, 0.0), row_at(t, 4 / viz.FRAME_RATE)])
     signals["wrench"][peak] *= 100.0
     np.savez_compressed(folder / "trajectory.npz", **signals)
+    write_manifest(folder)  # the edited run is complete again
     peaked = chosen_force_scale(folder, tmp_path / "peaked.html")
     if where == "inside the disturbance":
         assert peaked == plain
