@@ -27,6 +27,7 @@ import numpy as np
 import psutil
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis.configuration import set_hypothesis_home_dir
 
 from coopctrl.cli import main
 from coopctrl.runio import load_run
@@ -234,6 +235,9 @@ def _outcome(status: int, err: str, out: Path) -> None:
 def run(examples: int) -> dict:
     """Check ``examples`` random command lines (a fixed sequence); the counts."""
     start = time.perf_counter()
+    # hypothesis keeps caches in its home folder: a temporary one, not the checkout.
+    home = tempfile.mkdtemp(prefix="coopctrl-hypothesis-")
+    set_hypothesis_home_dir(home)
     limit = psutil.Process().memory_info().vms + MEMORY_CAP
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     property_test = settings(
@@ -244,7 +248,10 @@ def run(examples: int) -> dict:
         print_blob=True,
         suppress_health_check=list(HealthCheck),
     )(given(command_lines())(check))
-    property_test()
+    try:
+        property_test()
+    finally:
+        shutil.rmtree(home, ignore_errors=True)
     return {**COUNTS, "wall_s": round(time.perf_counter() - start, 1)}
 
 
