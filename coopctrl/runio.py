@@ -91,7 +91,12 @@ def _under_a_file(path: Path) -> str:
 def write_json(path: str | Path, data: Any) -> None:
     """Write ``data`` as indented strict JSON (no NaN, no infinity), atomically."""
     path = Path(path)
-    text = _json_text(data, path)
+    write_text(path, _json_text(data, path))
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` whole or not at all: into a temporary file beside ``path``, renamed."""
+    path = Path(path)
     temporary = path.with_name(f".{path.name}.partial.{_HOST}.{os.getpid()}")
     try:
         temporary.write_text(text)

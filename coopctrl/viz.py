@@ -14,7 +14,6 @@ import contextlib
 import copy
 import functools
 import io
-import os
 import signal
 import subprocess
 import sys
@@ -48,7 +47,7 @@ from .meshcat_page import (
 )
 from .model import TwoArmSystem
 from .robots import RobotDescription, configuration, load_model, resolve
-from .runio import RunRecord, ensure_writable, load_run
+from .runio import RunRecord, ensure_writable, load_run, write_text
 
 FRAME_RATE = 30.0  # [frames/s] of the animation keys; three.js interpolates between them
 STEP_MARKER_HOLD = 1.0  # [s] a parameter step is instantaneous; its marker stays this long
@@ -268,7 +267,7 @@ def play(
     if target is not None:
         scene = RecordedScene()
         _draw_scene(meshcat.Visualizer(window=SharedMeshes(scene.store)), record, system, **options)
-        _write_page(target, scene.html(_title(record)))
+        write_text(target, scene.html(_title(record)))
         return target
     server = start_viewer()
     try:
@@ -350,7 +349,7 @@ def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> 
     title = spec.name if spec is not None else description.urdf_path.stem
     lines = [f"{model.nv} joints, tool frame {description.tool_frame or '(none named)'}"]
     root.window.send(legend_command(root.path.lower(), title, lines))
-    _write_page(target, scene.html(title))
+    write_text(target, scene.html(title))
     return target
 
 
@@ -360,17 +359,6 @@ def _html_target(path: Path) -> Path:
         raise OutputError(f"--html '{path}' is a folder; give a file name", value=str(path))
     ensure_writable(path.parent)
     return path
-
-
-def _write_page(path: Path, page: str) -> None:
-    """Write the page whole: into a temporary file beside it, then renamed."""
-    temporary = path.with_name(f".{path.name}.partial.{os.getpid()}")
-    try:
-        temporary.write_text(page)
-        os.replace(temporary, path)
-    except OSError as error:
-        temporary.unlink(missing_ok=True)
-        raise OutputError(f"cannot write '{path}': {error.strerror or error}") from None
 
 
 def _mesh_corners(viewer: MeshcatVisualizer) -> np.ndarray:
