@@ -1,6 +1,6 @@
 """The plant: the true two-arm system, simulated, behind a measurement-only interface.
 
-Sign convention of the sensor (NOTES.md, "The sign of the contact force"): ``F_a`` is the
+Sign convention of the sensor (README "Conventions", "Sensor sign"): ``F_a`` is the
 wrench that the follower's tool applies *to the object*, in world axes,
 
     F_a = K_pp (x_a - x_c)                                              (eq 16)

@@ -12,7 +12,7 @@ and the control law eq 18 is
     M = Fdd_da - K_df Edot_f - K_pf E_f,  E_f = F_a - F_da.                   (eq 18)
 
 The sign of the J_a^T F_a term follows from the sensor convention, and U_f enters with a
-plus sign (as U_b in eq 7, NOTES.md). Since rhobar_1 x + rhobar_2 y = Hbar_a J_a^-1 (x -
+plus sign (as U_b in eq 7, README "Conventions"). Since rhobar_1 x + rhobar_2 y = Hbar_a J_a^-1 (x -
 Jdot_a J_a^-1 y), the first, second and last terms are one RNEA call on the nominal model.
 
 Redundant arms (n joints > m task coordinates, README "Redundant arms"): J_a^-1 becomes

@@ -2,7 +2,7 @@
 
     tau_b = Hbar_b* (qdd_db - K_db Edot - K_pb E + U_b) + nbar_b*              (eq 7)
 
-with E = q_b - q_db. Two sign readings differ from the print (NOTES.md): the nonlinear
+with E = q_b - q_db. Two sign readings differ from the print (README "Conventions"): the nonlinear
 term is compensated with +nbar_b* (the model is written H* qdd + n* = tau), and U_b enters
 with a plus sign, so that the closed loop reads Edd + K_db Edot + K_pb E = U_b + ... as
 in eq 8, 12 and 25. Hbar_b* and nbar_b* come from Pinocchio's RNEA on the controller's
