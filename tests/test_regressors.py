@@ -117,7 +117,7 @@ def test_apply_sets_values_and_leaves_other_systems_alone() -> None:
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_follower_regressor_is_inertia_times_alpha_plus_coriolis(seed: int) -> None:
-    """W_f P = H_a alpha + C_a (README "Conventions", adaptive term, on eq 19), at any acceleration alpha."""
+    """W_f P = H_a alpha + C_a at any acceleration alpha (README "Conventions", eq 19)."""
     rng = np.random.default_rng(seed)
     system = make_system()
     parameters = ParameterSet(system, _names("follower", CENTRAL, with_object=False))
