@@ -2,7 +2,8 @@
 
 The leader's base stands at the origin and the follower's 2.76 m away on the x axis
 (README "Open values of section 6"), the object's centre starts at (1.38, 0) and the
-follower's tool touches the object's contact frame, pressed slightly into it so that the sensor reads a squeeze.
+follower's tool touches the object's contact frame, pressed slightly into it so that the
+sensor reads a squeeze.
 """
 
 from __future__ import annotations
