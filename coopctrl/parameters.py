@@ -36,6 +36,24 @@ _FIRST_MOMENTS = ("mx", "my", "mz")
 
 
 @dataclass(frozen=True)
+class BodyBlock:
+    """The adapted parameters of one body, for laws that need them body by body.
+
+    ``indices`` are the body's positions in the parameter vector; ``B`` (10 x k) maps a
+    change of those parameters to the change of the body's dynamic parameters
+    pi = (m, m c, I about the body frame's origin, Pinocchio's order) in its own frame,
+    and ``standard`` says which description the body uses (module docstring).
+    """
+
+    role: str
+    body: str
+    kinds: tuple[str, ...]
+    indices: np.ndarray
+    B: np.ndarray
+    standard: bool
+
+
+@dataclass(frozen=True)
 class Parameter:
     """One inertial parameter: which arm model, which body, which kind."""
 
@@ -147,6 +165,8 @@ class ParameterSet:
         # Per role: list of (the joint's columns of the joint torque regressor, 10 x k
         # matrix A B, column indices in the role's block).
         self._blocks: dict[str, list[tuple[slice, np.ndarray, np.ndarray]]] = {}
+        #: The adapted parameters body by body (:class:`BodyBlock`), leader's first.
+        self.bodies: list[BodyBlock] = []
         for role in ("leader", "follower"):
             arm = system.arm(role)
             blocks = []
@@ -162,6 +182,16 @@ class ParameterSet:
                 regressor_columns = slice(10 * (joint - 1), 10 * joint)
                 blocks.append(
                     (regressor_columns, _placement_map(placement).dot(B), np.array(columns))
+                )
+                self.bodies.append(
+                    BodyBlock(
+                        role,
+                        body,
+                        tuple(selected[j].kind for j in columns),
+                        self.role_indices[role][columns],
+                        B,
+                        standard,
+                    )
                 )
             self._blocks[role] = blocks
         # Roles whose parameters all sit on one body, in order: W is that body's block.
@@ -218,6 +248,40 @@ class ParameterSet:
         for joint_columns, AB, columns in blocks:
             W[:, columns] = Y[:, joint_columns].dot(AB)
         return W
+
+    def momentum_regressors(
+        self, role: str, arm: Arm, q: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Y_p, Y_c with H(q) qd = Y_p p + (rest) and C(q, qd)^T qd = Y_c p + (rest).
+
+        The generalised momentum of the arm is p_i = S_i^T sum_j h_j over the bodies j that
+        joint i carries, with S_i joint i's motion subspace and h_j body j's spatial
+        momentum, both in world axes; its rate is tau - g + C^T qd with the i-th entry of
+        C^T qd equal to Sdot_i^T sum_j h_j (Sdot_i = v_i x S_i, Pinocchio's C, for which
+        Hdot = C + C^T). h_j is linear in the body's dynamic parameters (Pinocchio's
+        ``bodyRegressor`` at zero velocity and acceleration v_j gives I_j v_j), so both
+        regressors are exact: J_j^T X_j^* Y_h(v_j) A B and Jdot_j^T X_j^* Y_h(v_j) A B, with
+        J_j, Jdot_j the WORLD Jacobian of joint j and its rate (columns S_i, Sdot_i of the
+        joints that carry it) and A B the map of :meth:`regressor`.
+        """
+        size = self.size(role)
+        Y_p, Y_c = np.zeros((arm.nv, size)), np.zeros((arm.nv, size))
+        blocks = self._blocks[role]
+        if not blocks:
+            return Y_p, Y_c
+        model, data = arm.model, arm.data
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        zero = pin.Motion.Zero()
+        for joint_columns, AB, columns in blocks:
+            joint = joint_columns.start // 10 + 1
+            momentum = (
+                data.oMi[joint].toDualActionMatrix().dot(pin.bodyRegressor(zero, data.v[joint]))
+            ).dot(AB)
+            J = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.WORLD)
+            J_dot = pin.getJointJacobianTimeVariation(model, data, joint, pin.ReferenceFrame.WORLD)
+            Y_p[:, columns] += J.T.dot(momentum)
+            Y_c[:, columns] += J_dot.T.dot(momentum)
+        return Y_p, Y_c
 
 
 def _placement_map(placement: pin.SE3) -> np.ndarray:
