@@ -33,6 +33,7 @@ from .control import (
     make_controller,
 )
 from .control.cooperative import CooperativeController
+from .control.extended import ExtendedGains
 from .errors import CoopCtrlError, ScenarioError
 from .kinematics import solve_ik
 from .model import TwoArmSystem, build_system
@@ -129,6 +130,20 @@ SCHEMA: dict[str, Any] = {
     "robust": {"leader": _ROBUST, "follower": _ROBUST},
     "posture": dict.fromkeys(("K_p", "K_d")),
     "path_check": dict.fromkeys(("spacing", "min_manipulability")),
+    "extended": dict.fromkeys(
+        (
+            "coupling",
+            "contact_feedforward",
+            "projection",
+            "floor",
+            "composite",
+            "filter",
+            "regularization",
+            "gate",
+            "gate_adaptive",
+        )
+    )
+    | {"robust": {"leader": _ROBUST, "follower": _ROBUST}},
     "disturbance": [dict.fromkeys(("arm", "start", "end", "torque"))],
 }
 
@@ -242,6 +257,25 @@ def _terms(config: dict[str, Any], key: str) -> tuple[Sinusoid, ...]:
         amplitude, frequency = (_finite(value, key) for value in item)
         terms.append(Sinusoid(amplitude, frequency))
     return tuple(terms)
+
+
+def _extended_gains(config: dict[str, Any]) -> ExtendedGains:
+    """The ``[extended]`` table (the gains of ``extended``'s added terms), defaults filled."""
+    defaults = ExtendedGains()
+    values: dict[str, Any] = {}
+    for key in SCHEMA["extended"]:
+        if key == "robust":
+            continue
+        if key in ("projection", "gate_adaptive"):
+            value = _get(config, f"extended.{key}", getattr(defaults, key))
+            if not isinstance(value, bool):
+                raise ScenarioError(
+                    f"scenario key 'extended.{key}' must be true or false, got {value!r}"
+                )
+            values[key] = value
+        else:
+            values[key] = _number(config, f"extended.{key}", getattr(defaults, key))
+    return ExtendedGains(**values)
 
 
 @dataclass
@@ -498,12 +532,21 @@ def _build_run(config: dict[str, Any], controller_name: str, system: TwoArmSyste
     )
     robust_gains = {}
     for arm in ("leader", "follower"):
+        # ``extended`` may state robust gains of its own ([extended.robust.ARM]).
+        own = controller_name == "extended"
         robust_gains[arm] = RobustGains(
-            _number(config, f"robust.{arm}.eps"),
-            _number(config, f"robust.{arm}.b1"),
-            _number(config, f"robust.{arm}.b2", 0.0),
-            _number(config, f"robust.{arm}.b3", 0.0),
+            *(
+                _number(
+                    config,
+                    f"extended.robust.{arm}.{key}"
+                    if own and key in _get(config, f"extended.robust.{arm}", {})
+                    else f"robust.{arm}.{key}",
+                    default,
+                )
+                for key, default in (("eps", ...), ("b1", ...), ("b2", 0.0), ("b3", 0.0))
+            )
         )
+    extras = {"extended": _extended_gains(config)} if controller_name == "extended" else {}
     controller = make_controller(
         controller_name,
         nominal=nominal,
@@ -522,6 +565,7 @@ def _build_run(config: dict[str, Any], controller_name: str, system: TwoArmSyste
         ),
         posture_rest=q_a,
         rates=rates,
+        **extras,
     )
     return Run(
         str(config.get("name", "scenario")),

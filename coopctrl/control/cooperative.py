@@ -3,7 +3,9 @@
 - ``inverse-dynamics``: eq 7 and eq 18 with the fixed known estimates (panels a);
 - ``adaptive``: plus the adaptive terms U_b1, U_f1 and the law eq 29;
 - ``robust``: plus the robust terms U_b2, U_f2 of eq 31-33;
-- ``adaptive-robust``: both (panels b).
+- ``adaptive-robust``: both (panels b);
+- ``extended``: adaptive-robust plus the four terms beyond the paper of
+  :mod:`coopctrl.control.extended` (not one of the paper's panels).
 
 The adaptive term enters as U_b1 = -Hbar_b*^-1 W_b (Pbar_b - Phat_b) (eq 11-12), i.e. the
 torque gains W_b(q_b, qd_b, qdd_db) (Phat_b - Pbar_b); likewise U_f1 = -K_pp rhobar_1^-1
@@ -35,6 +37,7 @@ CONTROLLERS: dict[str, tuple[bool, bool]] = {
     "adaptive": (True, False),
     "robust": (False, True),
     "adaptive-robust": (True, True),
+    "extended": (True, True),
 }
 
 
@@ -214,9 +217,17 @@ def _index(columns: np.ndarray) -> slice | np.ndarray:
     return columns
 
 
-def make_controller(name: str, **kwargs) -> CooperativeController:
-    """The controller called ``name`` (one of :data:`CONTROLLERS`)."""
+def make_controller(name: str, *, extended=None, **kwargs) -> CooperativeController:
+    """The controller called ``name`` (one of :data:`CONTROLLERS`).
+
+    ``extended`` (:class:`~coopctrl.control.extended.ExtendedGains`) are the added terms'
+    gains of ``extended`` (defaults if None); the other controllers ignore it.
+    """
     if name not in CONTROLLERS:
         raise CoopCtrlError(f"unknown controller '{name}'; choose one of {', '.join(CONTROLLERS)}")
+    if name == "extended":
+        from .extended import ExtendedController
+
+        return ExtendedController(gains=extended, **kwargs)
     adaptive, robust = CONTROLLERS[name]
     return CooperativeController(adaptive=adaptive, robust=robust, **kwargs)

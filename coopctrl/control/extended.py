@@ -1,0 +1,446 @@
+"""The fifth controller, ``extended``: the paper's adaptive-robust law plus four terms.
+
+Beyond the paper (issue 14). Each term is one function or small class below; the
+derivation (what each does to the closed loops of eq 8, 12, 25 and to eq 27, and what is
+still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention of
+:mod:`coopctrl.plant`: F_a is the wrench the follower applies to the object, the leader
+(with the object) receives +J_c^T F_a, the follower -J_a^T F_a.
+
+1. :func:`coupling_torque` (leader, eq 7): tau_b gains -J_c(q_b)^T F_a, the measured
+   wrench through the contact Jacobian of the leader's model, so that the coupling term
+   -gamma F_a of eq 8 cancels instead of being left to the robust term.
+2. :func:`contact_acceleration` (follower, eq 18): the commanded joint acceleration gains
+   J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), i.e. tau_a gains Rbar = Hbar_a (J_a^-1 xdd_c +
+   d(J_a^-1)/dt xd_c), the R of eq 17, with xd_c = J_c qd_b measured and xdd_c = J_c qdd_db
+   + Jdot_c qd_b from the leader's *desired* acceleration.
+3. :class:`ProjectedCompositeLaw` with :class:`~coopctrl.control.consistency.ConsistentSet`
+   (eq 29): every update is projected, in Gamma's metric, onto the physically consistent
+   estimates (mass above a floor, central second moment positive; the pseudo-inertia for
+   bodies with first moments).
+4. :class:`MomentumPrediction` and :func:`composite_direction` (eq 29): the update gains a
+   term -Gamma^-1 Phi^T K e from the prediction error e = Phi Phat + c of each arm's
+   filtered generalised-momentum balance, which needs q, qd, the torques and the measured
+   wrench only (no joint acceleration, no force derivative beyond the measured rate).
+
+With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
+``adaptive-robust`` computes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import GainError, require_nonnegative, require_positive
+from ..model import Arm
+from ..parameters import ParameterSet
+from ..plant import Measurement, check_measurement
+from .adaptive import AdaptiveLaw
+from .consistency import ConsistentSet
+from .cooperative import ControlOutput, CooperativeController
+from .robust import robust_bound, robust_control
+
+
+@dataclass(frozen=True)
+class ExtendedGains:
+    """Gains of the four added terms (scenario table ``[extended]``).
+
+    - ``coupling``: weight of term 1 (1: the measured wrench cancels the coupling; 0: off).
+    - ``contact_feedforward``: weight of term 2 (1: R of eq 17 with qdd_db; 0: off).
+    - ``projection``: term 3 on or off; ``floor``: the margins as a fraction of the
+      initial estimate (m_min = floor m(0), and likewise the second moments).
+    - ``composite``: kappa [1/s], the rate of term 4 (0: off); ``filter``: lambda
+      [rad/s], the bandwidth of the prediction's low-pass filter; ``regularization``:
+      delta, the excitation (relative to the strongest) below which a direction of the
+      parameters is not identified; ``gate``: r0 [N m], the size of the part of the
+      prediction error no parameter can explain at which term 4's weight halves
+      (:func:`disturbance_gate`; 0: no gate); ``gate_adaptive``: whether the gate also
+      scales eq 29's own term (false: it gates term 4 only).
+    """
+
+    coupling: float = 1.0
+    contact_feedforward: float = 1.0
+    projection: bool = True
+    floor: float = 0.01
+    composite: float = 50.0
+    filter: float = 100.0
+    regularization: float = 1e-6
+    gate: float = 0.1
+    gate_adaptive: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("coupling", "contact_feedforward", "composite", "regularization", "gate"):
+            require_nonnegative(name, getattr(self, name), owner="ExtendedGains")
+        require_positive("filter", self.filter, owner="ExtendedGains")
+        if not 0.0 <= self.floor < 1.0:
+            raise GainError(f"ExtendedGains: floor must be in [0, 1), got {self.floor!r}")
+        for name in ("projection", "gate_adaptive"):
+            if not isinstance(getattr(self, name), bool):
+                raise GainError(
+                    f"ExtendedGains: {name} must be true or false, got {getattr(self, name)!r}"
+                )
+
+    @classmethod
+    def off(cls) -> ExtendedGains:
+        """Every added term off: the controller is ``adaptive-robust``."""
+        return cls(coupling=0.0, contact_feedforward=0.0, projection=False, composite=0.0)
+
+
+# ---------------------------------------------------------------------- term 1 (eq 7)
+
+
+def coupling_torque(J_c: np.ndarray, wrench: np.ndarray, weight: float = 1.0) -> np.ndarray:
+    """Term 1: -J_c(q_b)^T F_a, added to tau_b of eq 7.
+
+    The leader with the object obeys H_b* qdd_b + n_b* = tau_b + D_b + J_c^T F_a
+    (:mod:`coopctrl.plant`); with this torque the coupling in eq 8 becomes
+    Hbar_b*^-1 (J_c - Jbar_c)^T F_a, zero since the kinematics are known exactly.
+    Changes the leader's closed loop (eq 8, 12) only.
+    """
+    return -weight * J_c.T.dot(wrench)
+
+
+# --------------------------------------------------------------------- term 2 (eq 18)
+
+
+def contact_acceleration(
+    J_inv: np.ndarray,
+    J_dot: np.ndarray,
+    J_c: np.ndarray,
+    J_c_dot: np.ndarray,
+    v_leader: np.ndarray,
+    qdd_desired: np.ndarray,
+    weight: float = 1.0,
+) -> np.ndarray:
+    """Term 2: J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), added to the acceleration of eq 18.
+
+    xd_c = J_c qd_b is the contact point's measured twist, xdd_c = J_c qdd_db + Jdot_c qd_b
+    its acceleration with the leader's *desired* joint acceleration in place of the
+    unmeasured one. Through the follower's RNEA this adds Rbar = Hbar_a (J_a^-1 xdd_c +
+    d(J_a^-1)/dt xd_c), the R of eq 17, to tau_a (J_a^-1 is the damped pseudo-inverse J^+
+    of a redundant follower). Changes the follower's closed loop (eq 20): R there becomes
+    R - Rbar = H_a J_a^-1 J_c (qdd_b - qdd_db) + (H_a - Hbar_a)(...).
+    """
+    xd_c = J_c.dot(v_leader)
+    xdd_c = J_c.dot(qdd_desired) + J_c_dot.dot(v_leader)
+    return weight * J_inv.dot(xdd_c - J_dot.dot(J_inv.dot(xd_c)))
+
+
+# --------------------------------------------------------------------- term 4 (eq 29)
+
+
+class MomentumPrediction:
+    """Term 4's prediction error of one arm: its filtered generalised-momentum balance.
+
+    The arm's momentum p = H(q) qd obeys dp/dt = tau + D + f - g(q) + C(q, qd)^T qd, with
+    f the sensor's generalised force on it (+J_c^T F_a on the leader, -J_a^T F_a on the
+    follower) and D the unknown disturbance; p and beta = g - C^T qd are linear in the
+    parameters, p = Y_p P + p_r, beta = (Y_g - Y_c) P + beta_r
+    (:meth:`ParameterSet.momentum_regressors`). Over the control period ending at t_k,
+    with the torque tau_{k-1} held over it,
+
+        eps_k(theta) = (p_k - p_{k-1}) / T + (beta_k + beta_{k-1}) / 2 - tau_{k-1}
+                       - (f_k + f_{k-1}) / 2
+
+    is the balance's defect for parameters theta: D averaged over the period, plus the
+    trapezoid rule's O(T^2), at the true parameters. It is affine in theta,
+    eps_k = Psi_k theta + c_k. Both sides are low-passed by one filter
+    lambda / (s + lambda), discretised as y_k = y_{k-1} + a (x_k - y_{k-1}),
+    a = 1 - exp(-lambda T): Phi_k = LPF(Psi), c_f = LPF(c), and the prediction error is
+    e_k = Phi_k theta + c_f. (In continuous time Phi = lambda (Y_p - LPF(Y_p)) +
+    LPF(Y_g - Y_c), the filtered-regressor form of Slotine and Li; no joint acceleration
+    and no force derivative enter.)
+    """
+
+    def __init__(
+        self,
+        parameters: ParameterSet,
+        role: str,
+        arm: Arm,
+        period: float,
+        bandwidth: float,
+        nominal: np.ndarray,
+    ) -> None:
+        self.parameters = parameters
+        self.role = role
+        self.arm = arm
+        self.period = float(period)
+        self.coefficient = 1.0 - math.exp(-bandwidth * self.period)  # a
+        self.nominal = np.asarray(nominal, dtype=float)  # Pbar of this arm's parameters
+        self.columns = parameters.role_indices[role]
+        size, nv = parameters.size(role), arm.nv
+        self.Phi = np.zeros((nv, size))  # Phi_k, the filtered regressor
+        self.offset = np.zeros(nv)  # c_f
+        self._previous: tuple[np.ndarray, ...] | None = None
+
+    def reset(self) -> None:
+        """Forget the filter states (a new run)."""
+        self.Phi[:] = 0.0
+        self.offset[:] = 0.0
+        self._previous = None
+
+    def _sample(self, q: np.ndarray, v: np.ndarray, external: np.ndarray):
+        """p, beta of the nominal model and Y_p, Y_beta at one measurement."""
+        model, data = self.arm.model, self.arm.data
+        zero = np.zeros(self.arm.nv)
+        gravity = pin.computeGeneralizedGravity(model, data, q).copy()
+        momentum = pin.rnea(model, data, q, zero, v) - gravity  # Hbar(q) qd
+        coriolis = pin.computeCoriolisMatrix(model, data, q, v)
+        beta = gravity - coriolis.T.dot(v)
+        Y_g = self.parameters.regressor(self.role, self.arm, q, zero, zero)
+        Y_p, Y_c = self.parameters.momentum_regressors(self.role, self.arm, q, v)
+        return momentum, beta, Y_p, Y_g - Y_c, np.asarray(external, dtype=float)
+
+    def update(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        external: np.ndarray,
+        torque_previous: np.ndarray | None,
+    ) -> None:
+        """Take the measurement at t_k (and the torque held since t_{k-1}); filter."""
+        sample = self._sample(q, v, external)
+        previous, self._previous = self._previous, sample
+        if previous is None or torque_previous is None:
+            return
+        p, beta, Y_p, Y_b, f = sample
+        p0, beta0, Y_p0, Y_b0, f0 = previous
+        T = self.period
+        Psi = (Y_p - Y_p0) / T + 0.5 * (Y_b + Y_b0)
+        defect = (p - p0) / T + 0.5 * (beta + beta0) - torque_previous - 0.5 * (f + f0)
+        offset = defect - Psi.dot(self.nominal)
+        a = self.coefficient
+        self.Phi += a * (Psi - self.Phi)
+        self.offset += a * (offset - self.offset)
+
+    def error(self, estimate: np.ndarray) -> np.ndarray:
+        """e = Phi theta + c_f for this arm's parameters ``estimate``."""
+        return self.Phi.dot(estimate) + self.offset
+
+
+def composite_direction(
+    Phi: np.ndarray, error: np.ndarray, rates: np.ndarray, kappa: float, delta: float
+) -> np.ndarray:
+    """Term 4's contribution Phi^T K e to W^T mu in eq 29.
+
+    K = kappa (Phi Gamma^-1 Phi^T + nu 1)^-1 with nu = delta tr(Phi Gamma^-1 Phi^T):
+    where Phi has full column rank, Gamma^-1 Phi^T K Phi = kappa 1 for nu -> 0, so every
+    excited direction of the parameters converges at the rate kappa whatever the
+    parameters' scales, and one less excited than delta times the strongest is left
+    alone; K is positive semidefinite, which is what eq 27 needs.
+    """
+    if not kappa or not Phi.size:
+        return np.zeros(Phi.shape[1])
+    S = (Phi * rates).dot(Phi.T)
+    scale = float(np.trace(S))
+    if not scale > 0.0:
+        return np.zeros(Phi.shape[1])
+    nu = (delta + 1e-12) * scale
+    return kappa * Phi.T.dot(np.linalg.solve(S + nu * np.eye(len(S)), error))
+
+
+def disturbance_gate(Phi: np.ndarray, error: np.ndarray, r0: float) -> float:
+    """The weight w = 1 / (1 + (|r| / r0)^4) of the whole update of one arm's parameters.
+
+    r = e - Phi Phi^+ e is the part of the prediction error that no parameter error can
+    produce (a parameter error gives Phi P~, inside Phi's range): an unknown disturbance
+    shows in r, and while it acts term 4 (and with ``gate_adaptive`` eq 29's term too)
+    stops learning instead of fitting the disturbance. ``r0`` = 0 turns the gate off
+    (w = 1).
+    """
+    if not r0 or not Phi.size:
+        return 1.0
+    explained = Phi.dot(np.linalg.lstsq(Phi, error, rcond=None)[0])
+    residual = error - explained
+    ratio = float(residual.dot(residual)) / (r0 * r0)
+    return 1.0 / (1.0 + ratio * ratio)
+
+
+# --------------------------------------------------------------------- term 3 (eq 29)
+
+
+class ProjectedCompositeLaw(AdaptiveLaw):
+    """Eq 29 with terms 3 and 4: Phat_{k+1} = Proj_Gamma(Phat_k - T Gamma^-1 (W^T mu + Phi^T K e)).
+
+    :meth:`advance` takes W^T mu + Phi^T K e (as :class:`AdaptiveLaw` takes W^T mu) and
+    projects the Euler step onto ``consistent`` in Gamma's metric; for an estimate that
+    stays strictly consistent it is :class:`AdaptiveLaw`'s step exactly.
+    """
+
+    def __init__(
+        self,
+        initial: Sequence[float],
+        rates: Sequence[float],
+        consistent: ConsistentSet | None,
+    ) -> None:
+        super().__init__(initial, rates)
+        self.consistent = consistent
+        #: Control periods in which the projection moved the estimate.
+        self.projections = 0
+
+    def reset(self) -> None:
+        super().reset()
+        self.projections = 0
+
+    def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
+        previous = self.estimate
+        step = previous + dt * (-self.rates * projected)
+        if self.consistent is not None:
+            kept = self.consistent.project(step, previous, 1.0 / self.rates)
+            if kept is not step and not np.array_equal(kept, step):
+                self.projections += 1
+            step = kept
+        self.estimate = step
+        return self.estimate
+
+
+# ------------------------------------------------------------------------- controller
+
+
+class ExtendedController(CooperativeController):
+    """``adaptive-robust`` (eq 7, 18, 29, 31-33) with the four terms of this module.
+
+    Takes :class:`CooperativeController`'s arguments (adaptive and robust always on) and
+    ``gains`` (:class:`ExtendedGains`). Sees :class:`~coopctrl.plant.Measurement` only.
+    """
+
+    def __init__(self, *args, gains: ExtendedGains | None = None, **kwargs) -> None:
+        kwargs["adaptive"] = True
+        kwargs["robust"] = True
+        super().__init__(*args, **kwargs)
+        self.gains = gains or ExtendedGains()
+        consistent = None
+        if self.gains.projection and len(self.parameters):
+            consistent = ConsistentSet(
+                self.parameters, self.system, self.nominal_values, self.gains.floor
+            )
+        if self.law is not None:
+            self.law = ProjectedCompositeLaw(self.nominal_values, self.law.rates, consistent)
+        self.predictions = {
+            role: MomentumPrediction(
+                self.parameters,
+                role,
+                self.system.arm(role),
+                self.period,
+                self.gains.filter,
+                self.nominal_values[self.parameters.role_indices[role]],
+            )
+            for role in ("leader", "follower")
+            if self.parameters.size(role) and self.gains.composite
+        }
+        #: Term 4's gate weight w per arm at the last period (1: learning, 0: gated).
+        self.gate_weights: dict[str, float] = {}
+        self._torques: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        super().reset()
+        for prediction in self.predictions.values():
+            prediction.reset()
+        self._torques = None
+
+    def step(self, m: Measurement) -> ControlOutput:
+        """Torques for one control period from a measurement (then updates Phat)."""
+        check_measurement(m)
+        gains = self.gains
+        q_d, qd_d, qdd_d = self.leader_reference.evaluate(m.t)
+        F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
+        E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
+        E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
+        mu_b = E_dot + E_dot + self.position_gains.K_db * E
+        mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
+        U_b = robust_control(self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot))
+        U_f = robust_control(
+            self.robust_follower, mu_f, robust_bound(self.robust_follower, E_f, E_f_dot)
+        )
+        J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
+        _, J_c, J_c_dot = self.system.contact_kinematics(m.q_leader, m.v_leader)
+        tau_b = self.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
+        if gains.coupling:
+            tau_b = tau_b + coupling_torque(J_c, m.wrench, gains.coupling)
+        # Eq 18 with term 2's acceleration added to the commanded one (one RNEA call).
+        M = Fdd_d - self.force_gains.K_df * E_f_dot - self.force_gains.K_pf * E_f
+        beta = self.follower.joint_acceleration(J_inv, J_dot, M + U_f, m.wrench_rate, m.v_follower)
+        contact = None
+        if gains.contact_feedforward:
+            contact = contact_acceleration(
+                J_inv, J_dot, J_c, J_c_dot, m.v_leader, qdd_d, gains.contact_feedforward
+            )
+            beta = beta + contact
+        follower = self.follower.arm
+        tau_a = pin.rnea(follower.model, follower.data, m.q_follower, m.v_follower, beta) + J.T.dot(
+            m.wrench
+        )
+        estimate = self.law.estimate if self.law is not None else self.nominal_values.copy()
+        if self.law is not None:
+            tau_b, tau_a = self._adapt_extended(
+                m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
+            )
+        self._torques = (tau_b, tau_a)
+        return ControlOutput(
+            tau_b,
+            tau_a,
+            q_d,
+            F_d,
+            np.concatenate([E, E_f]),
+            np.concatenate([E_dot, E_f_dot]),
+            np.concatenate([U_b, U_f]),
+            estimate,
+        )
+
+    def _adapt_extended(
+        self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
+    ):
+        """W (Phat - Pbar) in the torques; eq 29 with term 4 and term 3 (the law)."""
+        delta = self.law.estimate - self.nominal_values
+        projected = np.zeros(len(self.parameters))
+        if self.parameters.size("leader"):
+            W_b = self.parameters.regressor(
+                "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
+            )
+            tau_b = tau_b + W_b.dot(delta[self._leader_columns])
+            projected[self._leader_columns] = W_b.T.dot(
+                self.leader.inverse_inertia(m.q_leader).dot(mu_b)
+            )
+        if self.parameters.size("follower"):
+            alpha = self.follower.joint_acceleration(
+                J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
+            )
+            if contact is not None:
+                alpha = alpha + contact  # W_f at the acceleration eq 18 now commands
+            W_f = self.parameters.regressor(
+                "follower", self.system.follower, m.q_follower, m.v_follower, alpha
+            )
+            tau_a = tau_a + W_f.dot(delta[self._follower_columns])
+            projected[self._follower_columns] = W_f.T.dot(
+                self.follower.inverse_inertia(m.q_follower).dot(
+                    J.T.dot(self.follower.stiffness * mu_f)
+                )
+            )
+        if self.predictions:
+            previous = self._torques
+            external = {"leader": J_c.T.dot(m.wrench), "follower": -J.T.dot(m.wrench)}
+            states = {"leader": (m.q_leader, m.v_leader), "follower": (m.q_follower, m.v_follower)}
+            for role, prediction in self.predictions.items():
+                columns = prediction.columns
+                torque = None if previous is None else previous[0 if role == "leader" else 1]
+                prediction.update(*states[role], external[role], torque)
+                error = prediction.error(self.law.estimate[columns])
+                direction = composite_direction(
+                    prediction.Phi,
+                    error,
+                    self.law.rates[columns],
+                    self.gains.composite,
+                    self.gains.regularization,
+                )
+                weight = disturbance_gate(prediction.Phi, error, self.gains.gate)
+                if self.gains.gate_adaptive:
+                    projected[columns] = weight * (projected[columns] + direction)
+                else:
+                    projected[columns] = projected[columns] + weight * direction
+                self.gate_weights[role] = weight
+        self.law.advance(projected, self.period)
+        return tau_b, tau_a
