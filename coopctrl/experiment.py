@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError
 from .metrics import compute_metrics
@@ -60,6 +61,11 @@ def execute(
         signals, list(run.controller.parameters.names), task.wrench_labels, log.diverged, task
     )
     metrics["path_check"] = run.path_report.as_dict()
+    if len(signals.get("t", ())):
+        # Logged estimates outside the physically consistent set (issue 14).
+        metrics["consistency_violations"] = consistency_violations(
+            run.controller.parameters, run.controller.system, signals["estimate"]
+        )
     metrics.update(lyapunov_summary)
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning
