@@ -62,6 +62,8 @@ from _common import (
     summarize,
 )
 
+from coopctrl.control import CONTROLLERS
+
 CONTROLLER = "adaptive-robust"
 PARAMETERS = ("object.mass", "object.Izz")
 MASSES = (4.0, 10.0, 20.0, 30.0, 40.0)  # [kg] true object mass
@@ -99,6 +101,7 @@ class Job:
     case: str
     overrides: tuple[str, ...]
     trajectory: bool
+    controller: str = CONTROLLER
 
 
 def _grid(quick: bool) -> dict[str, tuple[float, ...]]:
@@ -137,9 +140,10 @@ def overshoot(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_change: 
 def _simulate(job: tuple[Job, bool]) -> dict[str, Any]:
     spec, quick = job
     config = case_config(spec.case, spec.overrides, quick=quick)
-    outcome = run(config, CONTROLLER, trajectory=spec.trajectory)
+    outcome = run(config, spec.controller, trajectory=spec.trajectory)
     metrics, t_change = outcome.metrics, _change_time(config)
     result: dict[str, Any] = {"diverged": bool(metrics["diverged"]), "wall_s": outcome.wall_s}
+    result["consistency_violations"] = metrics.get("consistency_violations", 0)
     if result["diverged"]:
         result["diverged_at_s"] = metrics.get("steps", 0) * control_period(config)
         result["message"] = metrics.get("message", "")
@@ -213,14 +217,19 @@ def _plan(quick: bool) -> list[dict[str, Any]]:
     return plan
 
 
-def run_benchmark(*, quick: bool, jobs: int, command: str) -> tuple[dict[str, Any], dict]:
+def run_benchmark(
+    *, quick: bool, jobs: int, command: str, controller: str = CONTROLLER
+) -> tuple[dict[str, Any], dict]:
     """The results file's content and the sweep's estimate trajectories (for the figures)."""
     plan = _plan(quick)
     # Each distinct run is simulated once; a sweep point keeps its trajectory.
     wanted: dict[tuple[str, tuple[str, ...]], bool] = {}
     for item in plan:
         wanted[item["run_key"]] = wanted.get(item["run_key"], False) or item["kind"] == "gains"
-    work = [(Job(case, overrides, keep), quick) for (case, overrides), keep in wanted.items()]
+    work = [
+        (Job(case, overrides, keep, controller), quick)
+        for (case, overrides), keep in wanted.items()
+    ]
     start = time.perf_counter()
     results = dict(zip(wanted, parallel_map(_simulate, work, jobs), strict=True))
     wall = time.perf_counter() - start
@@ -246,7 +255,7 @@ def run_benchmark(*, quick: bool, jobs: int, command: str) -> tuple[dict[str, An
         "jobs": jobs,
         "scenario_sha256": scenario_sha256(),
         "settings": {
-            "controller": CONTROLLER,
+            "controller": controller,
             "duration_s": case_config(CASES[0], quick=quick)["duration"],
             "grid": _grid(quick),
             "rates": {case: case_config(case)["estimate"]["rates"] for case in CASES},
@@ -298,6 +307,8 @@ def summarize_case(records: list[dict[str, Any]], case: str) -> dict[str, Any]:
         "diverged": len(grid) - len(ok),
         "diverged_runs": [{**_where(r), "at_s": r["diverged_at_s"]} for r in grid if r["diverged"]],
         "eq34_warnings": sum("eq34_warning" in r for r in ok),
+        # Logged estimates outside the physically consistent set, over the case's grid.
+        "consistency_violations": sum(r.get("consistency_violations", 0) for r in grid),
         "max_position_error_m": summarize([r["max_position_error_m"] for r in ok]),
         "parameters": {},
     }
@@ -319,6 +330,7 @@ def summarize_case(records: list[dict[str, Any]], case: str) -> dict[str, Any]:
             "median_relative_error": float(np.median(errors)),
             # Diverged runs count as outside the band.
             "fraction_within_5_percent": sum(e <= TOLERANCE for e in errors) / len(grid),
+            "fraction_within_2_percent": sum(e <= 0.02 for e in errors) / len(grid),
             "time_within_5_percent_s": summarize(times),
         }
     return summary
@@ -401,7 +413,7 @@ def format_grid(data: dict[str, Any], case: str) -> str:
     rates = ", ".join(f"{rate:g}" for rate in settings["rates"][case])
     lines = [
         f"{case}: ratio = {settings['ratio'][case]}; Gamma^-1 = [{rates}];"
-        f" {settings['duration_s']:g} s of {CONTROLLER}",
+        f" {settings['duration_s']:g} s of {settings['controller']}",
         f"  err: final relative error; t5: time after which the estimate stays within 5 %"
         f" [s, {settings['time_within_5_percent_s'][case]}]; max e: peak position error [mm]",
     ]
@@ -432,13 +444,15 @@ def format_summary(data: dict[str, Any], case: str) -> str:
             f"  {name}: worst error {_percent(worst['value'])} (at {worst['mass']:g} kg,"
             f" {worst['Izz']:g} kg m^2, ratio {worst['ratio']:g}), median"
             f" {_percent(values['median_relative_error'])}; within 5 % at the end:"
-            f" {_percent(values['fraction_within_5_percent'])} of runs; t5 {timing}"
+            f" {_percent(values['fraction_within_5_percent'])} of runs (within 2 %:"
+            f" {_percent(values.get('fraction_within_2_percent', float('nan')))}); t5 {timing}"
         )
     errors = summary["max_position_error_m"]
     if errors["n"]:
         lines.append(
             f"  peak position error: median {_mm(errors['median'])} mm,"
-            f" max {_mm(errors['max'])} mm; eq 34 warnings in {summary['eq34_warnings']} runs"
+            f" max {_mm(errors['max'])} mm; eq 34 warnings in {summary['eq34_warnings']} runs;"
+            f" physically inconsistent estimates logged: {summary.get('consistency_violations')}"
         )
     diverged = ", ".join(
         f"({d['mass']:g} kg, {d['Izz']:g} kg m^2, ratio {d['ratio']:g}) at {d['at_s']:.2f} s"
@@ -699,6 +713,12 @@ def _comparable(data: dict[str, Any]) -> dict[str, Any]:
 def _parser() -> argparse.ArgumentParser:
     parser = results_parser(__doc__, "tiny 0.3 s grid (numbers moot)")
     parser.add_argument("--out", type=Path, help="write the PNG figures into this folder")
+    parser.add_argument(
+        "--controller",
+        default=CONTROLLER,
+        choices=list(CONTROLLERS),
+        help=f"the controller of every run (default {CONTROLLER})",
+    )
     return parser
 
 
@@ -711,7 +731,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         data = load_json(args.load)
     else:
         command = command_line("estimation.py", argv)
-        data, trajectories = run_benchmark(quick=args.quick, jobs=args.jobs, command=command)
+        data, trajectories = run_benchmark(
+            quick=args.quick, jobs=args.jobs, command=command, controller=args.controller
+        )
     print(format_report(data))
     if args.out:
         for path in write_figures(data, trajectories, args.out):
