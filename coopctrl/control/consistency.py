@@ -418,7 +418,16 @@ def consistency_violations(
     check = ConsistentSet(
         parameters, nominal, parameters.values(nominal), 0.0, require_inside=False
     )
-    return sum(not check.contains(row, strict=False) for row in rows)
+    bad = np.zeros(len(rows), dtype=bool)
+    for body in check.bodies:
+        theta = rows[:, body.indices]
+        for block in body.blocks:
+            size = block.A0.shape[0]
+            matrices = block.A0 + theta.dot(block.A.reshape(len(body.indices), -1)).reshape(
+                -1, size, size
+            )
+            bad |= np.linalg.eigvalsh(matrices)[:, 0] < 0.0
+    return int(bad.sum())
 
 
 __all__ = [

@@ -224,39 +224,39 @@ class MomentumPrediction:
 
 def composite_direction(
     Phi: np.ndarray, error: np.ndarray, rates: np.ndarray, kappa: float, delta: float
-) -> np.ndarray:
-    """Term 4's contribution Phi^T K e to W^T mu in eq 29.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Term 4's contribution Phi^T K e to W^T mu in eq 29, and the unexplained error r.
 
-    K = kappa (Phi Gamma^-1 Phi^T + nu 1)^-1 with nu = delta tr(Phi Gamma^-1 Phi^T):
-    where Phi has full column rank, Gamma^-1 Phi^T K Phi = kappa 1 for nu -> 0, so every
-    excited direction of the parameters converges at the rate kappa whatever the
-    parameters' scales, and one less excited than delta times the strongest is left
-    alone; K is positive semidefinite, which is what eq 27 needs.
+    K = kappa (S + nu 1)^-1 with S = Phi Gamma^-1 Phi^T and nu = delta tr(S): where Phi
+    has full column rank, Gamma^-1 Phi^T K Phi = kappa 1 for nu -> 0, so every excited
+    direction of the parameters converges at the rate kappa whatever the parameters'
+    scales, and a direction excited less than delta times the strongest is left alone;
+    K is positive semidefinite, which is what eq 27 needs. With y = (S + nu 1)^-1 e,
+    Phi^T K e = kappa Phi^T y, and r = e - S y = nu y is the part of e outside Phi's
+    range (to the same delta): what no parameter error can produce (one gives Phi P~).
     """
-    if not kappa or not Phi.size:
-        return np.zeros(Phi.shape[1])
+    if not Phi.size:
+        return np.zeros(Phi.shape[1]), np.zeros(len(error))
     S = (Phi * rates).dot(Phi.T)
     scale = float(np.trace(S))
     if not scale > 0.0:
-        return np.zeros(Phi.shape[1])
+        return np.zeros(Phi.shape[1]), np.zeros(len(error))
     nu = (delta + 1e-12) * scale
-    return kappa * Phi.T.dot(np.linalg.solve(S + nu * np.eye(len(S)), error))
+    y = np.linalg.solve(S + nu * np.eye(len(S)), error)
+    return kappa * Phi.T.dot(y), nu * y
 
 
-def disturbance_gate(Phi: np.ndarray, error: np.ndarray, r0: float) -> float:
-    """The weight w = 1 / (1 + (|r| / r0)^4) of the whole update of one arm's parameters.
+def disturbance_gate(unexplained: np.ndarray, r0: float) -> float:
+    """w = 1 / (1 + (|r| / r0)^4), the weight of term 4 (:func:`composite_direction`'s r).
 
-    r = e - Phi Phi^+ e is the part of the prediction error that no parameter error can
-    produce (a parameter error gives Phi P~, inside Phi's range): an unknown disturbance
-    shows in r, and while it acts term 4 (and with ``gate_adaptive`` eq 29's term too)
-    stops learning instead of fitting the disturbance. ``r0`` = 0 turns the gate off
-    (w = 1).
+    An unknown disturbance shows in r, the part of the prediction error that no
+    parameter error can produce; while it acts term 4 (and with ``gate_adaptive`` eq 29's
+    term too) stops learning instead of fitting the disturbance. ``r0`` = 0 turns the
+    gate off (w = 1).
     """
-    if not r0 or not Phi.size:
+    if not r0:
         return 1.0
-    explained = Phi.dot(np.linalg.lstsq(Phi, error, rcond=None)[0])
-    residual = error - explained
-    ratio = float(residual.dot(residual)) / (r0 * r0)
+    ratio = float(unexplained.dot(unexplained)) / (r0 * r0)
     return 1.0 / (1.0 + ratio * ratio)
 
 
@@ -429,14 +429,14 @@ class ExtendedController(CooperativeController):
                 torque = None if previous is None else previous[0 if role == "leader" else 1]
                 prediction.update(*states[role], external[role], torque)
                 error = prediction.error(self.law.estimate[columns])
-                direction = composite_direction(
+                direction, unexplained = composite_direction(
                     prediction.Phi,
                     error,
                     self.law.rates[columns],
                     self.gains.composite,
                     self.gains.regularization,
                 )
-                weight = disturbance_gate(prediction.Phi, error, self.gains.gate)
+                weight = disturbance_gate(unexplained, self.gains.gate)
                 if self.gains.gate_adaptive:
                     projected[columns] = weight * (projected[columns] + direction)
                 else:
