@@ -343,3 +343,14 @@ def test_extended_reads_its_own_table_and_robust_gains():
 def test_bad_extended_gains_are_refused(override, error):
     with pytest.raises(error):
         build_run(apply_overrides(load_config("fig2"), [override]), "extended")
+
+
+def test_the_command_line_runs_extended_in_the_python_loop(tmp_path, capsys):
+    from coopctrl.cli import main
+
+    argv = ["run", "fig2", "--controller", "extended", "--until", "0.05"]
+    assert main([*argv, "--out", str(tmp_path), "--quiet"]) == 0
+    metrics = (tmp_path / "fig2" / "extended" / "metrics.json").read_text()
+    assert '"engine": "python"' in metrics and '"consistency_violations": 0' in metrics
+    assert main([*argv, "--engine", "compiled", "--out", str(tmp_path)]) == 2
+    assert "ExtendedController" in capsys.readouterr().err

@@ -20,7 +20,9 @@ still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention
 4. :class:`MomentumPrediction` and :func:`composite_direction` (eq 29): the update gains a
    term -Gamma^-1 Phi^T K e from the prediction error e = Phi Phat + c of each arm's
    filtered generalised-momentum balance, which needs q, qd, the torques and the measured
-   wrench only (no joint acceleration, no force derivative beyond the measured rate).
+   wrench only (no joint acceleration, no force derivative at all), weighted by
+   :func:`disturbance_gate`: it stops learning while the prediction error has a part no
+   parameter error can produce (an unknown disturbance).
 
 With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
 ``adaptive-robust`` computes.
