@@ -23,6 +23,10 @@ Every run counts the logged estimates that are not physically consistent
 (:func:`coopctrl.control.consistency.consistency_violations`) and the periods in which
 the projection acted. All runs use the Python loop (``extended`` runs nowhere else).
 
+``--figure DIR`` also runs fig2 and fig3 with both controllers once more and writes
+``DIR/extended_vs_adaptive_robust.png``: force errors, position errors and estimates of
+adaptive-robust against extended, disturbance windows shaded.
+
 Usage:
     .venv/bin/python benchmarks/extended.py --save benchmarks/results/extended.json
     .venv/bin/python benchmarks/extended.py --section paper --jobs 1
@@ -35,6 +39,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -162,6 +167,19 @@ def measure(item: dict[str, Any]) -> dict[str, Any]:
     t, estimate, truth = signals["t"], signals["estimate"], signals["true_parameters"]
     last = t >= t[-1] - 3.0
     relative = np.abs(estimate - truth) / np.abs(truth)
+    if item.get("keep"):
+        error = task.position_error(signals["object_pose"], signals["object_pose_desired"])
+        rows = slice(None, None, 5)
+        result["trajectory"] = {
+            "t": t[rows],
+            "force_error": (signals["wrench"] - signals["wrench_desired"])[rows],
+            "position_error": error[rows],
+            "estimate": estimate[rows],
+            "true_parameters": truth[rows],
+            "names": names,
+            "labels": list(task.wrench_labels),
+            "windows": run.disturbance_windows,
+        }
     result.update(
         rms_position_error_m=metrics["rms_position_error_m"],
         max_position_error_m=metrics["max_position_error_m"],
@@ -337,10 +355,68 @@ def format_report(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plot_comparison(runs: list[dict[str, Any]], path) -> None:
+    """adaptive-robust against extended on fig2 and fig3: forces, position, estimates."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = ("fig2", "fig3")
+    figure, axes = plt.subplots(5, 2, figsize=(12, 13), sharex=True)
+    colours = {"adaptive-robust": "tab:orange", "extended": "tab:blue"}
+    for column, case in enumerate(cases):
+        for r in runs:
+            if r["case"] != case or "trajectory" not in r:
+                continue
+            data, colour = r["trajectory"], colours[r["controller"]]
+            t = data["t"]
+            for row, label in enumerate(("F_x", "F_y", "T_z")):
+                index = data["labels"].index(label)
+                axes[row, column].plot(
+                    t, data["force_error"][:, index], colour, lw=0.8, label=r["controller"]
+                )
+                axes[row, column].set_ylabel(f"{label} error [{'N m' if label == 'T_z' else 'N'}]")
+            axes[3, column].semilogy(
+                t,
+                1e3 * np.maximum(data["position_error"], 1e-6),
+                colour,
+                lw=0.8,
+                label=r["controller"],
+            )
+            axes[3, column].set_ylabel("position error [mm]")
+            for index, name in enumerate(data["names"]):
+                relative = data["estimate"][:, index] / data["true_parameters"][:, index]
+                style = "-" if index == 0 else "--"
+                axes[4, column].plot(
+                    t,
+                    relative,
+                    colour,
+                    ls=style,
+                    lw=0.9,
+                    label=f"{r['controller']}: {name.split('.', 1)[1]}",
+                )
+            for start, end, _ in data["windows"]:
+                for axis in axes[:, column]:
+                    axis.axvspan(start, end, color="tab:red", alpha=0.06, lw=0)
+        axes[4, column].set_ylabel("estimate / truth")
+        axes[4, column].set_ylim(0.5, 1.5)
+        axes[4, column].set_xlabel("t [s]")
+        axes[0, column].set_title(f"{case}: adaptive-robust against extended")
+        for axis in axes[:, column]:
+            axis.grid(alpha=0.3)
+        axes[0, column].legend(fontsize=8)
+        axes[4, column].legend(fontsize=7, ncol=2)
+    figure.tight_layout()
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = results_parser(__doc__, "0.3 s runs that only prove the script works")
     parser.add_argument("--section", action="append", choices=SECTIONS, help="run only these")
+    parser.add_argument("--figure", type=Path, help="write the comparison figure here")
     args = parser.parse_args(argv)
     if args.load:
         data = load_json(args.load)
@@ -364,6 +440,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(format_report(data))
     if args.save:
         save_json(args.save, data)
+    if args.figure:
+        plan = [
+            {
+                "section": "figure",
+                "label": case,
+                "case": case,
+                "controller": controller,
+                "overrides": [],
+                "seed": None,
+                "keep": True,
+            }
+            for case in ("fig2", "fig3")
+            for controller in CONTROLLERS
+        ]
+        args.figure.mkdir(parents=True, exist_ok=True)
+        path = args.figure / "extended_vs_adaptive_robust.png"
+        plot_comparison(parallel_map(measure, plan, args.jobs), path)
+        print(f"figure -> {path}", file=sys.stderr)
     return 0
 
 

@@ -193,7 +193,8 @@ def test_spatial_quick_runs_every_case_and_controller(spatial, tmp_path, capsys)
     assert all(not record["diverged"] for record in data["runs"])
     assert set(data["acceptance"]) == set(spatial.CASES)
     table = capsys.readouterr().out
-    assert table.count("| ur5_box |") == 4 and table.count("| panda_box |") == 4
+    rows = len(spatial.CONTROLLERS)
+    assert table.count("| ur5_box |") == rows and table.count("| panda_box |") == rows
 
 
 def test_spatial_readme_table_is_the_committed_results(spatial, spatial_committed):
