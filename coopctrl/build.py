@@ -26,6 +26,7 @@ from .control import (
     make_controller,
 )
 from .control.cooperative import CooperativeController
+from .control.extended import ExtendedGains
 from .errors import CoopCtrlError, PlantError, ScenarioError, ScenarioValueError
 from .keys import numbers
 from .kinematics import solve_ik
@@ -395,8 +396,8 @@ def _check_plant(plant: object, nominal: TwoArmSystem) -> None:
 def _controller(
     scenario, name, nominal, parameters, reference, force_path, stiffness, q_a, rates
 ) -> CooperativeController:
-    robust = scenario.robust
     gains = scenario.gains
+    extras = {"extended": _extended_gains(scenario)} if name == "extended" else {}
     return make_controller(
         name,
         nominal=nominal,
@@ -407,15 +408,31 @@ def _controller(
         period=scenario.control_period,
         position_gains=PositionGains(gains.K_db, gains.K_pb),
         force_gains=ForceGains(gains.K_df, gains.K_pf),
-        robust_leader=RobustGains(
-            robust.leader.eps, robust.leader.b1, robust.leader.b2, robust.leader.b3
-        ),
-        robust_follower=RobustGains(
-            robust.follower.eps, robust.follower.b1, robust.follower.b2, robust.follower.b3
-        ),
+        robust_leader=_robust_gains(scenario, name, "leader"),
+        robust_follower=_robust_gains(scenario, name, "follower"),
         posture=PostureGains(scenario.posture.K_p, scenario.posture.K_d),
         posture_rest=q_a,
         rates=rates,
+        **extras,
+    )
+
+
+def _robust_gains(scenario, name: str, arm: str) -> RobustGains:
+    """[robust.ARM], with ``extended``'s own [extended.robust.ARM] values where it states them."""
+    paper = getattr(scenario.robust, arm)
+    own = getattr(scenario.extended.robust, arm) if name == "extended" else None
+    values = [
+        getattr(paper, key) if own is None or getattr(own, key) is None else getattr(own, key)
+        for key in ("eps", "b1", "b2", "b3")
+    ]
+    return RobustGains(*values)
+
+
+def _extended_gains(scenario) -> ExtendedGains:
+    """The gains of ``extended``'s added terms, from [extended]."""
+    table = scenario.extended
+    return ExtendedGains(
+        **{name: getattr(table, name) for name in ExtendedGains.__dataclass_fields__}
     )
 
 

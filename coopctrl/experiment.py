@@ -21,6 +21,7 @@ import numpy as np
 from . import budget as sizes
 from .budget import Budget
 from .build import Run, build_run, system_from_scenario
+from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
 from .metrics import compute_metrics
@@ -197,6 +198,11 @@ def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -
     names = list(run.controller.parameters.names)
     metrics = compute_metrics(signals, names, task.wrench_labels, diverged, task)
     metrics["path_check"] = run.path_report.as_dict()
+    if len(signals.get("t", ())):
+        # Logged estimates outside the physically consistent set (issue 14).
+        metrics["consistency_violations"] = consistency_violations(
+            run.controller.parameters, run.controller.system, signals["estimate"]
+        )
     metrics.update(_lyapunov_summary(run, signals))
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning

@@ -152,6 +152,21 @@ class Vector(Kind):
 
 
 @dataclass(frozen=True)
+class Flag(Kind):
+    """true or false."""
+
+    expected: str = "true or false"
+
+    def parse(self, value: Any, key: str) -> bool:
+        if not isinstance(value, bool):
+            raise ScenarioValueError(key, value, self.expected)
+        return value
+
+    def schema(self) -> dict[str, Any]:
+        return {"type": "boolean"}
+
+
+@dataclass(frozen=True)
 class Text(Kind):
     """A string; one of ``choices`` when they are given."""
 

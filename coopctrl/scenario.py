@@ -39,6 +39,7 @@ from .keys import (
     FINITE,
     NONNEGATIVE,
     POSITIVE,
+    Flag,
     Label,
     Names,
     Number,
@@ -301,6 +302,54 @@ class RobustTable(Table):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ExtendedRobustArmTable(Table):
+    DOC = "extended's own robust gains for one arm; a key left out takes [robust]'s."
+
+    eps: float | None = key(POSITIVE, None, doc="boundary layer of eq 31")
+    b1: float | None = key(NONNEGATIVE, None, doc="constant bound of rho")
+    b2: float | None = key(NONNEGATIVE, None, doc="bound of rho per |X|")
+    b3: float | None = key(NONNEGATIVE, None, doc="bound of rho per |Y|")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExtendedRobustTable(Table):
+    DOC = "extended's own robust gains (docs/extended.md)."
+
+    leader: ExtendedRobustArmTable = table(ExtendedRobustArmTable, doc="arm b")
+    follower: ExtendedRobustArmTable = table(ExtendedRobustArmTable, doc="arm a")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExtendedTable(Table):
+    DOC = "Gains of the controller `extended` (docs/extended.md); the paper's four ignore them."
+
+    coupling: float = key(NONNEGATIVE, 1.0, doc="term 1: weight of -J_c^T F_a in eq 7 (0: off)")
+    contact_feedforward: float = key(
+        NONNEGATIVE, 1.0, doc="term 2: weight of R of eq 17 from qdd_db (0: off)"
+    )
+    projection: bool = key(Flag(), True, doc="term 3: keep every estimate physically consistent")
+    floor: float = key(
+        NONNEGATIVE, 0.01, doc="mass and second moments stay above this share of their start"
+    )
+    composite: float = key(NONNEGATIVE, 50.0, unit="1/s", doc="term 4: kappa (0: off)")
+    filter: float = key(
+        POSITIVE, 100.0, unit="rad/s", doc="lambda of the prediction error's low-pass filter"
+    )
+    regularization: float = key(
+        NONNEGATIVE, 1e-6, doc="delta: directions excited under it (relative) are not learnt"
+    )
+    gate: float = key(
+        NONNEGATIVE, 0.1, unit="N m", doc="r0: unexplained error that halves term 4 (0: no gate)"
+    )
+    gate_adaptive: bool = key(Flag(), False, doc="whether the gate also scales eq 29's own term")
+    robust: ExtendedRobustTable = table(ExtendedRobustTable)
+
+    def check(self, where: str) -> None:
+        if not self.floor < 1.0:
+            raise ScenarioValueError(f"{where}floor", self.floor, "a share below 1")
+
+
+@dataclass(frozen=True, kw_only=True)
 class PostureTable(Table):
     DOC = "Null-space posture of a redundant follower: xi = -K_p (q - q_rest) - K_d qd."
 
@@ -358,6 +407,7 @@ class Scenario(Table):
     gains: GainsTable = table(GainsTable, required=True)
     robust: RobustTable = table(RobustTable, required=True)
     posture: PostureTable = table(PostureTable)
+    extended: ExtendedTable = table(ExtendedTable)
     path_check: PathCheckTable = table(PathCheckTable)
     disturbance: tuple[DisturbanceTable, ...] = tables(DisturbanceTable)
 
