@@ -176,11 +176,22 @@ class CooperativeController:
         )
 
     def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
-        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29.
+        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
+        tau_b, tau_a, projected = self._adaptive_terms(
+            m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a
+        )
+        self.law.advance(projected, self.period)
+        return tau_b, tau_a
+
+    def _adaptive_terms(
+        self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a, extra_alpha=None
+    ):
+        """The torques with W (Phat - Pbar) added, and W^T mu of eq 29.
 
         Eq 29 needs W^T mu only. Hbar is symmetric, so (Hbar_b^-1 W_b)^T mu_b is
         W_b^T (Hbar_b^-1 mu_b) and (K_pp J_a Hbar_a^-1 W_f)^T mu_f is
-        W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed.
+        W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed. ``extra_alpha`` is added
+        to the follower's alpha (a law that commands more acceleration, as ``extended``).
         """
         delta = self.law.estimate - self.nominal_values
         # W^T mu; W's rows are the leader's joints, then the follower's task coordinates.
@@ -197,6 +208,8 @@ class CooperativeController:
             alpha = self.follower.joint_acceleration(
                 J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
             )
+            if extra_alpha is not None:
+                alpha = alpha + extra_alpha
             W_f = self.parameters.regressor(
                 "follower", self.system.follower, m.q_follower, m.v_follower, alpha
             )
@@ -206,8 +219,7 @@ class CooperativeController:
                     J.T.dot(self.follower.stiffness * mu_f)
                 )
             )
-        self.law.advance(projected, self.period)
-        return tau_b, tau_a
+        return tau_b, tau_a, projected
 
 
 def _index(columns: np.ndarray) -> slice | np.ndarray:

@@ -397,31 +397,10 @@ class ExtendedController(CooperativeController):
         self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
     ):
         """W (Phat - Pbar) in the torques; eq 29 with term 4 and term 3 (the law)."""
-        delta = self.law.estimate - self.nominal_values
-        projected = np.zeros(len(self.parameters))
-        if self.parameters.size("leader"):
-            W_b = self.parameters.regressor(
-                "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
-            )
-            tau_b = tau_b + W_b.dot(delta[self._leader_columns])
-            projected[self._leader_columns] = W_b.T.dot(
-                self.leader.inverse_inertia(m.q_leader).dot(mu_b)
-            )
-        if self.parameters.size("follower"):
-            alpha = self.follower.joint_acceleration(
-                J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
-            )
-            if contact is not None:
-                alpha = alpha + contact  # W_f at the acceleration eq 18 now commands
-            W_f = self.parameters.regressor(
-                "follower", self.system.follower, m.q_follower, m.v_follower, alpha
-            )
-            tau_a = tau_a + W_f.dot(delta[self._follower_columns])
-            projected[self._follower_columns] = W_f.T.dot(
-                self.follower.inverse_inertia(m.q_follower).dot(
-                    J.T.dot(self.follower.stiffness * mu_f)
-                )
-            )
+        # W at the acceleration eq 18 now commands (the contact feed-forward included).
+        tau_b, tau_a, projected = self._adaptive_terms(
+            m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a, contact
+        )
         if self.predictions:
             previous = self._torques
             external = {"leader": J_c.T.dot(m.wrench), "follower": -J.T.dot(m.wrench)}
