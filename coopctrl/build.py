@@ -43,6 +43,7 @@ from .reference import (
 )
 from .scenario import Scenario
 from .simulate import require_loop_plant
+from .uncertainty import Uncertainty
 
 
 @dataclass
@@ -64,6 +65,8 @@ class Run:
     rates: np.ndarray
     path_report: PathReport
     system: TwoArmSystem
+    #: What the loop puts between plant and controller (the scenario's ``[uncertainty]``).
+    uncertainty: Uncertainty
 
     @property
     def name(self) -> str:
@@ -201,6 +204,7 @@ def build_run(
         rates,
         report,
         built,
+        uncertainty_of(scenario),
     )
 
 
@@ -375,16 +379,35 @@ def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
         disturbance=PulseDisturbance(pulses, nb, na) if pulses else None,
         changes=changes,
         substeps=scenario.plant_substeps,
+        uncertainty=uncertainty_of(scenario),
     )
     windows = [(start, end, arm) for arm, start, end, _ in pulses]
     return plant, windows, [change.t for change in changes]
 
 
+def uncertainty_of(scenario: Scenario) -> Uncertainty:
+    """The scenario's ``[uncertainty]`` table as the loop takes it."""
+    table = scenario.uncertainty
+    return Uncertainty(
+        table.force_noise,
+        table.torque_noise,
+        table.force_bias,
+        table.torque_bias,
+        table.encoder_resolution,
+        table.delay_periods,
+        table.torque_limit,
+        table.seed,
+    )
+
+
 def _check_plant(plant: object, nominal: TwoArmSystem) -> None:
-    """A plant given to :func:`build_run`: one the loop can drive, with the scenario's arms."""
+    """A plant given to :func:`build_run`: one the loop can drive, with the scenario's arms
+    (its true system's, or for a plant that reports none, its measurement's)."""
     require_loop_plant(plant)
+    system = getattr(plant, "system", None)
+    measured = None if isinstance(system, TwoArmSystem) else plant.measure()
     for role in ("leader", "follower"):
-        nv = plant.system.arm(role).nv
+        nv = system.arm(role).nv if measured is None else len(getattr(measured, f"q_{role}"))
         if nv != nominal.arm(role).nv:
             raise PlantError(
                 f"the plant's {role} has {nv} joints, the scenario's {nominal.arm(role).nv}",

@@ -33,7 +33,13 @@ from .control.adaptive import AdaptiveLaw
 from .control.cooperative import CooperativeController
 from .control.follower import FollowerForceControl
 from .control.leader import LeaderPositionControl
-from .errors import CoopCtrlError, DimensionError, ReachabilityError, StateError
+from .errors import (
+    CoopCtrlError,
+    DimensionError,
+    DivergenceError,
+    ReachabilityError,
+    StateError,
+)
 from .kinematics import FrameState
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
@@ -87,44 +93,99 @@ def available() -> bool:
     return _loop is not None
 
 
+#: What a Python subclass may override, by coopctrl class: the core calls back into
+#: Python for these methods only (core/hooks.hpp) and runs the rest compiled.
+OVERRIDABLE: dict[type, tuple[str, ...]] = {
+    SimulatedPlant: ("external_torque",),
+    CooperativeController: ("robust_term",),
+    LeaderPositionControl: ("torque",),
+    FollowerForceControl: ("torque",),
+    AdaptiveLaw: ("advance",),
+}
+
+
 def unsupported(plant: object, controller: object) -> str | None:
-    """Why the compiled loop cannot run this plant and controller, or None if it can."""
+    """Why the compiled loop cannot run this plant and controller, or None if it can.
+
+    A plant that is not a :class:`~coopctrl.plant.SimulatedPlant` is a foreign plant, run
+    through its ``measure`` and ``step`` (:func:`foreign`).
+    """
     if _loop is None:
         return _IMPORT_ERROR
-    reason = _foreign(plant, SimulatedPlant, "the plant is") or _foreign(
-        controller, CooperativeController, "the controller is"
+    own_plant = isinstance(plant, SimulatedPlant)
+    reason = (_subclass(plant, SimulatedPlant, "the plant") if own_plant else None) or _subclass(
+        controller, CooperativeController, "the controller"
     )
     if reason:
         return reason
-    for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
-        if system.task.name != controller.system.task.name:
-            return f"the {whose}'s task space differs from the controller's"
+    systems = [(controller.system, "controller")]
+    if own_plant:
+        systems.append((plant.system, "plant"))
+        if plant.system.task.name != controller.system.task.name:
+            return "the plant's task space differs from the controller's"
     reference = controller.leader_reference
     if type(reference) not in _REFERENCES:
         return (
             f"the leader reference is a {type(reference).__name__}, not coopctrl's"
             " LeaderReference or SpatialLeaderReference"
         )
-    parts = [
-        (controller.leader, LeaderPositionControl, "the leader's control is"),
-        (controller.follower, FollowerForceControl, "the follower's control is"),
+    for value, kind, what in (
         (controller.force_reference, TaskReference, "the force reference is"),
         (controller.parameters, ParameterSet, "the parameters are"),
         (reference.object_path, TaskReference, "the object's path is"),
+    ):
+        reason = _foreign(value, kind, what)
+        if reason:
+            return reason
+    parts = [
+        (controller.leader, LeaderPositionControl, "the leader's control"),
+        (controller.follower, FollowerForceControl, "the follower's control"),
     ]
     if controller.law is not None:
-        parts.append((controller.law, AdaptiveLaw, "the adaptive law is"))
+        parts.append((controller.law, AdaptiveLaw, "the adaptive law"))
     for value, kind, what in parts:
-        reason = _foreign(value, kind, what)
+        reason = _subclass(value, kind, what)
         if reason:
             return reason
     if reference.system is not controller.system:
         return "the leader reference solves its IK on another model than the controller's"
-    for system, whose in ((plant.system, "plant"), (controller.system, "controller")):
+    for system, whose in systems:
         for arm in (system.leader, system.follower):
             reason = _model_unsupported(arm.model)
             if reason:
                 return f"the {whose}'s {arm.name}: {reason}"
+    return None
+
+
+def overridden(value: object, kind: type) -> list[str]:
+    """The methods of ``kind`` that ``value``'s class (a subclass of ``kind``) redefines."""
+    names: list[str] = []
+    for cls in type(value).__mro__:
+        if cls is kind:
+            break
+        names += [
+            name
+            for name, attribute in vars(cls).items()
+            if not name.startswith("__")
+            and callable(getattr(kind, name, None))
+            and (callable(attribute) or isinstance(attribute, (staticmethod, classmethod)))
+            and name not in names
+        ]
+    return names
+
+
+def _subclass(value: object, kind: type, subject: str) -> str | None:
+    """Why the core cannot run ``value`` (``subject`` names it): not a ``kind``, or a
+    subclass that overrides more than :data:`OVERRIDABLE` allows."""
+    if not isinstance(value, kind):
+        return f"{subject} is a {type(value).__name__}, not coopctrl's {kind.__name__}"
+    extra = [name for name in overridden(value, kind) if name not in OVERRIDABLE[kind]]
+    if extra:
+        allowed = ", ".join(OVERRIDABLE[kind])
+        return (
+            f"{subject} ({type(value).__name__}) overrides {', '.join(extra)}; the compiled"
+            f" loop calls back into Python for {allowed} only"
+        )
     return None
 
 
@@ -136,6 +197,30 @@ def _foreign(value: object, kind: type, subject: str) -> str | None:
     if type(value) is kind:
         return None
     return f"{subject} a {type(value).__name__}, not coopctrl's {kind.__name__}"
+
+
+def hooks(controller: CooperativeController) -> dict[str, Callable]:
+    """The Python callables the core calls back for what ``controller``'s classes override
+    (core/hooks.hpp): by hook name, each taking the core's arguments."""
+    out: dict[str, Callable] = {}
+    law = controller.law
+    if law is not None and "advance" in overridden(law, AdaptiveLaw):
+
+        def adaptive_update(estimate, projected, dt):
+            law.estimate = estimate
+            law.advance(projected, dt)
+            return law.estimate
+
+        out["adaptive_update"] = adaptive_update
+    if "robust_term" in overridden(controller, CooperativeController):
+        out["robust_term"] = lambda arm, mu, X, Y: controller.robust_term(
+            ("leader", "follower")[arm], mu, X, Y
+        )
+    if "torque" in overridden(controller.leader, LeaderPositionControl):
+        out["leader_torque"] = controller.leader.torque
+    if "torque" in overridden(controller.follower, FollowerForceControl):
+        out["follower_torque"] = controller.follower.torque
+    return out
 
 
 def _model_unsupported(model: pin.Model) -> str | None:
@@ -201,19 +286,21 @@ def arm_model(model: pin.Model, frames: Sequence[int]):
 def _blocks(controller: CooperativeController, role: str) -> list:
     """The ParameterSet's regressor blocks of ``role``: (joint, A B, columns)."""
     return [
-        (joint_columns.start // 10 + 1, np.ascontiguousarray(AB), [int(c) for c in columns])
-        for joint_columns, AB, columns in controller.parameters._blocks[role]
+        (joint, np.ascontiguousarray(AB), columns)
+        for joint, AB, columns in controller.parameters.regressor_blocks(role)
     ]
 
 
 def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
     robust = controller.robust
     law = controller.law
+    # A foreign plant's own settings are its own: the core's plant then stands idle.
+    own = plant if isinstance(plant, SimulatedPlant) else None
     settings = {
-        "sensor_stiffness": plant.stiffness,
-        "substeps": int(plant.substeps),
-        "max_speed": float(plant.max_speed),
-        "max_deflection": float(plant.max_deflection),
+        "sensor_stiffness": own.stiffness if own else controller.follower.stiffness,
+        "substeps": int(own.substeps) if own else 1,
+        "max_speed": float(own.max_speed) if own else 100.0,
+        "max_deflection": float(own.max_deflection) if own else 1.0,
         "stiffness": controller.follower.stiffness,
         "K_db": controller.position_gains.K_db,
         "K_pb": controller.position_gains.K_pb,
@@ -264,20 +351,27 @@ def _clock(start: float, step: float, count: int) -> np.ndarray:
 
 
 def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
-    """[D_b, D_a] at each RK4 step's start (and the last end) and middle, or empty arrays."""
-    if plant.disturbance is None:
+    """[D_b, D_a] at each RK4 step's start (and the last end) and middle, or empty arrays.
+
+    A plant class that overrides :meth:`~SimulatedPlant.external_torque` is asked at each
+    time; else the disturbance's ``many`` (if it has one) gives them all at once.
+    """
+    custom = "external_torque" in overridden(plant, SimulatedPlant)
+    if plant.disturbance is None and not custom:
         return np.zeros(0), np.zeros(0)
     width = plant.system.leader.nv + plant.system.follower.nv
 
     def rows(times: np.ndarray) -> np.ndarray:
-        many = getattr(plant.disturbance, "many", None)
+        many = None if custom else getattr(plant.disturbance, "many", None)
         if many is None:
-            values = [np.concatenate(plant.disturbance(t)) for t in times.tolist()]
-            return np.array(values).reshape(len(times), -1)
-        values = np.ascontiguousarray(many(times), dtype=float)
+            values = [plant.external_torque(t) for t in times.tolist()]
+            values = [np.zeros(width) if value is None else value for value in values]
+            values = np.array(values, dtype=float).reshape(len(times), -1)
+        else:
+            values = np.ascontiguousarray(many(times), dtype=float)
         if values.shape != (len(times), width):
             raise DimensionError(
-                f"disturbance.many(times) must give one row of {width} torques [D_b, D_a]"
+                f"the disturbance must give one row of {width} torques [D_b, D_a]"
                 f" per time, got shape {values.shape} for {len(times)} times"
             )
         return values
@@ -287,16 +381,14 @@ def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
 
 
 def _reference_state(loop, reference) -> None:
-    """Continue the compiled reference from the Python one's state.
-
-    A planar reference hands over its last solution (it is reused while ``q_guess`` is
-    that solution) and latest rows (the Stormer start); a spatial one only ``q_guess``.
-    """
-    known = getattr(reference, "_solution", None)
-    if known is None or known[0] != reference.q_guess.tobytes():
+    """Continue the compiled reference from the Python one's warm start: a planar
+    reference's last solution (reused while ``q_guess`` is that solution) and latest rows
+    (the Stormer start); a spatial one's ``q_guess``."""
+    solution, recent = reference.warm_start()
+    if solution is None:
         loop.set_reference(reference.q_guess)
         return
-    history = [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in reference._recent]
+    history = [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in recent]
     loop.set_reference_history(reference.q_guess, np.array(history).reshape(len(history), -1))
 
 
@@ -314,19 +406,13 @@ class Prepared:
     spatial: bool
 
 
-def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int, log) -> Prepared:
-    """Build the compiled twins of the models and loop, and their inputs for ``steps`` periods.
-
-    ``log`` (a :class:`~coopctrl.simulate.Trajectory`) gets its columns; the loop starts
-    from the plant's state and time, Phat and the leader reference's state.
-    """
-    reason = unsupported(plant, controller)
-    if reason:
-        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
-    from .simulate import LOGGED
-
-    plant._refresh()
-    both, nominal = plant._both, controller.system
+def _build_loop(plant, controller: CooperativeController):
+    """The compiled loop of ``plant`` and ``controller`` and the twin of the plant's
+    combined model (for a foreign plant, of the controller's: the core's plant then
+    stands idle, and ``plant`` is driven through its measure and step)."""
+    own = isinstance(plant, SimulatedPlant)
+    nominal = controller.system
+    both = plant.combined_model() if own else nominal.combined()
     combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
     leader = arm_model(
         nominal.leader.model, [nominal.leader.tool_frame_id, nominal.object_frame_id]
@@ -344,17 +430,44 @@ def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int
         tool_in_object(nominal).homogeneous,
         _settings(plant, controller),
     )
-    loop.set_state(np.ascontiguousarray(plant.state), plant.time)
+    loop.set_hooks(hooks(controller))
+    if own:
+        loop.set_state(np.ascontiguousarray(plant.state), plant.time)
+    else:
+        loop.set_plant(plant, DivergenceError)
     _reference_state(loop, controller.leader_reference)
+    return loop, combined, leader, follower
+
+
+def prepare(
+    plant, controller: CooperativeController, steps: int, log, uncertainty=None
+) -> Prepared:
+    """Build the compiled twins of the models and loop, and their inputs for ``steps`` periods.
+
+    ``log`` (a :class:`~coopctrl.simulate.Trajectory`) gets its columns; the loop starts
+    from the plant's state and time, Phat and the leader reference's state. ``uncertainty``
+    (:class:`~coopctrl.uncertainty.Uncertainty`) is applied between plant and controller.
+    """
+    reason = unsupported(plant, controller)
+    if reason:
+        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
+    from .simulate import LOGGED
+
+    loop, combined, leader, follower = _build_loop(plant, controller)
+    nominal = controller.system
+    if uncertainty is not None and uncertainty.active:
+        joints = nominal.leader.nv + nominal.follower.nv
+        loop.set_uncertainty(uncertainty.settings(nominal.task, steps, joints))
 
     # The inputs, on the plant's clock: substep starts, then the periods' starts and ends.
-    substeps, period = plant.substeps, controller.period
+    own = isinstance(plant, SimulatedPlant)
+    substeps, period = (plant.substeps if own else 1), controller.period
     h = period / substeps
-    starts = _clock(plant.time, h, steps * substeps + 1)
+    starts = _clock(float(plant.time), h, steps * substeps + 1)
     times, ends = starts[:-1:substeps], starts[substeps::substeps]
     path = np.hstack(controller.leader_reference.object_path.evaluate_many(times))
     force = np.hstack(controller.force_reference.evaluate_many(times))
-    at, mid = _disturbances(plant, starts, h / 2)
+    at, mid = _disturbances(plant, starts, h / 2) if own else (np.zeros(0), np.zeros(0))
     loop.set_inputs(np.ascontiguousarray(path), np.ascontiguousarray(force), at, mid)
 
     # The log's layout is the compiled loop's; it must be the Python loop's (LOGGED).
@@ -368,43 +481,41 @@ def prepare(plant: SimulatedPlant, controller: CooperativeController, steps: int
 
 
 def run(
-    plant: SimulatedPlant,
+    plant,
     controller: CooperativeController,
     steps: int,
     log,
     monitor,
     progress: Callable[[float], None] | None = None,
+    uncertainty=None,
 ) -> Prepared:
     """The loop of :func:`coopctrl.simulate.simulate` for ``steps`` periods, compiled.
 
     Fills ``log`` (a :class:`~coopctrl.simulate.Trajectory`) as the Python loop does, and
     leaves the plant, the controller's estimate and the leader reference where the run
     ended. Raises what the Python loop raises (:class:`StateError`,
-    :class:`ReachabilityError`); a divergence is logged. Returns the prepared loop, whose
-    models serve :func:`object_poses` and :func:`eq34_evaluator`.
+    :class:`ReachabilityError`); a divergence is logged. ``monitor`` (a
+    :class:`~coopctrl.simulate.TruthMonitor`, or None for a plant that reports no truth)
+    gives the true parameters. Returns the prepared loop, whose models serve
+    :func:`object_poses` and :func:`eq34_evaluator`.
     """
-    prepared = prepare(plant, controller, steps, log)
+    prepared = prepare(plant, controller, steps, log, uncertainty)
     run_stretches(prepared, plant, controller, steps, log, monitor, progress)
     return prepared
 
 
 def run_stretches(prepared, plant, controller, steps, log, monitor, progress) -> None:
     """Drive ``prepared`` over ``steps`` periods in stretches that end at parameter changes
-    (and every 500 periods with ``progress``); see :func:`run`."""
+    (and every 500 periods with ``progress``, or with a foreign plant, whose truth may
+    change at any step); see :func:`run`."""
     loop, truth = prepared.loop, log.columns["true_parameters"]
+    own = isinstance(plant, SimulatedPlant)
     k = 0
     try:
         while k < steps:
-            end = steps
-            pending = plant._pending
-            if pending:
-                # The change applies after the first period that ends at or after its time.
-                end = min(end, int(np.searchsorted(prepared.ends + 1e-12, pending[0].t)) + 1)
-                end = max(end, k + 1)
-            if progress is not None:
-                end = min(end, (k // 500 + 1) * 500)
+            end = _stretch_end(prepared, plant, k, steps, progress is not None or not own)
             done, failure, message = loop.run(k, end, prepared.packed)
-            if done:
+            if done and monitor is not None:
                 truth[k : k + done] = monitor.true_parameters(k)
             k += done
             log.size = k
@@ -415,13 +526,30 @@ def run_stretches(prepared, plant, controller, steps, log, monitor, progress) ->
             if failure:
                 log.diverged, log.message = True, message
                 return
-            # What the plant does at the end of each step: apply the changes now due.
-            plant.time = loop.time
-            _apply_due_changes(plant, prepared.combined)
+            if own:
+                # What the plant does at the end of each step: apply the changes now due.
+                plant.time = loop.time
+                if plant.apply_due_changes():
+                    prepared.combined.set_inertias(joint_inertias(plant.combined_model().model))
             if progress is not None:
                 progress(float(prepared.times[k - 1]))
     finally:
         _hand_back(loop, plant, controller)
+
+
+def _stretch_end(prepared, plant, k: int, steps: int, often: bool) -> int:
+    """Where the stretch from period ``k`` ends: after the first period that ends at or
+    after the plant's next parameter change, and within 500 periods if ``often`` (10 for
+    a foreign plant, whose truth is read between stretches)."""
+    end = steps
+    change = plant.next_change() if isinstance(plant, SimulatedPlant) else None
+    if change is not None:
+        end = min(end, int(np.searchsorted(prepared.ends + 1e-12, change)) + 1)
+        end = max(end, k + 1)
+    if often:
+        every = 500 if isinstance(plant, SimulatedPlant) else 10
+        end = min(end, (k // every + 1) * every)
+    return end
 
 
 def object_poses(prepared: Prepared, q_leader: np.ndarray) -> np.ndarray:
@@ -459,33 +587,18 @@ def eq34_evaluator(prepared: Prepared, stiffness: np.ndarray):
     return evaluate
 
 
-def _apply_due_changes(plant: SimulatedPlant, combined) -> None:
-    """What the plant does after each step: apply the changes that are due, and hand the
-    compiled plant the new inertias."""
-    revision = plant.system.revision
-    plant._apply_changes()
-    if plant.system.revision != revision:
-        plant._refresh()
-        combined.set_inertias(joint_inertias(plant._both.model))
-
-
-def _hand_back(loop, plant: SimulatedPlant, controller: CooperativeController) -> None:
-    """Leave the Python objects where the compiled run ended: the plant's state and time,
-    Phat, and the leader reference's warm start (its last solution and latest rows)."""
-    plant.adopt(loop.state(), loop.time)
-    plant._sensed = None
+def _hand_back(loop, plant, controller: CooperativeController) -> None:
+    """Leave the Python objects where the compiled run ended: the plant's state and time
+    (a foreign plant keeps its own), Phat, and the leader reference's warm start."""
+    if isinstance(plant, SimulatedPlant):
+        plant.adopt(loop.state(), loop.time)
+    else:
+        loop.set_plant(None, None)
     if controller.law is not None:
         controller.law.estimate = loop.estimate()
-    reference = controller.leader_reference
     q, known, pose, jacobian, history = loop.reference_state()
-    reference.q_guess = q
-    if not hasattr(reference, "_solution"):
-        return  # a spatial reference keeps its warm start only
-    reference._solution = (
-        (q.tobytes(), FrameState(q, pose, jacobian, np.zeros(len(pose)))) if known else None
-    )
     n = len(q)
-    reference._recent[:] = [
+    recent = [
         (
             float(row[0]),
             row[1 : 1 + n].copy(),
@@ -494,3 +607,5 @@ def _hand_back(loop, plant: SimulatedPlant, controller: CooperativeController) -
         )
         for row in history
     ]
+    solution = FrameState(q, pose, jacobian, np.zeros(len(pose))) if known else None
+    controller.leader_reference.resume(q, solution, recent)

@@ -100,7 +100,14 @@ def execute(
     run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        log = simulate(run.plant, run.controller, length, progress=progress, engine=engine)
+        log = simulate(
+            run.plant,
+            run.controller,
+            length,
+            progress=progress,
+            engine=engine,
+            uncertainty=run.uncertainty,
+        )
         signals, diverged, message = _signals(run, log)
         metrics = _metrics(run, log, signals, diverged, message)
     if writer is None:
@@ -157,14 +164,17 @@ def _signals(run: Run, log: Trajectory) -> tuple[dict[str, np.ndarray], bool, st
     """The logged and derived signals, cut before the first overflow; diverged, message."""
     signals = log.arrays()
     diverged, message = log.diverged, log.message
+    if log.no_truth:
+        signals.pop("true_parameters", None)  # unknown, not NaN results
     if len(signals.get("t", ())):
         times = signals["t"]
-        signals["object_pose_desired"] = np.array([run.object_path.evaluate(t)[0] for t in times])
-        windows = run.disturbance_windows
-        signals["disturbance_active"] = np.array(
-            [any(start <= t < end for start, end, _ in windows) for t in times.tolist()]
-        )
-        _add_lyapunov(run, signals)
+        signals["object_pose_desired"] = np.asarray(run.object_path.evaluate_many(times)[0])
+        active = np.zeros(len(times), dtype=bool)
+        for start, end, _ in run.disturbance_windows:
+            active |= (times >= start) & (times < end)
+        signals["disturbance_active"] = active
+        if not log.no_truth:
+            _add_lyapunov(run, signals)
     found = _first_overflow(signals)
     if found is not None:
         row, name, value = found
@@ -194,7 +204,7 @@ def _first_overflow(signals: dict[str, np.ndarray]) -> tuple[int, str, float] | 
 
 
 def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -> dict[str, Any]:
-    task = run.plant.system.task
+    task = run.controller.system.task
     names = list(run.controller.parameters.names)
     metrics = compute_metrics(signals, names, task.wrench_labels, diverged, task)
     metrics["path_check"] = run.path_report.as_dict()
@@ -206,6 +216,8 @@ def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -
     metrics.update(_lyapunov_summary(run, signals))
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning
+    if log.no_truth:
+        metrics["no_truth"] = log.no_truth
     metrics["scenario"] = run.name
     metrics["controller"] = run.controller_name
     metrics["engine"] = log.engine
@@ -216,7 +228,7 @@ def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -
 
 def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: float) -> dict:
     """run.json: the resolved scenario, the system, the controller and what happened."""
-    task = run.plant.system.task
+    task = run.controller.system.task
     spec = run.system.spec
     return {
         "format": 1,
@@ -233,7 +245,7 @@ def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: fl
         "parameter_names": list(run.controller.parameters.names),
         "pose_labels": list(task.pose_labels),
         "wrench_labels": list(task.wrench_labels),
-        "sensor_stiffness": run.plant.stiffness,
+        "sensor_stiffness": getattr(run.plant, "stiffness", run.controller.follower.stiffness),
         "disturbance_windows": [list(window) for window in run.disturbance_windows],
         "parameter_change_times": run.change_times,
     }
@@ -271,12 +283,11 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
     controller = run.controller
     if not len(signals.get("t", ())):
         return {}
+    V = signals.get("lyapunov")
     summary: dict[str, Any] = {
-        "lyapunov": {
-            "initial": float(signals["lyapunov"][0]),
-            "final": float(signals["lyapunov"][-1]),
-            "max": float(signals["lyapunov"].max()),
-        }
+        "lyapunov": None
+        if V is None
+        else {"initial": float(V[0]), "final": float(V[-1]), "max": float(V.max())}
     }
     if controller.robust:
         nb = controller.system.leader.nv

@@ -22,6 +22,9 @@ def compute_metrics(
 ) -> dict[str, Any]:
     """metrics.json of a run (the keys are documented in the README).
 
+    Without ``true_parameters`` and ``eq34`` (a plant that reports no truth) the
+    truth-dependent numbers are None.
+
     ``task`` (planar by default) says how poses are compared: the position error is the
     distance of the object's frame from its desired place, the orientation error the
     angle between its orientation and the desired one (in space, |log3(R R_d^T)|).
@@ -47,13 +50,26 @@ def compute_metrics(
         "rms_force_error_norm": float(_rms(np.linalg.norm(force_error, axis=1))),
         "rms_torque_leader": float(_rms(np.linalg.norm(signals["tau_leader"], axis=1))),
         "rms_torque_follower": float(_rms(np.linalg.norm(signals["tau_follower"], axis=1))),
-        "eq34_max": {
-            "leader": float(signals["eq34"][:, 0].max()),
-            "follower": float(signals["eq34"][:, 1].max()),
-        },
+        "eq34_max": None,
         "parameters": {},
     }
-    estimate, truth = signals["estimate"], signals["true_parameters"]
+    if "eq34" in signals:
+        metrics["eq34_max"] = {
+            "leader": float(signals["eq34"][:, 0].max()),
+            "follower": float(signals["eq34"][:, 1].max()),
+        }
+    estimate, truth = signals["estimate"], signals.get("true_parameters")
+    if truth is None:
+        # A plant that reports no truth: the estimates alone (metrics["no_truth"] says why).
+        for index, name in enumerate(parameter_names):
+            metrics["parameters"][name] = {
+                "actual_final": None,
+                "estimate_initial": float(estimate[0, index]),
+                "estimate_final": float(estimate[-1, index]),
+                "relative_error_final": None,
+                "time_within_5_percent_s": None,
+            }
+        return metrics
     for index, name in enumerate(parameter_names):
         actual, final = float(truth[-1, index]), float(estimate[-1, index])
         metrics["parameters"][name] = {

@@ -203,6 +203,15 @@ class ParameterSet:
     def __len__(self) -> int:
         return len(self.names)
 
+    def regressor_blocks(self, role: str) -> list[tuple[int, np.ndarray, list[int]]]:
+        """The blocks of ``role``'s regressor: (Pinocchio joint id, the 10 x k map A B,
+        columns of the role's parameters), one per adapted body; W of ``role`` is the joint
+        torque regressor's 10 columns of each joint times its A B (eq 24)."""
+        return [
+            (columns.start // 10 + 1, AB, [int(c) for c in indices])
+            for columns, AB, indices in self._blocks[role]
+        ]
+
     def size(self, role: str) -> int:
         """Number of parameters of ``role`` (r for the leader, s for the follower)."""
         return len(self.role_indices[role])

@@ -32,6 +32,7 @@ from .errors import DimensionError, DivergenceError, GainError, StateError
 from .model import CombinedArms, TwoArmSystem
 from .parameters import set_parameters
 from .taskspace import TaskSpace
+from .uncertainty import Uncertainty
 
 Disturbance = Callable[[float], tuple[np.ndarray, np.ndarray]]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -114,6 +115,8 @@ class SimulatedPlant:
     kinematics of the current state are kept: they serve :meth:`measure` and the next
     step's first RK4 stage. ``disturbance`` must be a function of time alone, since its
     values are reused.
+    ``uncertainty`` (sensor noise, quantisation, delay, torque limits) is applied by the
+    loop between :meth:`measure` (the truth) and the controller.
     """
 
     system: TwoArmSystem
@@ -128,6 +131,8 @@ class SimulatedPlant:
     max_speed: float = 100.0  # [rad/s] beyond this the run is declared diverged
     max_deflection: float = 1.0  # [m or rad] sensor deflection beyond which it diverged
     time: float = 0.0
+    #: What the loop puts between the truth and the controller (None: nothing).
+    uncertainty: Uncertainty | None = None
     _pending: list[ParameterChange] = field(init=False)
     _both: CombinedArms = field(init=False, repr=False)
     _data: pin.Data = field(init=False, repr=False)
@@ -252,8 +257,13 @@ class SimulatedPlant:
         J_c, J_a = -sensed.relative[:, :nb], sensed.relative[:, nb:].copy()
         return sensed.wrench.copy(), self._rate(sensed, state), J_c, J_a
 
-    def _disturbance_at(self, t: float) -> np.ndarray | None:
-        """[D_b(t), D_a(t)], remembered for the few latest times an RK4 step asks for."""
+    def external_torque(self, t: float) -> np.ndarray | None:
+        """[D_b(t), D_a(t)], the disturbance's joint torques at ``t`` (None for none).
+
+        A subclass may override it (the compiled loop evaluates it ahead, at each RK4
+        step's start and middle, so it must depend on time alone); the values of the few
+        latest times an RK4 step asks for are remembered.
+        """
         if self.disturbance is None:
             return None
         value = self._disturbed.get(t)
@@ -280,7 +290,7 @@ class SimulatedPlant:
 
     def _held(self, tau: np.ndarray, t: float) -> np.ndarray:
         """The joint torques at time ``t``: the controller's ``tau`` plus the disturbance."""
-        disturbance = self._disturbance_at(t)
+        disturbance = self.external_torque(t)
         return tau if disturbance is None else tau + disturbance
 
     def _evaluate(self, t: float, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -379,10 +389,28 @@ class SimulatedPlant:
         checked each state as :meth:`step` does. ``state`` is kept, not copied.
         """
         q_b, q_a, v_b, v_a = self._split(state)
+        self._sensed = None
         # Views of the new state (see _current); no one else holds it.
         self._stored = state
         self.q_leader, self.q_follower, self.v_leader, self.v_follower = q_b, q_a, v_b, v_a
         self.time = t
+
+    def combined_model(self) -> CombinedArms:
+        """Both arms as the one Pinocchio model the plant integrates, current with the
+        true system (for a loop that integrates this plant elsewhere)."""
+        self._refresh()
+        return self._both
+
+    def next_change(self) -> float | None:
+        """The time of the next parameter change still to come, or None."""
+        return self._pending[0].t if self._pending else None
+
+    def apply_due_changes(self) -> bool:
+        """Apply the parameter changes due at the plant's time, as :meth:`step` does at
+        the end of each step; whether the truth changed."""
+        revision = self.system.revision
+        self._apply_changes()
+        return self.system.revision != revision
 
     def _apply_changes(self) -> None:
         while self._pending and self._pending[0].t <= self.time + 1e-12:

@@ -186,7 +186,8 @@ def _draw_estimates(axes, signals: Signals, info: Info) -> None:
     t = signals["t"]
     for index, (axis, name) in enumerate(zip(axes, info["parameter_names"], strict=True)):
         axis.plot(t, signals["estimate"][:, index], lw=1.2, color="tab:green")
-        axis.plot(t, signals["true_parameters"][:, index], **_ACTUAL)
+        if "true_parameters" in signals:  # a plant may report no truth
+            axis.plot(t, signals["true_parameters"][:, index], **_ACTUAL)
         axis.set_ylabel(_parameter_label(name))
         _mark_events(axis, info, t[-1])
 

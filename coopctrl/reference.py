@@ -342,6 +342,21 @@ class LeaderReference:
             del recent[0]
         return q, qd, qdd
 
+    def warm_start(self) -> tuple[FrameState | None, list]:
+        """What the IK starts from besides ``q_guess``: the kinematics at ``q_guess`` while
+        it is the last solution (else None), and the latest (t, q, qd, qdd) of the
+        Stormer start, newest last (empty unless the solution is known)."""
+        known = self._solution
+        if known is None or known[0] != self.q_guess.tobytes():
+            return None, []
+        return known[1], list(self._recent)
+
+    def resume(self, q_guess: np.ndarray, solution: FrameState | None, recent: list) -> None:
+        """Continue from the warm start another loop left (see :meth:`warm_start`)."""
+        self.q_guess = np.array(q_guess, dtype=float)
+        self._solution = (self.q_guess.tobytes(), solution) if solution is not None else None
+        self._recent[:] = recent
+
     def _predict(self, t: float) -> np.ndarray | None:
         """q_db at ``t`` from the latest solutions, if they lie on an even grid ending at t.
 
@@ -454,6 +469,15 @@ class SpatialLeaderReference:
     def free(self) -> np.ndarray:
         """Indices (in v) of the joints that move to follow the path."""
         return self._free.copy()
+
+    def warm_start(self) -> tuple[None, list]:
+        """What the IK starts from besides ``q_guess``: nothing (the last solution is
+        ``q_guess`` itself)."""
+        return None, []
+
+    def resume(self, q_guess: np.ndarray, solution: object = None, recent: list = ()) -> None:
+        """Continue from ``q_guess`` (the last solution another loop found)."""
+        self.q_guess = np.array(q_guess, dtype=float)
 
     def tool_motion(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
         """Desired placement, twist and acceleration of the leader's tool at ``t``."""

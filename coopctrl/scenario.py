@@ -386,6 +386,37 @@ class DisturbanceTable(Table):
 
 
 @dataclass(frozen=True, kw_only=True)
+class UncertaintyTable(Table):
+    DOC = (
+        "What a real cell puts between plant and controller, all off by default: the"
+        " controller sees the corrupted measurement, the metrics the truth."
+    )
+
+    force_noise: float = key(
+        NONNEGATIVE, 0.0, unit="N", doc="std of the sensor's force noise, per component"
+    )
+    torque_noise: float = key(
+        NONNEGATIVE, 0.0, unit="N m", doc="std of the sensor's torque noise, per component"
+    )
+    force_bias: tuple[float, ...] = key(
+        Vector(FINITE, (0, 2, 3)), (), unit="N", doc="force bias (2 in the plane, 3 in space)"
+    )
+    torque_bias: tuple[float, ...] = key(
+        Vector(FINITE, (0, 1, 3)), (), unit="N m", doc="torque bias (1 in the plane, 3 in space)"
+    )
+    encoder_resolution: float = key(
+        NONNEGATIVE, 0.0, unit="rad", doc="joint position step; velocities become differences"
+    )
+    delay_periods: int = key(
+        Number(0, integer=True), 0, doc="control periods between measurement and control"
+    )
+    torque_limit: tuple[float, ...] = key(
+        Vector(POSITIVE), (), unit="N m", doc="each joint's limit, leader's then follower's"
+    )
+    seed: int = key(Number(0, integer=True), 0, doc="seed of the noise draws")
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scenario(Table):
     """A whole scenario (see the module docstring); build a run with ``build_run``."""
 
@@ -409,6 +440,7 @@ class Scenario(Table):
     posture: PostureTable = table(PostureTable)
     extended: ExtendedTable = table(ExtendedTable)
     path_check: PathCheckTable = table(PathCheckTable)
+    uncertainty: UncertaintyTable = table(UncertaintyTable)
     disturbance: tuple[DisturbanceTable, ...] = tables(DisturbanceTable)
 
     def check(self, where: str) -> None:

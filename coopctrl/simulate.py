@@ -22,6 +22,7 @@ from .errors import CoopCtrlError, DivergenceError, GainError, PlantError, Singu
 from .model import TwoArmSystem
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
+from .uncertainty import Uncertainty
 
 
 @dataclass
@@ -34,6 +35,8 @@ class Trajectory:
     diverged: bool = False
     message: str = ""
     eq34_warning: str = ""
+    #: Why the truth-dependent signals (true_parameters, eq34) are missing, or "".
+    no_truth: str = ""
     #: Which loop ran: "compiled" (:mod:`coopctrl.compiled`) or "python".
     engine: str = "python"
 
@@ -175,12 +178,13 @@ LOGGED = (
 
 
 def simulate(
-    plant: SimulatedPlant,
+    plant,
     controller: CooperativeController,
     duration: float,
     *,
     progress: Callable[[float], None] | None = None,
     engine: str = "auto",
+    uncertainty: Uncertainty | None = None,
 ) -> Trajectory:
     """Run the loop for ``duration`` seconds at the controller's period.
 
@@ -188,8 +192,15 @@ def simulate(
     ``diverged`` set and ``message`` saying when and why. Quantities that depend on the
     logged states alone (the object's pose, condition eq 34) are computed after the run.
 
+    ``plant`` is a :class:`~coopctrl.plant.SimulatedPlant` or any plant implementing
+    :class:`~coopctrl.plant.PlantInterface` (time, measure, step). A plant that reports
+    its truth (``plant.system``, its true TwoArmSystem, and ``plant.stiffness``, K_pp)
+    has the true parameters and eq 34 logged; for one that does not, they are missing
+    and :attr:`Trajectory.no_truth` says why. ``uncertainty`` (default: the plant's
+    ``uncertainty``) corrupts what the controller sees (:mod:`coopctrl.uncertainty`).
+
     ``engine``: ``"compiled"`` runs the loop of :mod:`coopctrl.compiled` (C++ on
-    Pinocchio; coopctrl's own classes, planar or spatial), ``"python"``
+    Pinocchio, calling back into Python for what a subclass overrides), ``"python"``
     the loop below, ``"auto"`` the compiled one where it applies. Both give the same
     trajectory to 1e-9; :attr:`Trajectory.engine` says which ran.
     """
@@ -198,30 +209,49 @@ def simulate(
             f"unknown engine {engine!r}; choose one of {', '.join(compiled.ENGINES)}"
         )
     require_loop_plant(plant)
+    if uncertainty is None:
+        uncertainty = getattr(plant, "uncertainty", None)
     period = controller.period
     steps = _steps(duration, period)
     _check_memory(plant, controller, steps)
-    monitor = TruthMonitor(plant, controller)
-    log = Trajectory(steps)
-    system = plant.system
-    times = log.columns["t"] = np.zeros(steps)
+    missing = truth_missing(plant)
+    monitor = None if missing else TruthMonitor(plant, controller)
+    log = Trajectory(steps, no_truth=missing)
+    log.columns["t"] = np.zeros(steps)
     reason = compiled.unsupported(plant, controller) if engine != "python" else "not asked for"
     if engine == "auto" and not compiled.available():
         compiled.warn_not_built()
     if reason is None:
         log.engine = "compiled"
-        prepared = compiled.run(plant, controller, steps, log, monitor, progress)
+        prepared = compiled.run(plant, controller, steps, log, monitor, progress, uncertainty)
+        if missing:
+            log.columns["true_parameters"][:] = np.nan
         if log.size:
             _after_run(
                 log,
                 monitor,
                 lambda q: compiled.object_poses(prepared, q),
-                compiled.eq34_evaluator(prepared, plant.stiffness),
+                compiled.eq34_evaluator(prepared, getattr(plant, "stiffness", None)),
             )
         return log
     if engine == "compiled":
         raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
+    if uncertainty is not None and uncertainty.active:
+        raise CoopCtrlError(
+            "sensor noise, quantisation, delay and torque limits run in the compiled loop"
+            f" only, which cannot run this case: {reason}"
+        )
+    _python_loop(plant, controller, steps, log, monitor, progress)
+    if log.size:
+        _after_run(log, monitor, controller.system.object_poses)
+    return log
+
+
+def _python_loop(plant, controller, steps: int, log: Trajectory, monitor, progress) -> None:
+    """The loop in Python: for what the compiled loop cannot run (``ExtendedController``)."""
     packed = None
+    times, period = log.columns["t"], controller.period
+    unknown = np.full(len(controller.parameters), np.nan)
     for k in range(steps):
         m = plant.measure()
         try:
@@ -237,7 +267,7 @@ def simulate(
             m.v_follower,
             m.wrench,
             m.wrench_rate,
-            monitor.true_parameters(k),
+            monitor.true_parameters(k) if monitor is not None else unknown,
             out.tau_leader,
             out.tau_follower,
             out.q_desired,
@@ -259,32 +289,30 @@ def simulate(
             break
         if progress is not None and k % 500 == 0:
             progress(m.t)
-    if log.size:
-        _after_run(log, monitor, system.object_poses)
-    return log
+
+
+def truth_missing(plant: object) -> str:
+    """Why ``plant`` reports no truth (""  if it does: a TwoArmSystem ``plant.system``
+    and the sensor stiffness ``plant.stiffness``)."""
+    if not isinstance(getattr(plant, "system", None), TwoArmSystem):
+        return (
+            f"the plant ({type(plant).__name__}) reports no true parameters (no .system, a"
+            " TwoArmSystem)"
+        )
+    if getattr(plant, "stiffness", None) is None:
+        return f"the plant ({type(plant).__name__}) reports no sensor stiffness (.stiffness)"
+    return ""
 
 
 def require_loop_plant(plant: object) -> None:
-    """Refuse a plant the loop cannot drive (:class:`PlantError`, naming what is missing).
-
-    Besides :class:`~coopctrl.plant.PlantInterface` (time, measure, step), this loop
-    reads the plant's true system (``plant.system``, a TwoArmSystem, to log the truth and
-    eq 34) and its sensor stiffness (``plant.stiffness``).
-    """
+    """Refuse a plant the loop cannot drive: one that lacks a part of
+    :class:`~coopctrl.plant.PlantInterface` (time, measure, step), by :class:`PlantError`
+    naming what is missing."""
     missing = [name for name in ("time", "measure", "step") if not hasattr(plant, name)]
     if missing:
         raise PlantError(
             f"the plant ({type(plant).__name__}) does not implement PlantInterface:"
             f" no {', '.join(missing)}",
-            value=type(plant).__name__,
-        )
-    if not isinstance(getattr(plant, "system", None), TwoArmSystem) or not hasattr(
-        plant, "stiffness"
-    ):
-        raise PlantError(
-            f"the plant ({type(plant).__name__}) has no .system (its true TwoArmSystem) or"
-            " no .stiffness (K_pp): this loop reads both beside PlantInterface, to log the"
-            " truth and eq 34",
             value=type(plant).__name__,
         )
 
@@ -310,7 +338,7 @@ def _steps(duration: object, period: float) -> int:
 
 def _check_memory(plant, controller: CooperativeController, steps: int) -> None:
     """Refuse a run whose log and inputs would not fit in the memory available now."""
-    system = plant.system
+    system = controller.system
     estimate = budget.loop(
         steps,
         int(getattr(plant, "substeps", 1)),
@@ -329,6 +357,8 @@ def _after_run(log: Trajectory, monitor: TruthMonitor, object_poses, eq34=None) 
     size, columns = log.size, log.columns
     q_leader, q_follower = columns["q_leader"][:size], columns["q_follower"][:size]
     columns["object_pose"] = object_poses(q_leader)
+    if monitor is None:
+        return  # eq 34 needs the truth
     eq34 = columns["eq34"] = monitor.eq34_rows(q_leader, q_follower, eq34)
     failed = np.flatnonzero(eq34.max(axis=1) >= 1.0)
     if failed.size:

@@ -1,4 +1,5 @@
 // Python bindings of the core (module coopctrl._loop; coopctrl/compiled.py drives it).
+#include "callbacks.hpp"
 #include "loop.hpp"
 #include "monitor.hpp"
 
@@ -165,7 +166,8 @@ namespace coopctrl
     struct PyLoop
     {
       Loop loop;
-      Array path, force, at, mid;
+      Array path, force, at, mid, noise;
+      std::unique_ptr<PlantDriver> foreign;
 
       PyLoop(
         ArmModel & both, int tool, int contact, ArmModel & leader, int leader_tool,
@@ -209,6 +211,8 @@ namespace coopctrl
           clock = times.mutable_data();
         }
         const int w = loop.width();
+        if (noise.size() && noise.size() / loop.plant.task.dim() < last)
+          throw std::invalid_argument("noise: fewer rows than periods");
         if (log.ndim() != 2 || log.shape(1) != w || log.shape(0) < last)
           throw std::invalid_argument(format("log must have %d columns", w));
         if (!(log.flags() & py::array::c_style) || !log.writeable())
@@ -219,6 +223,51 @@ namespace coopctrl
           result = loop.run(first, last, log.mutable_data(), clock);
         }
         return py::make_tuple(result.first, (int)result.second.kind, result.second.message);
+      }
+
+      Sizes sizes() const
+      {
+        return Sizes{
+          loop.plant.nb, loop.plant.na, loop.plant.task.dim(),
+          (long)loop.controller.law.nominal.size()};
+      }
+
+      void set_hooks(const py::dict & callables)
+      {
+        install_hooks(loop.controller.hooks, callables, sizes());
+      }
+
+      /// Drive ``plant`` (PlantInterface) in place of the compiled plant, or the compiled
+      /// plant again for None.
+      void set_plant(const py::object & plant, const py::object & divergence)
+      {
+        loop.driver = nullptr;
+        foreign.reset();
+        if (plant.is_none())
+          return;
+        foreign = foreign_plant(plant, divergence, sizes());
+        loop.driver = foreign.get();
+      }
+
+      /// The uncertainty of uncertainty.hpp from coopctrl.uncertainty's settings.
+      void set_uncertainty(const py::dict & s)
+      {
+        Uncertainty & u = loop.uncertainty;
+        const int d = loop.plant.task.dim(), n = loop.plant.nb + loop.plant.na;
+        u = Uncertainty();
+        u.active = s["active"].cast<bool>();
+        u.bias = vector_of(s["bias"].cast<Array>());
+        noise = s["noise"].cast<Array>();
+        u.noise = noise.size() ? noise.data() : nullptr;
+        u.resolution = s["resolution"].cast<double>();
+        u.delay = s["delay"].cast<int>();
+        u.torque_limit = vector_of(s["torque_limit"].cast<Array>());
+        if (u.bias.size() && u.bias.size() != d)
+          throw std::invalid_argument(format("bias: expected %d numbers", d));
+        if (u.torque_limit.size() && u.torque_limit.size() != n)
+          throw std::invalid_argument(format("torque_limit: expected %d numbers", n));
+        if (noise.size() && noise.size() % d)
+          throw std::invalid_argument(format("noise: expected rows of %d numbers", d));
       }
 
       void set_reference_history(const Array & q, const Array & history)
@@ -359,6 +408,9 @@ PYBIND11_MODULE(_loop, m)
     .def("estimate", [](const PyLoop & self) { return array_of(self.loop.controller.law.estimate); })
     .def("columns", [](const PyLoop & self) { return self.loop.columns(); })
     .def("set_inputs", &PyLoop::set_inputs)
+    .def("set_hooks", &PyLoop::set_hooks, py::arg("callables"))
+    .def("set_plant", &PyLoop::set_plant, py::arg("plant"), py::arg("divergence"))
+    .def("set_uncertainty", &PyLoop::set_uncertainty, py::arg("settings"))
     .def(
       "run", &PyLoop::run, py::arg("first"), py::arg("last"), py::arg("log").noconvert(),
       py::arg("timing") = py::none())

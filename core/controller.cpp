@@ -41,13 +41,22 @@ namespace coopctrl
     VecX U_b = VecX::Zero(E.size()), U_f = VecX::Zero(d);
     if (robust)
     {
-      U_b = robust_leader.control(mu_b, E, E_dot);
-      U_f = robust_follower.control(mu_f, E_f, E_f_dot);
+      U_b = hooks.robust_term ? hooks.robust_term(0, mu_b, E, E_dot)
+                              : robust_leader.control(mu_b, E, E_dot);
+      U_f = hooks.robust_term ? hooks.robust_term(1, mu_f, E_f, E_f_dot)
+                              : robust_follower.control(mu_f, E_f, E_f_dot);
     }
     follower.kinematics(m.q_follower, m.v_follower);
-    VecX tau_b = leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b);
-    VecX tau_a = follower.torque(
-      m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot, U_f);
+    VecX tau_b = hooks.leader_torque
+                   ? hooks.leader_torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
+                   : leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b);
+    VecX tau_a = hooks.follower_torque
+                   ? hooks.follower_torque(
+                       m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
+                       U_f, follower.J, follower.J_inv, follower.J_dot)
+                   : follower.torque(
+                       m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
+                       U_f);
     const VecX & current = adapting ? law.estimate : law.nominal;
     std::copy(current.data(), current.data() + current.size(), logged);
     if (adapting)
@@ -99,6 +108,9 @@ namespace coopctrl
       for (int i = 0; i < s; ++i)
         projected[law.follower_columns[i]] = part[i];
     }
-    law.advance(projected, period);
+    if (hooks.adaptive_update)
+      law.estimate = hooks.adaptive_update(law.estimate, projected, period);
+    else
+      law.advance(projected, period);
   }
 } // namespace coopctrl

@@ -6,6 +6,7 @@
 
 #include "adaptive.hpp"
 #include "follower_law.hpp"
+#include "hooks.hpp"
 #include "leader_law.hpp"
 #include "plant.hpp"
 #include "reference.hpp"
@@ -33,6 +34,7 @@ namespace coopctrl
     bool adaptive = false, robust = false, adapting = false; // adapting: adaptive with parameters
     RobustGains robust_leader, robust_follower;
     double period = 1e-3;
+    Hooks hooks; // Python overrides of single steps (hooks.hpp)
     // Inputs of this run, one row per period: the object's path (x, xd, xdd) and F_da
     // (F, Fd, Fdd), dim numbers each.
     const double * path = nullptr;

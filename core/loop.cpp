@@ -60,12 +60,16 @@ namespace coopctrl
       for (; k < last; ++k)
       {
         const Clock::time_point start = Clock::now();
-        const Measurement m = plant.measure();
+        const Measurement m = driver ? driver->measure() : plant.measure();
         double * row = log + (long long)w * k;
         Output out;
         try
         {
-          out = controller.step(m, k, row + estimate_column);
+          if (uncertainty.active)
+            out = controller.step(
+              uncertainty.corrupt(m, k, controller.period), k, row + estimate_column);
+          else
+            out = controller.step(m, k, row + estimate_column);
         }
         catch (Stop & stop)
         {
@@ -85,19 +89,23 @@ namespace coopctrl
         put(m.wrench);
         put(m.wrench_rate);
         r += p; // true parameters
-        put(out.tau_leader);
-        put(out.tau_follower);
+        VecX tau(plant.nb + plant.na);
+        tau << out.tau_leader, out.tau_follower;
+        if (uncertainty.active)
+          uncertainty.limit(tau); // the log keeps the torque the plant holds
+        put(tau);
         put(out.q_desired);
         put(out.wrench_desired);
         put(out.X);
         put(out.Y);
         put(out.U);
-        VecX tau(plant.nb + plant.na);
-        tau << out.tau_leader, out.tau_follower;
         const Clock::time_point controlled = Clock::now();
         try
         {
-          plant.step(tau, controller.period);
+          if (driver)
+            driver->step(tau, controller.period);
+          else
+            plant.step(tau, controller.period);
         }
         catch (Stop &)
         {

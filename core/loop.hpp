@@ -4,6 +4,7 @@
 #pragma once
 
 #include "controller.hpp"
+#include "uncertainty.hpp"
 
 #include <utility>
 
@@ -18,6 +19,10 @@ namespace coopctrl
 
     Plant plant;
     Controller controller;
+    /// What the cell puts between plant and controller (off unless ``uncertainty.active``).
+    Uncertainty uncertainty;
+    /// A foreign plant that replaces ``plant`` in run(), or null.
+    PlantDriver * driver = nullptr;
 
     /// The logged vectors and their sizes, in row order.
     std::vector<std::pair<std::string, int>> columns() const;

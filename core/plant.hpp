@@ -26,6 +26,16 @@ namespace coopctrl
     VecX q_leader, v_leader, q_follower, v_follower, wrench, wrench_rate;
   };
 
+  /// A plant the loop drives through measure and step alone (PlantInterface): a foreign
+  /// plant, in Python through the bindings, in place of Plant.
+  struct PlantDriver
+  {
+    virtual ~PlantDriver() = default;
+    virtual Measurement measure() = 0;
+    /// Hold [tau_b, tau_a] for ``duration``; Stop{kDivergence} if the plant diverged.
+    virtual void step(const VecX & tau, double duration) = 0;
+  };
+
   class Plant
   {
   public:

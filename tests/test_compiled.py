@@ -182,19 +182,20 @@ def test_a_run_can_go_on_in_the_other_loop():
         np.testing.assert_allclose(joined, expected[name], rtol=0, atol=TOLERANCE, err_msg=name)
 
 
-def test_what_it_cannot_run_goes_to_python_with_the_reason():
+def test_a_subclass_that_overrides_nothing_runs_compiled():
+    # A researcher's variant with only new attributes: nothing for the core to call back.
     run = build_run(load_scenario("fig2"), "adaptive-robust")
 
     class Mine(CooperativeController):
-        """A researcher's variant: it must run as written, in Python."""
+        """A variant that only adds a label."""
+
+        label = "mine"
 
     mine = Mine.__new__(Mine)
     mine.__dict__.update(run.controller.__dict__)
-    reason = compiled.unsupported(run.plant, mine)
-    assert "Mine" in reason
-    with pytest.raises(CoopCtrlError, match=r"cannot run this case: the controller is a Mine"):
-        simulate(run.plant, mine, 0.01, engine="compiled")
-    assert simulate(run.plant, mine, 0.01).engine == "python"
+    assert compiled.unsupported(run.plant, mine) is None
+    assert compiled.hooks(mine) == {}
+    assert simulate(run.plant, mine, 0.01).engine == "compiled"
 
 
 #: The spatial cases pass 1e-9 from 0.38 s on under a one-ulp change of the start

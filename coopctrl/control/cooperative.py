@@ -137,12 +137,8 @@ class CooperativeController:
         mu_b = E_dot + E_dot + self.position_gains.K_db * E
         mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
         if self.robust:
-            U_b = robust_control(
-                self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot)
-            )
-            U_f = robust_control(
-                self.robust_follower, mu_f, robust_bound(self.robust_follower, E_f, E_f_dot)
-            )
+            U_b = self.robust_term("leader", mu_b, E, E_dot)
+            U_f = self.robust_term("follower", mu_f, E_f, E_f_dot)
         else:
             U_b, U_f = np.zeros_like(E), np.zeros_like(E_f)
         J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
@@ -174,6 +170,16 @@ class CooperativeController:
             np.concatenate([U_b, U_f]),
             estimate,
         )
+
+    def robust_term(self, arm: str, mu: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """U of eq 31-33 for ``arm`` ("leader": U_b2 on mu_b, E, Edot; "follower": U_f2 on
+        mu_f, E_f, Edot_f).
+
+        A subclass may override it to try another robust term; the compiled loop then
+        calls it back each period and runs the rest compiled.
+        """
+        gains = self.robust_leader if arm == "leader" else self.robust_follower
+        return robust_control(gains, mu, robust_bound(gains, X, Y))
 
     def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
         """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""

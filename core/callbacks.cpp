@@ -1,0 +1,156 @@
+#include "callbacks.hpp"
+
+#include <pybind11/numpy.h>
+
+namespace py = pybind11;
+
+namespace coopctrl
+{
+  namespace
+  {
+    typedef py::array_t<double, py::array::c_style | py::array::forcecast> Array;
+
+    py::array_t<double> to_python(const VecX & x)
+    {
+      py::array_t<double> out(x.size());
+      std::copy(x.data(), x.data() + x.size(), out.mutable_data());
+      return out;
+    }
+
+    py::array_t<double> to_python(const MatX & M)
+    {
+      py::array_t<double> out(std::vector<py::ssize_t>{M.rows(), M.cols()});
+      Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+        out.mutable_data(), M.rows(), M.cols()) = M;
+      return out;
+    }
+
+    /// ``value`` as a vector of ``size`` numbers, or Stop{kState} naming ``what``.
+    VecX from_python(const py::handle & value, long size, const char * what)
+    {
+      Array array;
+      try
+      {
+        array = Array::ensure(value);
+      }
+      catch (const py::error_already_set &)
+      {
+        array = Array();
+      }
+      if (!array || array.size() != size)
+        throw Stop{
+          kState, format(
+                    "%s gave %s; expected %ld numbers", what,
+                    py::repr(value).cast<std::string>().substr(0, 200).c_str(), size)};
+      return Eigen::Map<const VecX>(array.data(), size);
+    }
+
+    class ForeignPlant : public PlantDriver
+    {
+    public:
+      ForeignPlant(const py::object & plant, const py::object & divergence, const Sizes & sizes)
+      : plant_(plant), divergence_(divergence), sizes_(sizes)
+      {
+      }
+
+      ~ForeignPlant() override
+      {
+        py::gil_scoped_acquire gil;
+        plant_ = py::object();
+        divergence_ = py::object();
+      }
+
+      Measurement measure() override
+      {
+        py::gil_scoped_acquire gil;
+        const py::object m = plant_.attr("measure")();
+        Measurement out;
+        out.t = m.attr("t").cast<double>();
+        const char * names[6] = {"q_leader",   "v_leader", "q_follower",
+                                 "v_follower", "wrench",   "wrench_rate"};
+        VecX * fields[6] = {&out.q_leader,   &out.v_leader, &out.q_follower,
+                            &out.v_follower, &out.wrench,   &out.wrench_rate};
+        const long sizes[6] = {sizes_.nb, sizes_.nb, sizes_.na, sizes_.na, sizes_.dim, sizes_.dim};
+        for (int i = 0; i < 6; ++i)
+          *fields[i] = from_python(
+            m.attr(names[i]), sizes[i], format("the plant's measure().%s", names[i]).c_str());
+        return out;
+      }
+
+      void step(const VecX & tau, double duration) override
+      {
+        py::gil_scoped_acquire gil;
+        try
+        {
+          plant_.attr("step")(
+            to_python(VecX(tau.head(sizes_.nb))), to_python(VecX(tau.tail(sizes_.na))), duration);
+        }
+        catch (py::error_already_set & error)
+        {
+          if (!error.matches(divergence_))
+            throw;
+          throw Stop{kDivergence, py::str(error.value()).cast<std::string>()};
+        }
+      }
+
+    private:
+      py::object plant_, divergence_;
+      Sizes sizes_;
+    };
+  } // namespace
+
+  void install_hooks(Hooks & hooks, const py::dict & callables, const Sizes & s)
+  {
+    hooks = Hooks();
+    for (const auto item : callables)
+    {
+      const std::string name = item.first.cast<std::string>();
+      const py::function f = item.second.cast<py::function>();
+      if (name == "adaptive_update")
+        hooks.adaptive_update = [f, s](const VecX & estimate, const VecX & projected, double dt) {
+          py::gil_scoped_acquire gil;
+          return from_python(
+            f(to_python(estimate), to_python(projected), dt), s.parameters,
+            "the adaptive law's advance");
+        };
+      else if (name == "robust_term")
+        hooks.robust_term = [f, s](int arm, const VecX & mu, const VecX & X, const VecX & Y) {
+          py::gil_scoped_acquire gil;
+          return from_python(
+            f(arm, to_python(mu), to_python(X), to_python(Y)), arm ? s.dim : s.nb,
+            "the controller's robust_term");
+        };
+      else if (name == "leader_torque")
+        hooks.leader_torque = [f, s](
+                                const VecX & q, const VecX & v, const VecX & qdd_d, const VecX & E,
+                                const VecX & E_dot, const VecX & U) {
+          py::gil_scoped_acquire gil;
+          return from_python(
+            f(to_python(q), to_python(v), to_python(qdd_d), to_python(E), to_python(E_dot),
+              to_python(U)),
+            s.nb, "the leader's torque");
+        };
+      else if (name == "follower_torque")
+        hooks.follower_torque =
+          [f, s](
+            const VecX & q, const VecX & v, const VecX & F, const VecX & F_dot, const VecX & Fdd_d,
+            const VecX & E_f, const VecX & E_f_dot, const VecX & U, const MatX & J,
+            const MatX & J_inv, const MatX & J_dot) {
+            py::gil_scoped_acquire gil;
+            return from_python(
+              f(to_python(q), to_python(v), to_python(F), to_python(F_dot), to_python(Fdd_d),
+                to_python(E_f), to_python(E_f_dot), to_python(U), to_python(J), to_python(J_inv),
+                to_python(J_dot)),
+              s.na, "the follower's torque");
+          };
+      else
+        throw std::invalid_argument("unknown hook '" + name + "'");
+    }
+  }
+
+  std::unique_ptr<PlantDriver> foreign_plant(
+    const py::object & plant, const py::object & divergence, const Sizes & sizes)
+  {
+    return std::unique_ptr<PlantDriver>(new ForeignPlant(plant, divergence, sizes));
+  }
+} // namespace coopctrl
