@@ -151,7 +151,7 @@ def measure(item: dict[str, Any]) -> dict[str, Any]:
     if item["seed"] is not None:
         _noisy(run.plant, np.array(NOISE[task.name]), item["seed"], true_wrench)
     start = time.perf_counter()
-    log = simulate(run.plant, run.controller, run.duration, engine="python")
+    log = simulate(run.plant, run.controller, run.duration)
     wall = time.perf_counter() - start
     signals = log.arrays()
     result: dict[str, Any] = {**item, "wall_s": wall, "diverged": log.diverged}

@@ -45,6 +45,7 @@ import pinocchio as pin
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
 from coopctrl.build import build_run
+from coopctrl.control import CooperativeController
 from coopctrl.scenario import load_scenario, shipped_scenarios
 
 CASE = "fig2"
@@ -267,16 +268,53 @@ def time_cases(config: dict, repeats: int) -> dict[str, dict[str, float]]:
     return {engine: _case(runs[engine], builds[engine], walls[engine]) for engine in walls}
 
 
+class _PythonStep(CooperativeController):
+    """coopctrl's controller with its ``step`` overridden (by itself): the core calls the
+    whole controller back in Python each period."""
+
+    def step(self, m):
+        return super().step(m)
+
+
+class _PythonPlant:
+    """coopctrl's plant behind PlantInterface: the core drives its Python measure and
+    step (the truth still reported)."""
+
+    def __init__(self, plant) -> None:
+        self.plant, self.system, self.stiffness = plant, plant.system, plant.stiffness
+
+    @property
+    def time(self) -> float:
+        return self.plant.time
+
+    def measure(self):
+        return self.plant.measure()
+
+    def step(self, tau_leader, tau_follower, duration) -> None:
+        self.plant.step(tau_leader, tau_follower, duration)
+
+
+def _loop_of(run, engine: str):
+    """The plant and controller to simulate: ``"compiled"`` coopctrl's own (all in the
+    core); ``"python"`` both called back, every step in Python (what the Python loop,
+    now tests/oracle.py, ran)."""
+    if engine == "compiled":
+        return run.plant, run.controller
+    controller = object.__new__(_PythonStep)
+    controller.__dict__.update(run.controller.__dict__)
+    return _PythonPlant(run.plant), controller
+
+
 def _run_case(config: dict, engine: str):
     t0 = time.perf_counter_ns()
     run = build_run(config, CONTROLLER)
     t1 = time.perf_counter_ns()
-    log = simulate_module.simulate(run.plant, run.controller, run.duration, engine=engine)
+    log = simulate_module.simulate(*_loop_of(run, engine), run.duration)
     t2 = time.perf_counter_ns()
     if log.diverged:
         raise RuntimeError(f"the {run.name} case diverged: {log.message}")
-    if log.engine != engine:
-        raise RuntimeError(f"asked for the {engine} loop, {log.engine} ran")
+    if (engine == "python") != bool(log.python):
+        raise RuntimeError(f"asked for the {engine} loop, got {log.python or 'the core'}")
     return t1 - t0, t2 - t1, run
 
 
@@ -312,7 +350,7 @@ def peak_memory(config: dict, engine: str = "python") -> dict[str, float]:
     """
     tracemalloc.start()
     run = build_run(config, CONTROLLER)
-    simulate_module.simulate(run.plant, run.controller, run.duration, engine=engine)
+    simulate_module.simulate(*_loop_of(run, engine), run.duration)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     maxrss_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # [KiB] on Linux

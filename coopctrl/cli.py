@@ -17,7 +17,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .budget import DEFAULT_MAX_IK, DEFAULT_MAX_STEPS, Budget
-from .compiled import ENGINES
 from .control import CONTROLLERS
 from .errors import CoopCtrlError
 from .runio import ensure_writable, run_folder, write_json
@@ -87,14 +86,6 @@ def _parser() -> argparse.ArgumentParser:
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
     reproduce.add_argument("--quiet", action="store_true", help="no progress line")
-    for command in (run, reproduce):
-        command.add_argument(
-            "--engine",
-            default="auto",
-            choices=list(ENGINES),
-            help="the compiled loop (planar, square arms), the Python one, or the compiled one"
-            " where it applies (auto, the default)",
-        )
     bounds = commands.add_parser(
         "bounds", help="estimate b1..b3 of eq 33 and check eq 34 along a scenario's motion"
     )
@@ -167,7 +158,6 @@ def _run_one(scenario, controller: str, out: Path, args, **options):
         controller,
         out,
         progress=progress,
-        engine=args.engine,
         budget=_budget(args),
         **options,
     )
@@ -183,13 +173,15 @@ def _summary_line(metrics: dict) -> str:
         )
     forces = ", ".join(f"{k} {v:.3g}" for k, v in metrics["rms_force_error"].items())
     estimates = ", ".join(
-        f"{name} {p['estimate_final']:.4g} (actual {p['actual_final']:.4g})"
+        f"{name} {p['estimate_final']:.4g} ("
+        + ("actual unknown" if p["actual_final"] is None else f"actual {p['actual_final']:.4g}")
+        + ")"
         for name, p in metrics["parameters"].items()
     )
     return (
         f"{metrics['scenario']}/{metrics['controller']}: RMS position error"
         f" {metrics['rms_position_error_m']:.4g} m; RMS force error {forces}"
-        f"{'; ' + estimates if estimates else ''} ({metrics.get('engine', 'python')} loop)"
+        f"{'; ' + estimates if estimates else ''} ({metrics.get('engine', 'compiled')} loop)"
     )
 
 

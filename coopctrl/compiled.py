@@ -1,28 +1,30 @@
-"""The closed loop compiled: plant, leader reference and controller in C++ on Pinocchio.
+"""The closed loop, in the core: plant, leader reference and controller in C++ on Pinocchio.
 
-:func:`coopctrl.simulate.simulate` runs a loop here when it can (``engine="auto"``, the
-default): every shipped case (planar or spatial task, square or redundant arms) with the
-library's own plant, references and controller classes. ``core/*.cpp`` (one unit per
-concept: plant, task space, reference, leader law, follower law, adaptive law, robust
-term, loop) mirrors the Python modules that specify it (:mod:`coopctrl.plant`,
-:mod:`coopctrl.reference`, :mod:`coopctrl.control`): those stay the reference
-implementation and the tests hold the two to 1e-9 (``tests/test_compiled.py``,
-``tests/test_regression.py``). Pinocchio still supplies every model quantity: the models
-are rebuilt in C++ from the Python models' joints, placements and inertias
-(:func:`arm_model`).
+:func:`coopctrl.simulate.simulate` runs every case here: planar or spatial task, square or
+redundant arms. ``core/*.cpp`` holds one unit per concept (plant, task space, reference,
+leader law, follower law, adaptive law, robust term, uncertainty, loop); the Python
+modules that state the same equations (:mod:`coopctrl.plant`, :mod:`coopctrl.reference`,
+:mod:`coopctrl.control`) are checked against it to 1e-9 by the oracle loop of
+``tests/oracle.py``. Pinocchio supplies every model quantity: the models are rebuilt in
+C++ from the Python models' joints, placements and inertias (:func:`arm_model`).
+
+The core calls back into Python for what it cannot run itself:
+
+- a method a Python subclass overrides (:data:`OVERRIDABLE`, core/hooks.hpp);
+- the whole controller, when the core cannot mirror it (a subclass overriding its
+  ``step``, as ``extended`` does, or a reference, path or parameter set of another
+  class): :func:`controller_in_python` says why;
+- the whole plant, when it is not coopctrl's own (any PlantInterface) or overrides more
+  than its disturbance: :func:`plant_in_python` says why.
 
 What is computed ahead, on the plant's own clock, in Python: the object's desired path and
-F_da (batched, as the Python loop batches them) and the disturbance at the start and the
-middle of each RK4 step. A parameter change ends a stretch of the compiled loop; the
-truth is changed in Python and the new inertias are handed to the compiled plant.
-
-Anything else (a subclassed plant, controller or reference, a joint other than revolute
-or prismatic) runs in Python; :func:`unsupported` says why.
+F_da (batched) and the disturbance at the start and the middle of each RK4 step. A
+parameter change ends a stretch of the loop; the truth is changed in Python and the new
+inertias are handed to the core's plant.
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -38,36 +40,24 @@ from .errors import (
     DimensionError,
     DivergenceError,
     ReachabilityError,
+    SingularityError,
     StateError,
 )
 from .kinematics import FrameState
 from .parameters import ParameterSet
-from .plant import SimulatedPlant
+from .plant import Measurement, SimulatedPlant
 from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
 
 try:
     from . import _loop
-except ImportError as error:  # pragma: no cover - built without a C++ compiler
+except ImportError as error:  # pragma: no cover - an install that failed to build it
     _loop = None
     _IMPORT_ERROR = (
-        f"the compiled loop is not built ({error}); reinstall coopctrl with a C++17 compiler"
-        " (pip install -e .)"
+        f"coopctrl's core (coopctrl._loop) is not built ({error}); install coopctrl's"
+        " binary wheel, or build it with a C++17 compiler (pip install -e .)"
     )
 else:
     _IMPORT_ERROR = ""
-_warned = False
-
-
-def warn_not_built() -> None:
-    """Warn once per process that the Python loop runs because the extension is missing."""
-    global _warned
-    if not _warned:
-        _warned = True
-        warnings.warn(f"{_IMPORT_ERROR}; running the Python loop", RuntimeWarning, stacklevel=3)
-
-
-#: Engines of :func:`coopctrl.simulate.simulate`.
-ENGINES = ("auto", "compiled", "python")
 #: Joints the compiled models take (Pinocchio's short names).
 JOINT_TYPES = frozenset(
     {
@@ -105,24 +95,37 @@ OVERRIDABLE: dict[type, tuple[str, ...]] = {
 
 
 def unsupported(plant: object, controller: object) -> str | None:
-    """Why the compiled loop cannot run this plant and controller, or None if it can.
-
-    A plant that is not a :class:`~coopctrl.plant.SimulatedPlant` is a foreign plant, run
-    through its ``measure`` and ``step`` (:func:`foreign`).
-    """
+    """Why the core cannot run this plant and controller at all, or None if it can (it
+    needs its extension, and twins of the controller's models and of the plant's)."""
     if _loop is None:
         return _IMPORT_ERROR
-    own_plant = isinstance(plant, SimulatedPlant)
-    reason = (_subclass(plant, SimulatedPlant, "the plant") if own_plant else None) or _subclass(
-        controller, CooperativeController, "the controller"
-    )
-    if reason:
-        return reason
     systems = [(controller.system, "controller")]
-    if own_plant:
+    if plant_in_python(plant) is None:
         systems.append((plant.system, "plant"))
         if plant.system.task.name != controller.system.task.name:
             return "the plant's task space differs from the controller's"
+    for system, whose in systems:
+        for arm in (system.leader, system.follower):
+            reason = _model_unsupported(arm.model)
+            if reason:
+                return f"the {whose}'s {arm.name}: {reason}"
+    return None
+
+
+def plant_in_python(plant: object) -> str | None:
+    """Why the core drives ``plant`` through its Python ``measure`` and ``step`` (not
+    coopctrl's plant, or one that overrides more than its disturbance), or None."""
+    if not isinstance(plant, SimulatedPlant):
+        return f"the plant is a {type(plant).__name__}, not coopctrl's SimulatedPlant"
+    return _subclass(plant, SimulatedPlant, "the plant")
+
+
+def controller_in_python(controller: object) -> str | None:
+    """Why the core calls ``controller.step`` in Python each period instead of running
+    the controller itself (with hooks for the overridable methods), or None."""
+    reason = _subclass(controller, CooperativeController, "the controller")
+    if reason:
+        return reason
     reference = controller.leader_reference
     if type(reference) not in _REFERENCES:
         return (
@@ -149,11 +152,6 @@ def unsupported(plant: object, controller: object) -> str | None:
             return reason
     if reference.system is not controller.system:
         return "the leader reference solves its IK on another model than the controller's"
-    for system, whose in systems:
-        for arm in (system.leader, system.follower):
-            reason = _model_unsupported(arm.model)
-            if reason:
-                return f"the {whose}'s {arm.name}: {reason}"
     return None
 
 
@@ -183,8 +181,8 @@ def _subclass(value: object, kind: type, subject: str) -> str | None:
     if extra:
         allowed = ", ".join(OVERRIDABLE[kind])
         return (
-            f"{subject} ({type(value).__name__}) overrides {', '.join(extra)}; the compiled"
-            f" loop calls back into Python for {allowed} only"
+            f"{subject} ({type(value).__name__}) overrides {', '.join(extra)}; the core"
+            f" calls back into Python for {allowed} alone"
         )
     return None
 
@@ -201,7 +199,24 @@ def _foreign(value: object, kind: type, subject: str) -> str | None:
 
 def hooks(controller: CooperativeController) -> dict[str, Callable]:
     """The Python callables the core calls back for what ``controller``'s classes override
-    (core/hooks.hpp): by hook name, each taking the core's arguments."""
+    (core/hooks.hpp): by hook name, each taking the core's arguments. For a controller the
+    core cannot mirror, the one hook ``control`` (its whole step)."""
+    if controller_in_python(controller) is not None:
+
+        def control(t, q_b, v_b, q_a, v_a, wrench, wrench_rate):
+            out = controller.step(Measurement(t, q_b, v_b, q_a, v_a, wrench, wrench_rate))
+            return (
+                out.tau_leader,
+                out.tau_follower,
+                out.q_desired,
+                out.wrench_desired,
+                out.X,
+                out.Y,
+                out.U,
+                out.estimate,
+            )
+
+        return {"control": control}
     out: dict[str, Callable] = {}
     law = controller.law
     if law is not None and "advance" in overridden(law, AdaptiveLaw):
@@ -291,11 +306,12 @@ def _blocks(controller: CooperativeController, role: str) -> list:
     ]
 
 
-def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
+def _settings(plant, controller: CooperativeController) -> dict:
     robust = controller.robust
+    nominal_nv = controller.system.leader.nv
     law = controller.law
-    # A foreign plant's own settings are its own: the core's plant then stands idle.
-    own = plant if isinstance(plant, SimulatedPlant) else None
+    # A plant driven through Python keeps its own settings: the core's plant stands idle.
+    own = plant if plant_in_python(plant) is None else None
     settings = {
         "sensor_stiffness": own.stiffness if own else controller.follower.stiffness,
         "substeps": int(own.substeps) if own else 1,
@@ -311,7 +327,7 @@ def _settings(plant: SimulatedPlant, controller: CooperativeController) -> dict:
         "posture_rest": (
             controller.follower.rest if controller.follower.rest is not None else np.zeros(0)
         ),
-        "free": _free_joints(controller.leader_reference),
+        "free": _free_joints(controller.leader_reference) or list(range(nominal_nv)),
         "adaptive": bool(controller.adaptive),
         "robust": bool(robust),
         "period": controller.period,
@@ -337,7 +353,8 @@ def _free_joints(reference) -> list[int]:
     """The leader's joints that follow the path (a redundant leader holds the others)."""
     if isinstance(reference, SpatialLeaderReference):
         return [int(i) for i in reference.free]
-    return list(range(reference.system.leader.nv))
+    system = getattr(reference, "system", None)
+    return list(range(system.leader.nv)) if system is not None else []
 
 
 def _clock(start: float, step: float, count: int) -> np.ndarray:
@@ -404,13 +421,51 @@ class Prepared:
     leader: object  # _loop.ArmModel of the nominal leader: frames tool, object
     follower: object  # _loop.ArmModel of the nominal follower: frame tool
     spatial: bool
+    #: What the core calls back in Python, and why (empty: all of it ran in the core).
+    python: list[str]
+    own_plant: bool  # the core's plant runs (else the plant is driven through Python)
+    own_controller: bool  # the core's controller runs (else controller.step is called)
+
+
+class _Driven:
+    """A plant the core drives through Python, the truth of each period logged when its
+    measurement is taken (as the loop logs it for the core's plant)."""
+
+    def __init__(self, plant, monitor, truth: np.ndarray) -> None:
+        self.plant, self.monitor, self.truth, self.row = plant, monitor, truth, 0
+
+    def measure(self) -> Measurement:
+        m = self.plant.measure()
+        if self.monitor is not None:
+            self.truth[self.row] = self.monitor.true_parameters(self.row)
+        self.row += 1
+        return m
+
+    def step(self, tau_leader, tau_follower, duration) -> None:
+        self.plant.step(tau_leader, tau_follower, duration)
+
+
+def _callbacks(plant, controller: CooperativeController) -> list[str]:
+    """What of ``plant`` and ``controller`` runs in Python, each with why."""
+    out = []
+    reason = plant_in_python(plant)
+    if reason:
+        out.append(f"the plant's measure and step ({reason})")
+    elif "external_torque" in overridden(plant, SimulatedPlant):
+        out.append("the plant's external_torque (evaluated ahead)")
+    reason = controller_in_python(controller)
+    if reason:
+        out.append(f"the controller's step ({reason})")
+    else:
+        out += [f"the {name} hook" for name in hooks(controller)]
+    return out
 
 
 def _build_loop(plant, controller: CooperativeController):
-    """The compiled loop of ``plant`` and ``controller`` and the twin of the plant's
-    combined model (for a foreign plant, of the controller's: the core's plant then
-    stands idle, and ``plant`` is driven through its measure and step)."""
-    own = isinstance(plant, SimulatedPlant)
+    """The core's loop of ``plant`` and ``controller`` and the twin of the plant's combined
+    model (for a plant driven through Python, of the controller's: the core's plant then
+    stands idle)."""
+    own = plant_in_python(plant) is None
     nominal = controller.system
     both = plant.combined_model() if own else nominal.combined()
     combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
@@ -430,19 +485,19 @@ def _build_loop(plant, controller: CooperativeController):
         tool_in_object(nominal).homogeneous,
         _settings(plant, controller),
     )
-    loop.set_hooks(hooks(controller))
+    loop.set_hooks(hooks(controller), (DivergenceError, SingularityError))
     if own:
         loop.set_state(np.ascontiguousarray(plant.state), plant.time)
-    else:
-        loop.set_plant(plant, DivergenceError)
-    _reference_state(loop, controller.leader_reference)
+    if controller_in_python(controller) is None:
+        _reference_state(loop, controller.leader_reference)
     return loop, combined, leader, follower
 
 
 def prepare(
     plant, controller: CooperativeController, steps: int, log, uncertainty=None
 ) -> Prepared:
-    """Build the compiled twins of the models and loop, and their inputs for ``steps`` periods.
+    """Build the core's twins of the models and its loop, and the inputs for ``steps``
+    periods.
 
     ``log`` (a :class:`~coopctrl.simulate.Trajectory`) gets its columns; the loop starts
     from the plant's state and time, Phat and the leader reference's state. ``uncertainty``
@@ -450,7 +505,7 @@ def prepare(
     """
     reason = unsupported(plant, controller)
     if reason:
-        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
+        raise CoopCtrlError(f"the loop cannot run this case: {reason}")
     from .simulate import LOGGED
 
     loop, combined, leader, follower = _build_loop(plant, controller)
@@ -460,24 +515,31 @@ def prepare(
         loop.set_uncertainty(uncertainty.settings(nominal.task, steps, joints))
 
     # The inputs, on the plant's clock: substep starts, then the periods' starts and ends.
-    own = isinstance(plant, SimulatedPlant)
+    own = plant_in_python(plant) is None
+    mirrored = controller_in_python(controller) is None
     substeps, period = (plant.substeps if own else 1), controller.period
     h = period / substeps
     starts = _clock(float(plant.time), h, steps * substeps + 1)
     times, ends = starts[:-1:substeps], starts[substeps::substeps]
-    path = np.hstack(controller.leader_reference.object_path.evaluate_many(times))
-    force = np.hstack(controller.force_reference.evaluate_many(times))
+    if mirrored:
+        path = np.hstack(controller.leader_reference.object_path.evaluate_many(times))
+        force = np.hstack(controller.force_reference.evaluate_many(times))
+    else:  # the controller computes its own references
+        path = force = np.zeros((steps, 3 * nominal.task.dim))
     at, mid = _disturbances(plant, starts, h / 2) if own else (np.zeros(0), np.zeros(0))
     loop.set_inputs(np.ascontiguousarray(path), np.ascontiguousarray(force), at, mid)
 
-    # The log's layout is the compiled loop's; it must be the Python loop's (LOGGED).
+    # The log's layout is the core's (Loop::columns); LOGGED names it for Python readers.
     columns = loop.columns()
     if tuple(name for name, _ in columns) != LOGGED:  # pragma: no cover - LOGGED changed
-        raise RuntimeError("simulate.LOGGED no longer matches the compiled loop's rows")
+        raise RuntimeError("simulate.LOGGED no longer matches the core's log rows")
     packed = log.pack({name: np.zeros(size) for name, size in columns})
     log.columns["t"][:steps] = times
     spatial = bool(nominal.task.nonlinear_rate)
-    return Prepared(loop, combined, packed, times, ends, leader, follower, spatial)
+    python = _callbacks(plant, controller)
+    return Prepared(
+        loop, combined, packed, times, ends, leader, follower, spatial, python, own, mirrored
+    )
 
 
 def run(
@@ -489,33 +551,35 @@ def run(
     progress: Callable[[float], None] | None = None,
     uncertainty=None,
 ) -> Prepared:
-    """The loop of :func:`coopctrl.simulate.simulate` for ``steps`` periods, compiled.
+    """The loop of :func:`coopctrl.simulate.simulate` for ``steps`` periods, in the core.
 
-    Fills ``log`` (a :class:`~coopctrl.simulate.Trajectory`) as the Python loop does, and
-    leaves the plant, the controller's estimate and the leader reference where the run
-    ended. Raises what the Python loop raises (:class:`StateError`,
-    :class:`ReachabilityError`); a divergence is logged. ``monitor`` (a
+    Fills ``log`` (a :class:`~coopctrl.simulate.Trajectory`), and leaves the plant, the
+    controller's estimate and the leader reference where the run ended. Raises
+    :class:`StateError` (a measurement that is not finite) and :class:`ReachabilityError`
+    (the leader's IK failed); a divergence is logged. ``monitor`` (a
     :class:`~coopctrl.simulate.TruthMonitor`, or None for a plant that reports no truth)
     gives the true parameters. Returns the prepared loop, whose models serve
     :func:`object_poses` and :func:`eq34_evaluator`.
     """
     prepared = prepare(plant, controller, steps, log, uncertainty)
+    if not prepared.own_plant:
+        driven = _Driven(plant, monitor, log.columns["true_parameters"])
+        prepared.loop.set_plant(driven, DivergenceError)
     run_stretches(prepared, plant, controller, steps, log, monitor, progress)
     return prepared
 
 
 def run_stretches(prepared, plant, controller, steps, log, monitor, progress) -> None:
     """Drive ``prepared`` over ``steps`` periods in stretches that end at parameter changes
-    (and every 500 periods with ``progress``, or with a foreign plant, whose truth may
-    change at any step); see :func:`run`."""
+    (and every 500 periods with ``progress``); see :func:`run`."""
     loop, truth = prepared.loop, log.columns["true_parameters"]
-    own = isinstance(plant, SimulatedPlant)
+    own = prepared.own_plant
     k = 0
     try:
         while k < steps:
-            end = _stretch_end(prepared, plant, k, steps, progress is not None or not own)
+            end = _stretch_end(prepared, plant, k, steps, progress is not None)
             done, failure, message = loop.run(k, end, prepared.packed)
-            if done and monitor is not None:
+            if done and monitor is not None and own:
                 truth[k : k + done] = monitor.true_parameters(k)
             k += done
             log.size = k
@@ -534,21 +598,19 @@ def run_stretches(prepared, plant, controller, steps, log, monitor, progress) ->
             if progress is not None:
                 progress(float(prepared.times[k - 1]))
     finally:
-        _hand_back(loop, plant, controller)
+        _hand_back(prepared, plant, controller)
 
 
 def _stretch_end(prepared, plant, k: int, steps: int, often: bool) -> int:
     """Where the stretch from period ``k`` ends: after the first period that ends at or
-    after the plant's next parameter change, and within 500 periods if ``often`` (10 for
-    a foreign plant, whose truth is read between stretches)."""
+    after the core's plant's next parameter change, and within 500 periods if ``often``."""
     end = steps
-    change = plant.next_change() if isinstance(plant, SimulatedPlant) else None
+    change = plant.next_change() if prepared.own_plant else None
     if change is not None:
         end = min(end, int(np.searchsorted(prepared.ends + 1e-12, change)) + 1)
         end = max(end, k + 1)
     if often:
-        every = 500 if isinstance(plant, SimulatedPlant) else 10
-        end = min(end, (k // every + 1) * every)
+        end = min(end, (k // 500 + 1) * 500)
     return end
 
 
@@ -587,13 +649,17 @@ def eq34_evaluator(prepared: Prepared, stiffness: np.ndarray):
     return evaluate
 
 
-def _hand_back(loop, plant, controller: CooperativeController) -> None:
-    """Leave the Python objects where the compiled run ended: the plant's state and time
-    (a foreign plant keeps its own), Phat, and the leader reference's warm start."""
-    if isinstance(plant, SimulatedPlant):
+def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> None:
+    """Leave the Python objects where the run ended: the plant's state and time (a plant
+    driven through Python is there already), Phat, and the leader reference's warm start
+    (a controller run in Python keeps its own)."""
+    loop = prepared.loop
+    if prepared.own_plant:
         plant.adopt(loop.state(), loop.time)
     else:
         loop.set_plant(None, None)
+    if not prepared.own_controller:
+        return
     if controller.law is not None:
         controller.law.estimate = loop.estimate()
     q, known, pose, jacobian, history = loop.reference_state()

@@ -59,7 +59,6 @@ def execute(
     trajectory: bool = True,
     progress: Callable[[float], None] | None = None,
     duration: float | None = None,
-    engine: str = "auto",
     budget: Budget | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
@@ -71,9 +70,9 @@ def execute(
     are written (a folder without them is still complete). ``duration`` [s] stops the run
     early: the first seconds of the scenario's motion (``--set duration=...`` instead
     makes the whole motion happen in that time); beyond the scenario's duration it is cut
-    to it, with a warning. ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`);
-    ``budget`` the limits of :mod:`coopctrl.budget`. ``out`` is checked for writing before
-    the run; a diverged run is written too (without figures).
+    to it, with a warning. ``budget`` sets the limits of :mod:`coopctrl.budget`. ``out``
+    is checked for writing before the run; a diverged run is written too (without
+    figures).
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -105,7 +104,6 @@ def execute(
             run.controller,
             length,
             progress=progress,
-            engine=engine,
             uncertainty=run.uncertainty,
         )
         signals, diverged, message = _signals(run, log)
@@ -221,6 +219,8 @@ def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -
     metrics["scenario"] = run.name
     metrics["controller"] = run.controller_name
     metrics["engine"] = log.engine
+    if log.python:
+        metrics["python_callbacks"] = log.python
     if diverged:
         metrics["message"] = message
     return metrics

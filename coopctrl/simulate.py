@@ -18,7 +18,7 @@ import numpy as np
 
 from . import budget, compiled
 from .control import CooperativeController
-from .errors import CoopCtrlError, DivergenceError, GainError, PlantError, SingularityError
+from .errors import CoopCtrlError, GainError, PlantError
 from .model import TwoArmSystem
 from .parameters import ParameterSet
 from .plant import SimulatedPlant
@@ -37,8 +37,10 @@ class Trajectory:
     eq34_warning: str = ""
     #: Why the truth-dependent signals (true_parameters, eq34) are missing, or "".
     no_truth: str = ""
-    #: Which loop ran: "compiled" (:mod:`coopctrl.compiled`) or "python".
-    engine: str = "python"
+    #: The loop that ran: "compiled" (the core's; tests/oracle.py writes "python").
+    engine: str = "compiled"
+    #: What ran in Python, called back by the core (e.g. "the controller (step)").
+    python: list[str] = field(default_factory=list)
 
     def record(self, row: int, **values) -> None:
         """Write one row of every signal (arrays are made on the first row)."""
@@ -183,7 +185,6 @@ def simulate(
     duration: float,
     *,
     progress: Callable[[float], None] | None = None,
-    engine: str = "auto",
     uncertainty: Uncertainty | None = None,
 ) -> Trajectory:
     """Run the loop for ``duration`` seconds at the controller's period.
@@ -192,103 +193,45 @@ def simulate(
     ``diverged`` set and ``message`` saying when and why. Quantities that depend on the
     logged states alone (the object's pose, condition eq 34) are computed after the run.
 
-    ``plant`` is a :class:`~coopctrl.plant.SimulatedPlant` or any plant implementing
-    :class:`~coopctrl.plant.PlantInterface` (time, measure, step). A plant that reports
-    its truth (``plant.system``, its true TwoArmSystem, and ``plant.stiffness``, K_pp)
-    has the true parameters and eq 34 logged; for one that does not, they are missing
-    and :attr:`Trajectory.no_truth` says why. ``uncertainty`` (default: the plant's
-    ``uncertainty``) corrupts what the controller sees (:mod:`coopctrl.uncertainty`).
+    The loop is the core's (``core/loop.cpp``, through :mod:`coopctrl.compiled`). What a
+    Python subclass overrides is called back (``compiled.OVERRIDABLE``); a controller the
+    core cannot mirror (one that overrides its ``step``, as ``extended`` does) runs whole
+    in Python, and so does a plant that is not coopctrl's own: ``plant`` is a
+    :class:`~coopctrl.plant.SimulatedPlant` or any plant implementing
+    :class:`~coopctrl.plant.PlantInterface` (time, measure, step).
+    :attr:`Trajectory.python` lists what ran in Python.
 
-    ``engine``: ``"compiled"`` runs the loop of :mod:`coopctrl.compiled` (C++ on
-    Pinocchio, calling back into Python for what a subclass overrides), ``"python"``
-    the loop below, ``"auto"`` the compiled one where it applies. Both give the same
-    trajectory to 1e-9; :attr:`Trajectory.engine` says which ran.
+    A plant that reports its truth (``plant.system``, its true TwoArmSystem, and
+    ``plant.stiffness``, K_pp) has the true parameters and eq 34 logged; for one that does
+    not, they are missing and :attr:`Trajectory.no_truth` says why. ``uncertainty``
+    (default: the plant's ``uncertainty``) corrupts what the controller sees
+    (:mod:`coopctrl.uncertainty`).
     """
-    if engine not in compiled.ENGINES:
-        raise CoopCtrlError(
-            f"unknown engine {engine!r}; choose one of {', '.join(compiled.ENGINES)}"
-        )
     require_loop_plant(plant)
     if uncertainty is None:
         uncertainty = getattr(plant, "uncertainty", None)
     period = controller.period
     steps = _steps(duration, period)
     _check_memory(plant, controller, steps)
+    reason = compiled.unsupported(plant, controller)
+    if reason:
+        raise CoopCtrlError(f"the loop cannot run this case: {reason}")
     missing = truth_missing(plant)
     monitor = None if missing else TruthMonitor(plant, controller)
-    log = Trajectory(steps, no_truth=missing)
+    log = Trajectory(steps, no_truth=missing, engine="compiled")
     log.columns["t"] = np.zeros(steps)
-    reason = compiled.unsupported(plant, controller) if engine != "python" else "not asked for"
-    if engine == "auto" and not compiled.available():
-        compiled.warn_not_built()
-    if reason is None:
-        log.engine = "compiled"
-        prepared = compiled.run(plant, controller, steps, log, monitor, progress, uncertainty)
-        if missing:
-            log.columns["true_parameters"][:] = np.nan
-        if log.size:
-            _after_run(
-                log,
-                monitor,
-                lambda q: compiled.object_poses(prepared, q),
-                compiled.eq34_evaluator(prepared, getattr(plant, "stiffness", None)),
-            )
-        return log
-    if engine == "compiled":
-        raise CoopCtrlError(f"the compiled loop cannot run this case: {reason}")
-    if uncertainty is not None and uncertainty.active:
-        raise CoopCtrlError(
-            "sensor noise, quantisation, delay and torque limits run in the compiled loop"
-            f" only, which cannot run this case: {reason}"
-        )
-    _python_loop(plant, controller, steps, log, monitor, progress)
+    prepared = compiled.run(plant, controller, steps, log, monitor, progress, uncertainty)
+    log.python = prepared.python
+    if missing:
+        log.columns["true_parameters"][:] = np.nan
     if log.size:
-        _after_run(log, monitor, controller.system.object_poses)
-    return log
-
-
-def _python_loop(plant, controller, steps: int, log: Trajectory, monitor, progress) -> None:
-    """The loop in Python: for what the compiled loop cannot run (``ExtendedController``)."""
-    packed = None
-    times, period = log.columns["t"], controller.period
-    unknown = np.full(len(controller.parameters), np.nan)
-    for k in range(steps):
-        m = plant.measure()
-        try:
-            out = controller.step(m)
-        except (DivergenceError, SingularityError) as error:
-            # A singular pose reached mid-run means the loop has already left its region.
-            log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
-            break
-        row = (
-            m.q_leader,
-            m.v_leader,
-            m.q_follower,
-            m.v_follower,
-            m.wrench,
-            m.wrench_rate,
-            monitor.true_parameters(k) if monitor is not None else unknown,
-            out.tau_leader,
-            out.tau_follower,
-            out.q_desired,
-            out.wrench_desired,
-            out.X,
-            out.Y,
-            out.U,
-            out.estimate,
+        _after_run(
+            log,
+            monitor,
+            lambda q: compiled.object_poses(prepared, q),
+            compiled.eq34_evaluator(prepared, getattr(plant, "stiffness", None)),
         )
-        if packed is None:
-            packed = log.pack(dict(zip(LOGGED, row, strict=True)))
-        times[k] = m.t
-        np.concatenate(row, out=packed[k])
-        log.size = k + 1
-        try:
-            plant.step(out.tau_leader, out.tau_follower, period)
-        except DivergenceError as error:
-            log.diverged, log.message = True, str(error)
-            break
-        if progress is not None and k % 500 == 0:
-            progress(m.t)
+    return log
 
 
 def truth_missing(plant: object) -> str:

@@ -168,6 +168,7 @@ namespace coopctrl
       Loop loop;
       Array path, force, at, mid, noise;
       std::unique_ptr<PlantDriver> foreign;
+      py::object stopping = py::none();
 
       PyLoop(
         ArmModel & both, int tool, int contact, ArmModel & leader, int leader_tool,
@@ -232,9 +233,14 @@ namespace coopctrl
           (long)loop.controller.law.nominal.size()};
       }
 
-      void set_hooks(const py::dict & callables)
+      /// The controller's Python hooks; ``stopping`` (a tuple of exception types) are the
+      /// errors of a Python controller that stop the run as diverged.
+      void set_hooks(const py::dict & callables, const py::object & stopping_)
       {
-        install_hooks(loop.controller.hooks, callables, sizes());
+        stopping = stopping_;
+        Sizes s = sizes();
+        s.stopping = &stopping;
+        install_hooks(loop.controller.hooks, callables, s);
       }
 
       /// Drive ``plant`` (PlantInterface) in place of the compiled plant, or the compiled
@@ -408,7 +414,8 @@ PYBIND11_MODULE(_loop, m)
     .def("estimate", [](const PyLoop & self) { return array_of(self.loop.controller.law.estimate); })
     .def("columns", [](const PyLoop & self) { return self.loop.columns(); })
     .def("set_inputs", &PyLoop::set_inputs)
-    .def("set_hooks", &PyLoop::set_hooks, py::arg("callables"))
+    .def(
+      "set_hooks", &PyLoop::set_hooks, py::arg("callables"), py::arg("stopping") = py::tuple())
     .def("set_plant", &PyLoop::set_plant, py::arg("plant"), py::arg("divergence"))
     .def("set_uncertainty", &PyLoop::set_uncertainty, py::arg("settings"))
     .def(

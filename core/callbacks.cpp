@@ -45,6 +45,43 @@ namespace coopctrl
       return Eigen::Map<const VecX>(array.data(), size);
     }
 
+    /// The Output of ``f(t, q_b, qd_b, q_a, qd_a, F_a, Fdot_a)``, which returns (tau_b,
+    /// tau_a, q_db, F_da, X, Y, U, Phat); Phat goes to ``logged``. The errors that
+    /// stop the run as diverged in the controller (DivergenceError, SingularityError:
+    /// the names in ``s.stopping``) become Stop{kSingularity}.
+    Output called_controller(
+      const py::function & f, const Measurement & m, double * logged, const Sizes & s)
+    {
+      py::object result;
+      try
+      {
+        result = f(
+          m.t, to_python(m.q_leader), to_python(m.v_leader), to_python(m.q_follower),
+          to_python(m.v_follower), to_python(m.wrench), to_python(m.wrench_rate));
+      }
+      catch (py::error_already_set & error)
+      {
+        if (!s.stopping || !error.matches(*s.stopping))
+          throw;
+        throw Stop{kSingularity, py::str(error.value()).cast<std::string>()};
+      }
+      const py::tuple parts = result.cast<py::tuple>();
+      if (parts.size() != 8)
+        throw Stop{kState, "the controller's step gave no ControlOutput"};
+      const int e = s.nb + s.dim;
+      Output out;
+      out.tau_leader = from_python(parts[0], s.nb, "the controller's tau_leader");
+      out.tau_follower = from_python(parts[1], s.na, "the controller's tau_follower");
+      out.q_desired = from_python(parts[2], s.nb, "the controller's q_desired");
+      out.wrench_desired = from_python(parts[3], s.dim, "the controller's wrench_desired");
+      out.X = from_python(parts[4], e, "the controller's X");
+      out.Y = from_python(parts[5], e, "the controller's Y");
+      out.U = from_python(parts[6], e, "the controller's U");
+      const VecX estimate = from_python(parts[7], s.parameters, "the controller's estimate");
+      std::copy(estimate.data(), estimate.data() + estimate.size(), logged);
+      return out;
+    }
+
     class ForeignPlant : public PlantDriver
     {
     public:
@@ -143,6 +180,11 @@ namespace coopctrl
                 to_python(J_dot)),
               s.na, "the follower's torque");
           };
+      else if (name == "control")
+        hooks.control = [f, s](const Measurement & m, double * logged) {
+          py::gil_scoped_acquire gil;
+          return called_controller(f, m, logged, s);
+        };
       else
         throw std::invalid_argument("unknown hook '" + name + "'");
     }

@@ -18,10 +18,13 @@ namespace coopctrl
   {
     int nb, na, dim;
     long parameters;
+    /// The Python exception types that stop a run as diverged inside the controller.
+    const pybind11::object * stopping = nullptr;
   };
 
   /// ``hooks`` from a dict of Python callables by hook name (adaptive_update, robust_term,
-  /// leader_torque, follower_torque); a name not given leaves the compiled law.
+  /// leader_torque, follower_torque, control); a name not given leaves the compiled law.
+  /// ``sizes.stopping`` must outlive the hooks.
   void install_hooks(Hooks & hooks, const pybind11::dict & callables, const Sizes & sizes);
 
   /// A PlantDriver that calls ``plant.measure()`` and ``plant.step(tau_b, tau_a, duration)``;

@@ -26,6 +26,8 @@ namespace coopctrl
 
   Output Controller::step(const Measurement & m, long long k, double * logged)
   {
+    if (hooks.control)
+      return hooks.control(m, logged);
     check(m);
     const int d = task.dim();
     VecX q_d, qd_d, qdd_d;

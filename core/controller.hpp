@@ -14,11 +14,6 @@
 
 namespace coopctrl
 {
-  struct Output
-  {
-    VecX tau_leader, tau_follower, q_desired, wrench_desired, X, Y, U;
-  };
-
   class Controller
   {
   public:

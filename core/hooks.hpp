@@ -7,19 +7,30 @@
 //   robust_term      CooperativeController.robust_term  U of eq 31 for one arm
 //   leader_torque    LeaderPositionControl.torque       tau_b of eq 7
 //   follower_torque  FollowerForceControl.torque        tau_a of eq 18
+//   control          CooperativeController.step         the whole controller
 //
-// An empty hook means the compiled law runs. A foreign plant is driven through
-// PlantDriver (plant.hpp).
+// An empty hook means the compiled law runs; ``control`` (a subclass that overrides the
+// controller's step, or one whose parts the core cannot mirror) replaces them all. A
+// foreign plant is driven through PlantDriver (plant.hpp).
 #pragma once
 
-#include "common.hpp"
+#include "plant.hpp"
 
 #include <functional>
 
 namespace coopctrl
 {
+  /// What the controller computed in one period.
+  struct Output
+  {
+    VecX tau_leader, tau_follower, q_desired, wrench_desired, X, Y, U;
+  };
+
   struct Hooks
   {
+    /// The whole controller: the Output for a measurement; ``logged`` receives Phat
+    /// before this period's update.
+    std::function<Output(const Measurement & m, double * logged)> control;
     /// Phat after one period from Phat and W^T mu (eq 29).
     std::function<VecX(const VecX & estimate, const VecX & projected, double dt)>
       adaptive_update;

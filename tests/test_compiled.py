@@ -13,6 +13,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
+from oracle import run_loop
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -100,7 +101,7 @@ def _both(case: str, controller: str, duration: float, overrides=(), config=None
     logs = {}
     for engine in ("python", "compiled"):
         run = build_run(config, controller)
-        log = simulate(run.plant, run.controller, duration, engine=engine)
+        log = run_loop(engine, run.plant, run.controller, duration)
         assert log.engine == engine
         logs[engine] = log
     return logs["python"], logs["compiled"]
@@ -162,7 +163,7 @@ def test_a_measurement_that_is_not_finite_is_a_state_error(engine):
     run = build_run(load_scenario("fig2"), "adaptive-robust")
     run.plant.v_follower[1] = np.nan
     with pytest.raises(StateError, match="v_follower"):
-        simulate(run.plant, run.controller, 0.01, engine=engine)
+        run_loop(engine, run.plant, run.controller, 0.01)
 
 
 def test_a_run_can_go_on_in_the_other_loop():
@@ -170,13 +171,13 @@ def test_a_run_can_go_on_in_the_other_loop():
     # warm start, so that the Python loop continues the same run.
     config = load_scenario("fig2")
     whole = build_run(config, "adaptive-robust")
-    expected = simulate(whole.plant, whole.controller, 0.4, engine="python").arrays()
+    expected = run_loop("python", whole.plant, whole.controller, 0.4).arrays()
     split = build_run(config, "adaptive-robust")
-    first = simulate(split.plant, split.controller, 0.2, engine="compiled")
+    first = run_loop("compiled", split.plant, split.controller, 0.2)
     assert split.plant.time == pytest.approx(0.2, abs=1e-12)
     reference = split.controller.leader_reference
     assert reference._solution is not None and len(reference._recent) == 4  # its warm start
-    second = simulate(split.plant, split.controller, 0.2, engine="python")
+    second = run_loop("python", split.plant, split.controller, 0.2)
     for name in ("q_leader", "v_follower", "wrench", "estimate", "tau_follower"):
         joined = np.concatenate([first.arrays()[name], second.arrays()[name]])
         np.testing.assert_allclose(joined, expected[name], rtol=0, atol=TOLERANCE, err_msg=name)
@@ -213,12 +214,6 @@ def test_both_loops_give_the_same_trajectory_in_space(case, controller):
     _assert_same(python, compiled_log)
 
 
-def test_an_unknown_engine_is_refused():
-    run = build_run(load_scenario("fig2"), "adaptive-robust")
-    with pytest.raises(CoopCtrlError, match=r"unknown engine 'fast'.*auto, compiled, python"):
-        simulate(run.plant, run.controller, 0.01, engine="fast")
-
-
 def test_the_scenario_disturbance_in_batches_is_the_same_as_one_at_a_time():
     run = build_run(load_scenario("fig2"), "adaptive-robust")
     disturbance = run.plant.disturbance
@@ -232,7 +227,7 @@ def test_the_scenario_disturbance_in_batches_is_the_same_as_one_at_a_time():
 def test_progress_is_reported():
     run = build_run(load_scenario("fig2"), "adaptive-robust")
     seen = []
-    simulate(run.plant, run.controller, 1.2, progress=seen.append, engine="compiled")
+    run_loop("compiled", run.plant, run.controller, 1.2, progress=seen.append)
     assert len(seen) >= 2 and seen == sorted(seen) and seen[-1] <= 1.2
 
 
@@ -243,20 +238,14 @@ def test_a_case_it_runs_warns_nothing():
         assert simulate(run.plant, run.controller, 0.01).engine == "compiled"
 
 
-def test_without_the_extension_auto_warns_once_and_runs_python(monkeypatch):
-    # What an install without a C++ compiler gets (setup.py builds the extension optionally).
-    message = "the compiled loop is not built (no module); reinstall coopctrl"
+def test_without_the_extension_a_run_is_refused_saying_how_to_get_it(monkeypatch):
+    # What an install whose build failed gets: no silent fallback (the wheel is the way).
+    message = "coopctrl's core (coopctrl._loop) is not built (no module); install"
     monkeypatch.setattr(compiled, "_loop", None)
     monkeypatch.setattr(compiled, "_IMPORT_ERROR", message)
-    monkeypatch.setattr(compiled, "_warned", False)
     run = build_run(load_scenario("fig2"), "adaptive-robust")
-    with pytest.warns(RuntimeWarning, match="not built.*running the Python loop"):
-        assert simulate(run.plant, run.controller, 0.01).engine == "python"
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        simulate(run.plant, run.controller, 0.01)  # once is enough
-    with pytest.raises(CoopCtrlError, match="not built"):
-        simulate(run.plant, run.controller, 0.01, engine="compiled")
+    with pytest.raises(CoopCtrlError, match=r"core .* is not built"):
+        simulate(run.plant, run.controller, 0.01)
 
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])
@@ -266,11 +255,11 @@ def test_an_error_between_stretches_leaves_the_run_where_it_stopped(engine):
     run = build_run(load_scenario("fig2"), "inverse-dynamics")
     run.plant._pending.append(ParameterChange(0.05, {"object.mass": -1.0}))
     with pytest.raises(CoopCtrlError, match="mass"):
-        simulate(run.plant, run.controller, 0.2, engine=engine)
+        run_loop(engine, run.plant, run.controller, 0.2)
     assert run.plant.time == pytest.approx(0.05, abs=1e-12)
     # The Python loop's state there, for both engines.
     again = build_run(load_scenario("fig2"), "inverse-dynamics")
-    simulate(again.plant, again.controller, 0.05, engine="python")
+    run_loop("python", again.plant, again.controller, 0.05)
     np.testing.assert_allclose(run.plant.state, again.plant.state, rtol=0, atol=TOLERANCE)
 
 
@@ -290,7 +279,7 @@ def _subclass(value):
         ("reference_system", "another model than the controller's"),
     ],
 )
-def test_what_the_compiled_twin_would_not_see_runs_in_python(change, expected):
+def test_what_the_core_would_not_see_runs_the_controller_in_python(change, expected):
     run = build_run(load_scenario("fig2"), "adaptive-robust")
     controller = run.controller
     if change == "parameters":
@@ -303,8 +292,9 @@ def test_what_the_compiled_twin_would_not_see_runs_in_python(change, expected):
         )
     else:
         controller.leader_reference.system = controller.system.copy()
-    assert expected in compiled.unsupported(run.plant, controller)
-    assert simulate(run.plant, controller, 0.01).engine == "python"
+    assert expected in compiled.controller_in_python(controller)
+    log = simulate(run.plant, controller, 0.01)  # the whole controller called back
+    assert any(expected in part for part in log.python), log.python
 
 
 def test_a_disturbance_of_the_wrong_shape_is_refused():
@@ -320,7 +310,7 @@ def test_a_disturbance_of_the_wrong_shape_is_refused():
 
     run.plant.disturbance = Transposed()
     with pytest.raises(DimensionError, match=r"one row of 6 torques .* got shape \(6, "):
-        simulate(run.plant, run.controller, 0.01, engine="compiled")
+        run_loop("compiled", run.plant, run.controller, 0.01)
 
 
 def test_the_compiled_controller_never_reads_the_plant_truth():
@@ -331,7 +321,7 @@ def test_the_compiled_controller_never_reads_the_plant_truth():
     runs[1].plant.system.leader.set_inertia(
         "object", pin.Inertia(500.0, np.zeros(3), np.diag([50.0, 50.0, 50.0]))
     )
-    logs = [simulate(run.plant, run.controller, 0.001, engine="compiled") for run in runs]
+    logs = [run_loop("compiled", run.plant, run.controller, 0.001) for run in runs]
     first, second = (log.arrays() for log in logs)
     for name in ("tau_leader", "tau_follower", "estimate", "U"):
         np.testing.assert_array_equal(first[name], second[name], err_msg=name)
@@ -345,7 +335,7 @@ def test_the_after_run_batches_match_python(case):
     from coopctrl.simulate import Trajectory, TruthMonitor
 
     run = build_run(load_scenario(case), "adaptive-robust")
-    log = simulate(run.plant, run.controller, 0.3, engine="python").arrays()
+    log = run_loop("python", run.plant, run.controller, 0.3).arrays()
     q_b, q_a = log["q_leader"], log["q_follower"]
     fresh = build_run(load_scenario(case), "adaptive-robust")
     steps = 3

@@ -14,9 +14,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from oracle import run_loop
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -31,7 +34,7 @@ from coopctrl.control.extended import (
     contact_acceleration,
     coupling_torque,
 )
-from coopctrl.errors import CoopCtrlError, GainError, ParameterError, ScenarioError
+from coopctrl.errors import GainError, ParameterError, ScenarioError
 from coopctrl.parameters import ParameterSet
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
@@ -285,8 +288,8 @@ def _same_run(extended: ExtendedGains):
         rates=mine.rates,
         gains=extended,
     )
-    a = simulate(reference.plant, reference.controller, 2.5, engine="python").arrays()
-    b = simulate(mine.plant, mine.controller, 2.5, engine="python").arrays()
+    a = run_loop("python", reference.plant, reference.controller, 2.5).arrays()
+    b = run_loop("python", mine.plant, mine.controller, 2.5).arrays()
     return a, b
 
 
@@ -304,13 +307,18 @@ def test_extended_with_its_terms_holds_the_squeeze_better():
     assert error_b < 0.2 * error_a
 
 
-def test_extended_never_runs_in_the_compiled_loop():
+def test_extended_runs_its_step_in_python_through_the_core_loop():
+    # Its terms are not in the core yet: the core calls its whole step back, and the run
+    # is the oracle's.
     run = build_run(load_scenario("fig2").override(["duration=0.05"]), "extended")
     assert isinstance(run.controller, ExtendedController)
-    assert compiled.unsupported(run.plant, run.controller) is not None
-    with pytest.raises(CoopCtrlError, match="compiled loop cannot run"):
-        simulate(run.plant, run.controller, 0.01, engine="compiled")
-    assert simulate(run.plant, run.controller, 0.01).engine == "python"
+    assert "overrides" in compiled.controller_in_python(run.controller)
+    log = simulate(run.plant, run.controller, 0.05)
+    assert any("controller's step" in part for part in log.python)
+    again = build_run(load_scenario("fig2").override(["duration=0.05"]), "extended")
+    oracle = run_loop("python", again.plant, again.controller, 0.05).arrays()
+    for name in ("tau_leader", "tau_follower", "estimate", "wrench"):
+        np.testing.assert_allclose(log.arrays()[name], oracle[name], rtol=1e-9, atol=1e-9)
 
 
 # ------------------------------------------------------------------------------ scenario
@@ -343,12 +351,11 @@ def test_bad_extended_gains_are_refused(override, error):
         build_run(load_scenario("fig2").override([override]), "extended")
 
 
-def test_the_command_line_runs_extended_in_the_python_loop(tmp_path, capsys):
+def test_the_command_line_runs_extended_with_its_step_called_back(tmp_path):
     from coopctrl.cli import main
 
     argv = ["run", "fig2", "--controller", "extended", "--until", "0.05"]
     assert main([*argv, "--out", str(tmp_path), "--quiet"]) == 0
-    metrics = (tmp_path / "fig2" / "extended" / "metrics.json").read_text()
-    assert '"engine": "python"' in metrics and '"consistency_violations": 0' in metrics
-    assert main([*argv, "--engine", "compiled", "--out", str(tmp_path)]) == 2
-    assert "ExtendedController" in capsys.readouterr().err
+    metrics = json.loads((tmp_path / "fig2" / "extended" / "metrics.json").read_text())
+    assert metrics["consistency_violations"] == 0
+    assert any("ExtendedController" in part for part in metrics["python_callbacks"])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from oracle import run_loop
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -111,8 +112,9 @@ def test_an_overridden_step_runs_compiled_and_matches_the_python_loop(what):
         assert what in compiled.hooks(controller)
     fast = simulate(plant, controller, DURATION)
     assert fast.engine == "compiled" and not fast.diverged
+    assert not any("controller's step" in part for part in fast.python)
     plant, controller = _variant(what)
-    slow = simulate(plant, controller, DURATION, engine="python")
+    slow = run_loop("python", plant, controller, DURATION)
     base = build_run(load_scenario("fig2"), "adaptive-robust")
     plain = simulate(base.plant, base.controller, DURATION).arrays()
     changed = False
@@ -132,19 +134,31 @@ def test_the_estimate_a_hooked_law_leaves_is_the_python_objects():
     assert not np.array_equal(controller.law.estimate, log.arrays()["estimate"][0])
 
 
-def test_overriding_anything_else_runs_in_python_and_says_which_method():
+class Mine(CooperativeController):
+    """A controller that overrides its whole step (here: eq 7/18 with the leader's torque
+    scaled), which the core calls back each period."""
+
+    def step(self, m):
+        out = super().step(m)
+        return type(out)(**{**out.__dict__, "tau_leader": 1.01 * out.tau_leader})
+
+
+def test_a_controller_that_overrides_its_step_runs_whole_in_python_in_the_same_loop():
     run = build_run(load_scenario("fig2"), "adaptive-robust")
-
-    class Mine(CooperativeController):
-        def step(self, m):
-            return super().step(m)
-
     mine = _as(run.controller, Mine)
-    reason = compiled.unsupported(run.plant, mine)
+    reason = compiled.controller_in_python(mine)
     assert "Mine" in reason and "overrides step" in reason and "robust_term" in reason
-    with pytest.raises(CoopCtrlError, match="cannot run this case: the controller"):
-        simulate(run.plant, mine, 0.01, engine="compiled")
-    assert simulate(run.plant, mine, 0.01).engine == "python"
+    assert compiled.hooks(mine).keys() == {"control"}
+    fast = simulate(run.plant, mine, DURATION)
+    assert fast.engine == "compiled" and any("controller's step" in p for p in fast.python)
+    again = build_run(load_scenario("fig2"), "adaptive-robust")
+    slow = run_loop("python", again.plant, _as(again.controller, Mine), DURATION)
+    for name in COMPARED:
+        np.testing.assert_allclose(
+            fast.arrays()[name], slow.arrays()[name], rtol=0, atol=TOLERANCE, err_msg=name
+        )
+    # The Python controller adapted its own estimate as it ran.
+    assert not np.array_equal(mine.estimate, fast.arrays()["estimate"][0])
 
 
 def test_a_hook_that_returns_the_wrong_size_stops_with_its_name():
@@ -313,10 +327,12 @@ def test_torque_limits_clip_what_the_plant_holds():
     assert np.any(np.isclose(np.abs(held), limits))
 
 
-def test_the_python_loop_refuses_uncertainty():
-    run = _noisy(force_noise=0.03)
-    with pytest.raises(CoopCtrlError, match="compiled loop only"):
-        simulate(run.plant, run.controller, 0.01, engine="python")
+def test_uncertainty_reaches_a_controller_run_in_python_too():
+    run = _noisy(force_bias=(0.5, 0.0))
+    mine = _as(run.controller, Mine)
+    log = simulate(run.plant, mine, 0.02).arrays()
+    seen = log["X"][:, 3:] + log["wrench_desired"]
+    np.testing.assert_allclose(seen - log["wrench"], [[0.5, 0.0, 0.0]] * 20, atol=1e-12)
 
 
 @pytest.mark.parametrize(

@@ -32,9 +32,10 @@ def _baseline(out: Path) -> Path:
 
 
 def _interrupt_while_simulating(out: Path, signum: int) -> subprocess.CompletedProcess:
-    """Run the Python loop into ``out``, send ``signum`` once it has simulated a second."""
+    """Run fig2 into ``out``, send ``signum`` once it has simulated a second (with
+    ``extended``, whose step runs in Python, so that the run lasts long enough)."""
     process = subprocess.Popen(
-        [*COMMAND, "--engine", "python", "--out", str(out)],
+        [*COMMAND, "--controller", "extended", "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )

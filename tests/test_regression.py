@@ -1,7 +1,7 @@
 """Both loops reproduce what the code did before any speed work (tests/data/, recorded by
 tests/data/record_regression.py: fig2 and fig3 at fd47fec, before the speed work started;
 ur5_box and panda_box at 39c9432, before the compiled loop took the spatial cases): the
-Python loop (simulate's engine="python") and the compiled one (engine="compiled", core/).
+Python loop of the oracle (tests/oracle.py) and the core's (core/loop.cpp, ``simulate``).
 
 The closed loop amplifies last-bit differences tenfold every 0.13 s or so: moving one start
 joint position by one ulp (tests/data/measure_horizon.py, 12 such changes per case) makes
@@ -35,12 +35,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracle import run_loop
 
 from coopctrl.build import build_run
 from coopctrl.experiment import execute
 from coopctrl.plant import SimulatedPlant
 from coopctrl.scenario import load_scenario
-from coopctrl.simulate import simulate
 
 DATA = Path(__file__).parent / "data"
 SPATIAL = ("ur5_box", "panda_box")
@@ -114,9 +114,7 @@ def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
     kept = t <= (SPATIAL_HORIZON if case in SPATIAL else HORIZON) + 1e-9
     run = build_run(load_scenario(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
-    log = simulate(
-        run.plant, run.controller, float(t[kept][-1]) + run.controller.period, engine=engine
-    )
+    log = run_loop(engine, run.plant, run.controller, float(t[kept][-1]) + run.controller.period)
     assert log.engine == engine
     log = log.arrays()
     np.testing.assert_allclose(log["t"][::every], t[kept], atol=TIME_TOLERANCE)
@@ -168,7 +166,7 @@ def _period_python(plant: SimulatedPlant, controller) -> dict:
 
 def _period_compiled(plant: SimulatedPlant, controller) -> dict:
     """One period of the compiled loop, through simulate (which hands its state back)."""
-    log = simulate(plant, controller, controller.period, engine="compiled")
+    log = run_loop("compiled", plant, controller, controller.period)
     assert log.size == 1 and not log.diverged
     row = {name: column[0] for name, column in log.columns.items()}
     logged = {name: row[name] for name in ("wrench", "wrench_rate", *_OUTPUTS)}
@@ -302,12 +300,12 @@ def _tolerance(case: str, name: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
-def test_ten_second_metrics_match_the_recorded_ones(case, engine):
+def test_ten_second_metrics_match_the_recorded_ones(case):
+    # The core's metrics (the oracle is held to the recording by the two tests above).
     recorded = _flatten(json.loads(_data(case, "metrics.json").read_text())[case])
-    metrics = execute(load_scenario(case), CONTROLLER, figures=False, engine=engine).metrics
-    assert metrics["engine"] == engine
+    metrics = execute(load_scenario(case), CONTROLLER, figures=False).metrics
+    assert metrics["engine"] == "compiled"
     got = _flatten(metrics)
     # Metrics added since the recording (the path check of issue 6) are not compared.
     assert set(recorded) <= set(got)
