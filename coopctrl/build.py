@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .arms import ARMS, ArmSpec
 from .budget import Budget
 from .budget import path_check as path_check_estimate
 from .control import (
@@ -41,6 +42,7 @@ from .reference import (
     TaskReference,
     task_reference,
 )
+from .robots import configuration
 from .scenario import Scenario
 from .simulate import require_loop_plant
 
@@ -64,6 +66,8 @@ class Run:
     rates: np.ndarray
     path_report: PathReport
     system: TwoArmSystem
+    #: (arm, start, end, peak torque [N m]) of the scenario's pulses (:func:`disturbance_pulses`).
+    pulses: tuple[tuple[str, float, float, np.ndarray], ...] = ()
 
     @property
     def name(self) -> str:
@@ -96,18 +100,32 @@ def system_from_scenario(scenario: Scenario) -> TwoArmSystem:
     )
 
 
+#: The box frames of an arm the registry does not know: the leader's tool meets the
+#: box's left end along +x, the follower's its right end along -x.
+_BOX_GRASP_RPY = (0.0, 0.0, 0.0)
+_BOX_CONTACT_RPY = (0.0, 0.0, math.pi)
+
+
 def _object_description(scenario: Scenario) -> str:
-    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``."""
+    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``.
+
+    A box's frames left out take the leader arm's ``grasp_rpy`` and the follower arm's
+    ``contact_rpy`` (:class:`~coopctrl.arms.ArmSpec`) when the registry knows the arm.
+    """
     box = scenario.system.box
     if box is None:
         return scenario.system.object or "object"
     from .objects import box_urdf
 
-    return str(
-        box_urdf(
-            box.size, box.mass, box.inertia, grasp_rpy=box.grasp_rpy, contact_rpy=box.contact_rpy
-        )
-    )
+    leader, follower = (registry_arm(scenario, role) for role in ("leader", "follower"))
+    grasp = box.grasp_rpy or (leader.grasp_rpy if leader else _BOX_GRASP_RPY)
+    contact = box.contact_rpy or (follower.contact_rpy if follower else _BOX_CONTACT_RPY)
+    return str(box_urdf(box.size, box.mass, box.inertia, grasp_rpy=grasp, contact_rpy=contact))
+
+
+def registry_arm(scenario: Scenario, role: str) -> ArmSpec | None:
+    """The :class:`~coopctrl.arms.ArmSpec` a scenario's ``system.ROLE`` names, if any."""
+    return ARMS.get(getattr(scenario.system, role))
 
 
 @dataclass(frozen=True)
@@ -181,8 +199,9 @@ def build_run(
         check_joint_inertia(model.leader, q_b, "leader at its start pose")
         check_joint_inertia(model.follower, q_a, "follower at its start pose")
     report = _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
+    pulses = disturbance_pulses(scenario, truth, q_b, q_a)
     if plant is None:
-        plant, windows, changes = _plant(scenario, truth, stiffness, q_b, qd_b, q_a)
+        plant, windows, changes = _plant(scenario, truth, stiffness, (q_b, qd_b, q_a), pulses)
     else:
         _check_plant(plant, nominal)
         windows, changes = [], []
@@ -201,6 +220,7 @@ def build_run(
         rates,
         report,
         built,
+        pulses,
     )
 
 
@@ -251,11 +271,18 @@ def _check_system(scenario: Scenario, system: TwoArmSystem) -> None:
                 f"system.{role}_guess", list(guess), f"{numbers(nv)} (the {role}'s joints)"
             )
     for index, pulse in enumerate(scenario.disturbance):
-        if len(pulse.torque) != sizes[pulse.arm]:
+        nv = sizes[pulse.arm]
+        if pulse.torque is not None and len(pulse.torque) != nv:
             raise ScenarioValueError(
                 f"disturbance[{index}].torque",
                 list(pulse.torque),
-                f"{numbers(sizes[pulse.arm])} (the {pulse.arm}'s joints)",
+                f"{numbers(nv)} (the {pulse.arm}'s joints)",
+            )
+        if pulse.acceleration is not None and len(pulse.acceleration) not in (1, nv):
+            raise ScenarioValueError(
+                f"disturbance[{index}].acceleration",
+                list(pulse.acceleration),
+                f"{numbers(nv)} (the {pulse.arm}'s joints) or one number for every joint",
             )
 
 
@@ -304,17 +331,43 @@ def _path(section, labels: tuple[str, ...], duration: float) -> TaskReference:
     )
 
 
+def _registry_spec(system: TwoArmSystem, role: str) -> ArmSpec | None:
+    """The registry's :class:`~coopctrl.arms.ArmSpec` of the system's arm ``role``, if any."""
+    name = system.descriptions[role].name
+    return ARMS.get(name) if name else None
+
+
 def _guess(scenario: Scenario, role: str, system: TwoArmSystem) -> np.ndarray:
+    """``system.ROLE_guess``, else the registry arm's ``ik_seed``, else the neutral posture."""
     guess = getattr(scenario.system, f"{role}_guess")
     model = system.arm(role).model
-    return pin.neutral(model) if guess is None else np.asarray(guess, dtype=float)
+    if guess is not None:
+        return np.asarray(guess, dtype=float)
+    spec = _registry_spec(system, role)
+    if spec is not None and spec.ik_seed is not None and len(spec.ik_seed) == model.nv:
+        return configuration(model, spec.ik_seed)
+    return pin.neutral(model)
+
+
+def held_joints(scenario: Scenario, system: TwoArmSystem) -> tuple[str, ...]:
+    """The leader's held joints: ``system.leader_held_joints``, else the registry arm's.
+
+    The registry's apply to a redundant leader in a task space with fewer coordinates.
+    """
+    given = scenario.system.leader_held_joints
+    if given is not None:
+        return given
+    spec = _registry_spec(system, "leader")
+    if spec is None or system.leader.nv <= system.task.dim:
+        return ()
+    return spec.held_joints
 
 
 def _leader_reference(
     scenario: Scenario, nominal: TwoArmSystem, path: TaskReference
 ) -> LeaderReference | SpatialLeaderReference:
     guess = _guess(scenario, "leader", nominal)
-    held = scenario.system.leader_held_joints
+    held = held_joints(scenario, nominal)
     if nominal.task.nonlinear_rate:
         return SpatialLeaderReference(nominal, path, guess, held)
     return LeaderReference(nominal, path, guess)
@@ -352,8 +405,9 @@ def _warn_after_the_end(scenario: Scenario) -> None:
         )
 
 
-def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
-    """The simulated plant with the scenario's disturbances and parameter step."""
+def _plant(scenario, truth, stiffness, state, pulses):
+    """The simulated plant at ``state`` (q_b, qd_b, q_a) with the pulses and parameter step."""
+    q_b, qd_b, q_a = state
     _warn_after_the_end(scenario)
     step = scenario.object.step
     changes = [] if step is None else [ParameterChange(step.t, step.values())]
@@ -361,10 +415,6 @@ def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
         # The step's values must make a physical body too (checked on a copy now).
         _set(truth.copy(), step.values(), "object.step")
     nb, na = truth.leader.nv, truth.follower.nv
-    pulses = tuple(
-        (pulse.arm, pulse.start, pulse.end, np.asarray(pulse.torque, dtype=float))
-        for pulse in scenario.disturbance
-    )
     plant = SimulatedPlant(
         truth,
         stiffness,
@@ -378,6 +428,29 @@ def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
     )
     windows = [(start, end, arm) for arm, start, end, _ in pulses]
     return plant, windows, [change.t for change in changes]
+
+
+def disturbance_pulses(
+    scenario: Scenario, truth: TwoArmSystem, q_b: np.ndarray, q_a: np.ndarray
+) -> tuple[tuple[str, float, float, np.ndarray], ...]:
+    """(arm, start, end, peak torque [N m]) of each of the scenario's pulses.
+
+    A pulse given as a joint acceleration qdd [rad/s^2] becomes tau = H(q0) qdd with the
+    true joint-space inertia at the start pose: H_b*(q_b0) of eq 6 (object included) for
+    the leader, H_a(q_a0) of eq 1 for the follower. So one scenario's pulses shake any arm
+    about as hard.
+    """
+    starts = {"leader": q_b, "follower": q_a}
+    pulses = []
+    for pulse in scenario.disturbance:
+        if pulse.torque is not None:
+            torque = np.asarray(pulse.torque, dtype=float)
+        else:
+            arm = truth.arm(pulse.arm)
+            acceleration = np.broadcast_to(np.asarray(pulse.acceleration, dtype=float), arm.nv)
+            torque = arm.mass_matrices(starts[pulse.arm])[0] @ acceleration
+        pulses.append((pulse.arm, pulse.start, pulse.end, torque))
+    return tuple(pulses)
 
 
 def _check_plant(plant: object, nominal: TwoArmSystem) -> None:

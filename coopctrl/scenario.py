@@ -21,7 +21,6 @@ import copy
 import dataclasses
 import hashlib
 import json
-import math
 import re
 import sys
 from collections.abc import Mapping, Sequence
@@ -80,11 +79,19 @@ class BoxTable(Table):
     inertia: tuple[float, ...] | None = key(
         Vector(POSITIVE, (3,)), None, unit="kg m^2", doc="principal moments; default a solid box's"
     )
-    grasp_rpy: tuple[float, ...] = key(
-        _VECTOR3, (0.0, 0.0, 0.0), unit="rad", doc="orientation of the leader's grasp frame"
+    grasp_rpy: tuple[float, ...] | None = key(
+        _VECTOR3,
+        None,
+        unit="rad",
+        doc="orientation of the leader's grasp frame; default the leader arm's grasp_rpy"
+        " (coopctrl.arms), else [0, 0, 0]",
     )
-    contact_rpy: tuple[float, ...] = key(
-        _VECTOR3, (0.0, 0.0, math.pi), unit="rad", doc="orientation of the follower's contact frame"
+    contact_rpy: tuple[float, ...] | None = key(
+        _VECTOR3,
+        None,
+        unit="rad",
+        doc="orientation of the follower's contact frame; default the follower arm's"
+        " contact_rpy (coopctrl.arms), else [0, 0, pi]",
     )
 
     def check(self, where: str) -> None:
@@ -131,13 +138,19 @@ class SystemTable(Table):
         _VECTOR3, (0.0, -9.81, 0.0), unit="m/s^2", doc="in the world frame"
     )
     leader_guess: tuple[float, ...] | None = key(
-        Vector(FINITE), None, unit="rad", doc="IK seed of the leader; default its neutral posture"
+        Vector(FINITE),
+        None,
+        unit="rad",
+        doc="IK seed of the leader; default the arm's ik_seed (coopctrl.arms), else neutral",
     )
     follower_guess: tuple[float, ...] | None = key(
-        Vector(FINITE), None, unit="rad", doc="IK seed of the follower; default its neutral posture"
+        Vector(FINITE), None, unit="rad", doc="IK seed of the follower; default as leader_guess"
     )
-    leader_held_joints: tuple[str, ...] = key(
-        Names(), (), doc="a redundant leader's joints held at their start in q_db (spatial task)"
+    leader_held_joints: tuple[str, ...] | None = key(
+        Names(),
+        None,
+        doc="a redundant leader's joints held at their start in q_db (spatial task); default"
+        " the arm's held_joints (coopctrl.arms), else none",
     )
 
     def check(self, where: str) -> None:
@@ -369,19 +382,37 @@ class PathCheckTable(Table):
 
 @dataclass(frozen=True, kw_only=True)
 class DisturbanceTable(Table):
-    DOC = "A half-sine torque pulse sin(pi (t - start) / (end - start)) torque on one arm."
+    DOC = (
+        "A half-sine torque pulse sin(pi (t - start) / (end - start)) torque on one arm;"
+        " give torque, or acceleration (torque = H(q0) acceleration)."
+    )
 
     arm: str = key(Text(("leader", "follower")), doc="the arm it acts on")
     start: float = key(NONNEGATIVE, unit="s", doc="when the pulse starts (>= 0)")
     end: float = key(NONNEGATIVE, unit="s", doc="when it ends (after start)")
-    torque: tuple[float, ...] = key(
-        Vector(FINITE), unit="N m", doc="the peak torque, one entry per joint of the arm"
+    torque: tuple[float, ...] | None = key(
+        Vector(FINITE), None, unit="N m", doc="the peak torque, one entry per joint of the arm"
+    )
+    acceleration: tuple[float, ...] | None = key(
+        Vector(FINITE),
+        None,
+        unit="rad/s^2",
+        doc="the peak joint acceleration instead of torque, one entry per joint or one for"
+        " every joint; made a torque with the arm's H(q0) at its start pose (the leader's"
+        " with the object)",
     )
 
     def check(self, where: str) -> None:
         if not self.end > self.start:
             raise ScenarioValueError(
                 f"{where}end", self.end, f"a time after start ({self.start:g} s)"
+            )
+        if (self.torque is None) == (self.acceleration is None):
+            raise ScenarioError(
+                f"scenario table [{where[:-1]}] must give one of torque [N m] and"
+                " acceleration [rad/s^2]",
+                key=f"{where}torque",
+                value=self.torque,
             )
 
 

@@ -81,9 +81,9 @@ def estimate_bounds(
     if disturbance_bound is None:
         d_b = np.zeros(truth.leader.nv)
         d_a = np.zeros(truth.follower.nv)
-        for pulse in scenario.disturbance:
-            target = d_b if pulse.arm == "leader" else d_a
-            target += np.abs(np.asarray(pulse.torque, dtype=float))
+        for arm, _, _, torque in run.pulses:
+            target = d_b if arm == "leader" else d_a
+            target += np.abs(torque)
         disturbance_bound = (d_b, d_a)
     d_b, d_a = disturbance_bound
     position, force = controller.position_gains, controller.force_gains
