@@ -11,11 +11,12 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from .arms import ARMS, ArmSpec
+from .arms import ARMS, DUAL_ARM_ROBOTS, ArmSpec
 from .budget import Budget
 from .budget import path_check as path_check_estimate
 from .control import (
@@ -28,9 +29,15 @@ from .control import (
 )
 from .control.cooperative import CooperativeController
 from .control.extended import ExtendedGains
-from .errors import CoopCtrlError, PlantError, ScenarioError, ScenarioValueError
+from .errors import (
+    CoopCtrlError,
+    PlantError,
+    ReachabilityError,
+    ScenarioError,
+    ScenarioValueError,
+)
 from .keys import numbers
-from .kinematics import solve_ik
+from .kinematics import solve_ik, solve_within_limits
 from .model import TwoArmSystem, build_system, check_joint_inertia
 from .parameters import ParameterSet, set_parameters
 from .pathcheck import PathReport, check_path
@@ -42,7 +49,7 @@ from .reference import (
     TaskReference,
     task_reference,
 )
-from .robots import configuration
+from .robots import configuration, registry_arm_by_tool
 from .scenario import Scenario
 from .simulate import require_loop_plant
 
@@ -97,6 +104,10 @@ def system_from_scenario(scenario: Scenario) -> TwoArmSystem:
         contact_frame=section.contact_frame,
         task=section.task,
         gravity=section.gravity,
+        robot=section.robot,
+        leader_joints=section.leader_joints,
+        follower_joints=section.follower_joints,
+        posture=dict(zip(section.posture_joints, section.posture, strict=True)) or None,
     )
 
 
@@ -124,8 +135,15 @@ def _object_description(scenario: Scenario) -> str:
 
 
 def registry_arm(scenario: Scenario, role: str) -> ArmSpec | None:
-    """The :class:`~coopctrl.arms.ArmSpec` a scenario's ``system.ROLE`` names, if any."""
-    return ARMS.get(getattr(scenario.system, role))
+    """The :class:`~coopctrl.arms.ArmSpec` a scenario's ``system.ROLE`` names, if any
+    (by name, or with ``system.robot`` by its tool frame)."""
+    section = scenario.system
+    name = getattr(section, role)
+    if name in ARMS or section.robot is None:
+        return ARMS.get(name)
+    robot = section.robot
+    urdf = ARMS[DUAL_ARM_ROBOTS[robot][0]].urdf if robot in DUAL_ARM_ROBOTS else robot
+    return registry_arm_by_tool(Path(urdf).name, name)
 
 
 @dataclass(frozen=True)
@@ -366,11 +384,51 @@ def held_joints(scenario: Scenario, system: TwoArmSystem) -> tuple[str, ...]:
 def _leader_reference(
     scenario: Scenario, nominal: TwoArmSystem, path: TaskReference
 ) -> LeaderReference | SpatialLeaderReference:
+    """The leader's reference, its IK started from a start pose within the joint limits."""
     guess = _guess(scenario, "leader", nominal)
     held = held_joints(scenario, nominal)
-    if nominal.task.nonlinear_rate:
-        return SpatialLeaderReference(nominal, path, guess, held)
-    return LeaderReference(nominal, path, guess)
+    if not nominal.task.nonlinear_rate:
+        return LeaderReference(nominal, path, guess)
+    reference = SpatialLeaderReference(nominal, path, guess, held)
+    leader = nominal.leader
+    start = _within_limits(
+        scenario,
+        "leader",
+        leader,
+        reference.tool_motion(0.0)[0],
+        guess,
+        free=reference.free,
+    )
+    reference.q_guess = start
+    return reference
+
+
+def _within_limits(scenario, role, arm, target, guess, *, free=None) -> np.ndarray:
+    """:func:`~coopctrl.kinematics.solve_within_limits` from ``guess``; a failure that a
+    roll of the tool would mend names the box frame's rpy that reaches the pose."""
+    try:
+        return solve_within_limits(
+            arm,
+            arm.tool_frame_id,
+            target,
+            [guess],
+            free=free,
+            what=f"{role} start pose",
+        ).q
+    except ReachabilityError as error:
+        box, roll = scenario.system.box, getattr(error, "roll", None)
+        if box is None or roll is None:
+            raise
+        key = "grasp_rpy" if role == "leader" else "contact_rpy"
+        spec = registry_arm(scenario, role)
+        now = getattr(box, key) or getattr(spec, key, None) or (0.0, 0.0, 0.0)
+        rolled = pin.rpy.matrixToRpy(pin.rpy.rpyToMatrix(*now) @ pin.exp3(roll))
+        raise ReachabilityError(
+            f"{error}: system.box.{key} = {np.round(rolled, 4).tolist()} (now"
+            f" {np.round(now, 4).tolist()}) would reach it",
+            key=f"system.box.{key}",
+            value=list(now),
+        ) from None
 
 
 def _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b) -> np.ndarray:
@@ -378,12 +436,15 @@ def _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b) -> np.nda
     contact, _, _ = truth.contact_kinematics(q_b, qd_b)
     F_0 = force_path.evaluate(0.0)[0]
     target = truth.task.displaced(contact, F_0 / stiffness)
+    guess = _guess(scenario, "follower", truth)
+    if truth.task.nonlinear_rate:
+        return _within_limits(scenario, "follower", truth.follower, target, guess)
     return solve_ik(
         truth,
         "follower",
         truth.follower.tool_frame_id,
         target,
-        _guess(scenario, "follower", truth),
+        guess,
         what="follower start",
     )
 

@@ -180,13 +180,16 @@ def newton_ik_spatial(
     tolerance: float = 1e-12,
     max_iterations: int = 100,
     what: Callable[[], str],
+    clamped: bool = False,
 ) -> SpatialFrameState:
     """Damped Newton iterations that put ``frame`` at the placement ``target``.
 
     The error is :func:`pose_error` (the SO(3) log, no angle wrapping). Only the joints
     in ``free`` move (all by default): a redundant arm with some joints held is solved as
-    the square arm of its free joints. Returns the frame state at the solution.
+    the square arm of its free joints. With ``clamped`` each iterate is projected onto the
+    joint limits, so a solution found lies within them. Returns the frame state there.
     """
+    lower, upper = arm.model.lowerPositionLimit, arm.model.upperPositionLimit
     model, data = arm.model, arm.data
     columns = np.arange(arm.nv) if free is None else np.asarray(free, dtype=np.intp)
     identity = _linalg.identity(len(columns))
@@ -205,6 +208,8 @@ def newton_ik_spatial(
         step = _linalg.solve(Jf.T.dot(Jf) + damping * identity, Jf.T.dot(error))
         q = q.copy()
         q[columns] -= step
+        if clamped:
+            np.clip(q, lower, upper, out=q)
     raise ReachabilityError(
         f"{what()}: inverse kinematics did not reach the placement p ="
         f" {np.round(target.translation, 4).tolist()}, R ="
@@ -258,3 +263,126 @@ def spatial_frame_rates(
     qdd = np.zeros(arm.nv)
     qdd[columns] = J_inv.dot(acceleration - J_dot.dot(qd))
     return qd, qdd
+
+
+#: Random configurations within the limits tried after the given seeds (fixed RNG seed).
+RANDOM_SEEDS = 24
+_ROLLS = np.deg2rad(np.arange(15, 181, 15))  # [rad] tool rolls tried when no seed reaches
+
+
+class StartPose(NamedTuple):
+    """A start pose found by :func:`solve_within_limits`, and which seed led to it."""
+
+    q: np.ndarray
+    seed: int  # index into the seeds given, or len(seeds) + k for the k-th random one
+
+
+def wrapped_into_limits(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """``q`` with each revolute joint outside its limits turned by whole turns into them."""
+    q = np.array(q, dtype=float)
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    for joint in model.joints[1:]:
+        if joint.nq != 1 or not joint.shortname().startswith("JointModelR"):
+            continue
+        i = joint.idx_q
+        if lower[i] <= q[i] <= upper[i]:
+            continue
+        turns = math.ceil((lower[i] - q[i]) / _TWO_PI - 1e-12)
+        if q[i] + turns * _TWO_PI <= upper[i]:
+            q[i] += turns * _TWO_PI
+    return q
+
+
+def within_limits(model: pin.Model, q: np.ndarray) -> bool:
+    """Whether every coordinate of ``q`` lies within the model's position limits."""
+    return bool(np.all(q >= model.lowerPositionLimit) and np.all(q <= model.upperPositionLimit))
+
+
+def solve_within_limits(
+    arm: Arm,
+    frame: int,
+    target: pin.SE3,
+    seeds: list[np.ndarray],
+    *,
+    free: np.ndarray | None = None,
+    what: str,
+    random_seeds: int = RANDOM_SEEDS,
+) -> StartPose:
+    """A joint configuration within the limits that puts ``frame`` at ``target``.
+
+    Newton iterations (:func:`newton_ik_spatial`) from each of ``seeds`` in turn (plain,
+    then projected onto the limits at each step), then from ``random_seeds``
+    configurations drawn within the limits (projected); a solution is wrapped into the
+    limits by whole turns (:func:`wrapped_into_limits`). The first valid solution of a
+    seed is taken, else the random seeds' solution farthest from the limits (largest
+    smallest joint margin).
+    :class:`ReachabilityError` when none is valid, saying which roll of the tool about
+    its axes would reach the pose.
+    """
+    model = arm.model
+    candidates = []
+    for index, seed in enumerate(seeds):
+        q = _solved(arm, frame, target, seed, free, clamped=False)
+        q = q if q is not None else _solved(arm, frame, target, seed, free, clamped=True)
+        if q is not None:
+            return StartPose(q, index)
+    rng = np.random.default_rng(0)
+    low, high = _finite(model.lowerPositionLimit), _finite(model.upperPositionLimit)
+    for k in range(random_seeds):
+        q = _solved(arm, frame, target, rng.uniform(low, high), free, clamped=True)
+        if q is not None:
+            candidates.append(StartPose(q, len(seeds) + k))
+    if candidates:
+        return max(candidates, key=lambda pose: _margin(model, pose.q))
+    roll = _reaching_roll(arm, frame, target, seeds, free)
+    if roll is None:
+        hint = reach_hint(arm, frame, target.translation)
+    else:
+        axis = "xyz"[int(np.argmax(np.abs(roll)))]
+        hint = f"the tool rolled by {math.degrees(np.abs(roll).max()):.0f} deg about its {axis}"
+        hint += " axis reaches it"
+    error = ReachabilityError(
+        f"{what}: no joint configuration within the limits reaches the placement p ="
+        f" {np.round(target.translation, 4).tolist()} from {len(seeds)} seed(s) and"
+        f" {random_seeds} random ones; {hint}",
+        value=np.round(target.translation, 4).tolist(),
+    )
+    error.roll = roll  # the tool-frame rotation vector that reaches it, or None
+    raise error
+
+
+def _margin(model: pin.Model, q: np.ndarray) -> float:
+    """The smallest distance of ``q`` to a position limit [rad or m]."""
+    return float(np.min(np.minimum(q - model.lowerPositionLimit, model.upperPositionLimit - q)))
+
+
+def _finite(limits: np.ndarray) -> np.ndarray:
+    return np.clip(limits, -math.pi, math.pi)
+
+
+def _solved(
+    arm: Arm, frame: int, target: pin.SE3, seed, free, *, clamped: bool = True
+) -> np.ndarray | None:
+    """The IK solution from ``seed`` wrapped into the limits, or None."""
+    try:
+        state = newton_ik_spatial(
+            arm, frame, target, seed, free=free, what=lambda: "", clamped=clamped
+        )
+    except ReachabilityError:
+        return None
+    q = wrapped_into_limits(arm.model, state.q)
+    return q if within_limits(arm.model, q) else None
+
+
+def _reaching_roll(arm: Arm, frame: int, target: pin.SE3, seeds, free) -> np.ndarray | None:
+    """The smallest tool roll (a rotation vector in the tool frame, about x, y or z) with
+    which ``target`` is reached within the limits from one of ``seeds``, or None."""
+    for angle in _ROLLS:
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                turn = np.zeros(3)
+                turn[axis] = sign * angle
+                rolled = pin.SE3(target.rotation @ pin.exp3(turn), target.translation)
+                if any(_solved(arm, frame, rolled, seed, free) is not None for seed in seeds):
+                    return turn
+    return None

@@ -29,7 +29,7 @@ from .errors import (
     SingularityError,
     StateError,
 )
-from .robots import RobotDescription, load_model, resolve
+from .robots import RobotDescription, dual_arm, load_model, resolve
 from .taskspace import TaskSpace, task_space
 
 
@@ -539,6 +539,10 @@ class SystemSpec:
     task: str
     gravity: tuple[float, ...]
     urdfs: tuple[tuple[str, str], ...] = ()  # (role, URDF text)
+    robot: str | None = None  # both arms of one URDF (build_system's robot)
+    leader_joints: tuple[str, ...] | None = None
+    follower_joints: tuple[str, ...] | None = None
+    posture: tuple[tuple[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """The spec as JSON-ready data."""
@@ -556,6 +560,10 @@ class SystemSpec:
                 for name, value in values.items()
             }
             values["gravity"] = tuple(values["gravity"])
+            for name in ("leader_joints", "follower_joints"):
+                if values.get(name) is not None:
+                    values[name] = tuple(values[name])
+            values["posture"] = tuple(tuple(pair) for pair in values.get("posture", ()))
             spec = cls(**values)
         except (KeyError, TypeError, ValueError) as error:
             raise ModelError(f"not a system description ({error!r} missing or malformed)") from None
@@ -579,6 +587,10 @@ class SystemSpec:
             object_frame=self.object_frame,
             task=self.task,
             gravity=self.gravity,
+            robot=self.robot,
+            leader_joints=self.leader_joints,
+            follower_joints=self.follower_joints,
+            posture=dict(self.posture) or None,
         )
 
 
@@ -700,6 +712,10 @@ def build_system(
     object_frame: str = "object",
     task: str | TaskSpace = "planar",
     gravity: np.ndarray | list[float] = (0.0, -9.81, 0.0),
+    robot: str | Path | None = None,
+    leader_joints: Sequence[str] | None = None,
+    follower_joints: Sequence[str] | None = None,
+    posture: Mapping[str, float] | None = None,
 ) -> TwoArmSystem:
     """Build the two-arm system from URDFs (paths, shipped names or example-robot-data names).
 
@@ -708,16 +724,41 @@ def build_system(
     default makes the paper's arms move in a vertical x-y plane with y up. Bases must be
     rigid and right-handed (:func:`as_se3`), every moving body physical
     (:func:`check_body_inertia`).
+
+    With ``robot`` (a URDF path, or ``baxter``, ``tiago_dual``) both arms are two arms of
+    that one URDF: ``leader`` and ``follower`` name them by registry name or tool frame,
+    ``*_joints`` list their joints, the rest is locked at ``posture``
+    (:func:`~coopctrl.robots.dual_arm`), and ``leader_base`` places the shared base
+    (``follower_base`` must be left out or equal).
     """
     space = task_space(task) if isinstance(task, str) else task
-    descriptions = {
-        "leader": resolve(leader),
-        "follower": resolve(follower),
-        "object": resolve(object_),
-    }
     bases = {
         "leader": as_se3(leader_base, "leader_base"),
         "follower": as_se3(follower_base, "follower_base"),
+    }
+    if robot is None:
+        arm_descriptions = (resolve(leader), resolve(follower))
+    else:
+        if follower_base is not None and not bases["follower"].isApprox(bases["leader"]):
+            raise PlacementError(
+                f"the arms of robot '{robot}' share its base: leave follower_base out or"
+                f" make it leader_base, got {_plain_matrix(bases['follower'])}",
+                key="follower_base",
+                value=_plain_matrix(bases["follower"]),
+            )
+        bases["follower"] = bases["leader"].copy()
+        arm_descriptions = dual_arm(
+            robot,
+            str(leader),
+            str(follower),
+            leader_joints=leader_joints,
+            follower_joints=follower_joints,
+            posture=posture,
+        )
+    descriptions = {
+        "leader": arm_descriptions[0],
+        "follower": arm_descriptions[1],
+        "object": resolve(object_),
     }
     gravity_vector = as_gravity(gravity)
     tools = {"leader": leader_tool, "follower": follower_tool}
@@ -747,6 +788,14 @@ def build_system(
         )
     given = {"leader": leader, "follower": follower, "object": object_}
     specs = {role: _spec_text(spec) for role, spec in given.items()}
+    dual = {}
+    if robot is not None:
+        dual = {
+            "robot": _spec_text(robot),
+            "leader_joints": tuple(arms["leader"].names[1:]),
+            "follower_joints": tuple(arms["follower"].names[1:]),
+            "posture": tuple(sorted(dict(posture or {}).items())),
+        }
     spec = SystemSpec(
         *specs.values(),
         *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
@@ -755,6 +804,7 @@ def build_system(
         space.name,
         tuple(float(g) for g in gravity_vector),
         _kept_urdfs(descriptions, specs),
+        **dual,
     )
     return TwoArmSystem(
         built["leader"],

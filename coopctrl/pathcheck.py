@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import GainError, JointLimitError, ReachabilityError, SingularityError
-from .kinematics import solve_ik
+from .kinematics import solve_ik, solve_within_limits
 from .model import Arm, TwoArmSystem, manipulability
 from .reference import TaskReference
 
@@ -94,14 +94,7 @@ def check_path(
             raise type(error)(f"{error} (path check)") from None
         contact, _, _ = system.contact_kinematics(q_b, np.zeros(leader.nv))
         target = task.displaced(contact, force_reference.evaluate(t)[0] / stiffness)
-        q_a = solve_ik(
-            system,
-            "follower",
-            follower.tool_frame_id,
-            target,
-            q_a,
-            what=f"follower at t = {t:.3f} s (path check)",
-        )
+        q_a = _follower_pose(system, target, q_a, f"follower at t = {t:.3f} s (path check)")
         for role, arm, q in (("leader", leader, q_b), ("follower", follower, q_a)):
             where = f"{role} at t = {t:.3f} s (path check)"
             margin[role] = min(margin[role], check_joint_limits(arm, q, where))
@@ -116,3 +109,14 @@ def check_path(
                     " (change the path, or set path_check.min_manipulability)"
                 )
     return PathReport(len(times), float(spacing), lowest, lowest_time, margin)
+
+
+def _follower_pose(system: TwoArmSystem, target, q_previous: np.ndarray, what: str) -> np.ndarray:
+    """The follower's IK from the previous sample; in space one within the joint limits
+    (:func:`~coopctrl.kinematics.solve_within_limits`, the previous sample its first seed)."""
+    follower = system.follower
+    if not system.task.nonlinear_rate:
+        return solve_ik(system, "follower", follower.tool_frame_id, target, q_previous, what=what)
+    return solve_within_limits(
+        follower, follower.tool_frame_id, target, [q_previous], what=what, random_seeds=0
+    ).q

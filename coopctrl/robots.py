@@ -16,6 +16,7 @@ import importlib.metadata
 import os
 import sys
 import tempfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -23,8 +24,14 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from .arms import ARMS, ArmSpec
-from .errors import DimensionError, RobotNotFoundError, UrdfError
+from .arms import ARMS, DUAL_ARM_ROBOTS, ArmSpec
+from .errors import (
+    DimensionError,
+    FrameNotFoundError,
+    ModelError,
+    RobotNotFoundError,
+    UrdfError,
+)
 
 
 def _urdf_dir() -> Path:
@@ -339,3 +346,124 @@ def configuration(model: pin.Model, angles: np.ndarray | list[float]) -> np.ndar
         else:
             q[joint.idx_q] = value
     return q
+
+
+def dual_arm(
+    robot: str | Path,
+    leader: str,
+    follower: str,
+    *,
+    leader_joints: Sequence[str] | None = None,
+    follower_joints: Sequence[str] | None = None,
+    posture: Mapping[str, float] | None = None,
+) -> tuple[RobotDescription, RobotDescription]:
+    """The descriptions of two arms of one robot: one URDF, everything else locked.
+
+    ``robot`` is a URDF path or a dual-arm robot of :data:`coopctrl.arms.DUAL_ARM_ROBOTS`
+    (``baxter``, ``tiago_dual``). ``leader`` and ``follower`` name an arm of the registry
+    (``baxter_left``) or a tool frame of the URDF. An arm named by its tool frame moves
+    ``*_joints`` if given, else the movable joints from the root to the tool that the
+    other arm's chain does not pass through (a shared torso is locked). Every other
+    movable joint is locked at ``posture`` (name -> value [rad or m]), else at neutral.
+    """
+    urdf, package_dirs = _robot_urdf(robot)
+    model = load_model(RobotDescription(urdf, ()))
+    arms = {}
+    for role, name in (("leader", leader), ("follower", follower)):
+        spec = ARMS.get(name) or registry_arm_by_tool(urdf.name, name)
+        if spec is not None and Path(spec.urdf).name != urdf.name:
+            raise RobotNotFoundError(
+                f"{role} arm '{name}' is an arm of {spec.urdf}, not of the robot '{robot}'"
+            )
+        tool = spec.tool_frame if spec is not None else name
+        if not model.existFrame(tool):
+            known = [spec.name for spec in ARMS.values() if Path(spec.urdf).name == urdf.name]
+            raise FrameNotFoundError(
+                tool,
+                str(robot),
+                (frame.name for frame in model.frames),
+                f" (the {role} arm: a tool frame of the URDF, or one of {known or 'no'} arms)",
+            )
+        arms[role] = (spec, tool, _chain(model, tool))
+    given = {"leader": leader_joints, "follower": follower_joints}
+    joints = {}
+    for role, other in (("leader", "follower"), ("follower", "leader")):
+        spec, _, chain = arms[role]
+        default = (
+            spec.joints
+            if spec is not None
+            else tuple(joint for joint in chain if joint not in arms[other][2])
+        )
+        joints[role] = tuple(given[role]) if given[role] is not None else default
+    shared = set(joints["leader"]) & set(joints["follower"])
+    if shared:
+        raise ModelError(
+            f"robot '{robot}': joints {sorted(shared)} belong to both arms; an arm's joints"
+            " must be its own (name them with leader_joints and follower_joints)"
+        )
+    movable = _movable_joints(str(urdf))
+    values = dict(posture or {})
+    descriptions = []
+    for role in ("leader", "follower"):
+        spec, tool, _ = arms[role]
+        missing = [joint for joint in joints[role] if joint not in movable]
+        if missing:
+            raise UrdfError(f"URDF '{urdf}': the {role} arm's joints {missing} are not movable")
+        locked = tuple(joint for joint in movable if joint not in joints[role])
+        kept = tuple((joint, values[joint]) for joint in locked if joint in values)
+        registry = spec.name if spec is not None and joints[role] == spec.joints else None
+        descriptions.append(RobotDescription(urdf, package_dirs, tool, locked, kept, registry))
+    _check_posture(values, movable, joints)
+    return descriptions[0], descriptions[1]
+
+
+def registry_arm_by_tool(urdf_name: str, tool: str) -> ArmSpec | None:
+    """The registry arm whose URDF file is called ``urdf_name`` and whose tool is ``tool``."""
+    return next(
+        (
+            spec
+            for spec in ARMS.values()
+            if Path(spec.urdf).name == urdf_name and spec.tool_frame == tool
+        ),
+        None,
+    )
+
+
+def _check_posture(values: Mapping[str, float], movable, joints) -> None:
+    """Every joint of a dual-arm posture is a movable joint neither arm moves."""
+    moved = set(joints["leader"]) | set(joints["follower"])
+    wrong = [name for name in values if name not in movable or name in moved]
+    if wrong:
+        raise UrdfError(
+            f"posture names joints {wrong}: a posture sets joints that are locked (movable"
+            f" joints neither arm moves)"
+        )
+
+
+def _robot_urdf(robot: str | Path) -> tuple[Path, tuple[Path, ...]]:
+    """The URDF file and mesh folders of a dual-arm robot's name or a URDF path."""
+    text = str(robot)
+    if text in DUAL_ARM_ROBOTS:
+        robots = example_robot_data_dir()
+        return robots / ARMS[DUAL_ARM_ROBOTS[text][0]].urdf, (
+            robots,
+            robots.parent,
+            robots.parent.parent,
+        )
+    path = Path(text).expanduser()
+    if not path.is_file():
+        raise RobotNotFoundError(
+            f"robot '{text}' is neither a URDF file nor a dual-arm robot"
+            f" ({', '.join(DUAL_ARM_ROBOTS)})"
+        )
+    return path.resolve(), _package_dirs(path.resolve())
+
+
+def _chain(model: pin.Model, frame: str) -> tuple[str, ...]:
+    """The joints of ``model`` from its root to the frame ``frame``, root first."""
+    joint = model.frames[model.getFrameId(frame)].parentJoint
+    chain = []
+    while joint > 0:
+        chain.append(model.names[joint])
+        joint = model.parents[joint]
+    return tuple(reversed(chain))

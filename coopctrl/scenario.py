@@ -146,6 +146,28 @@ class SystemTable(Table):
     follower_guess: tuple[float, ...] | None = key(
         Vector(FINITE), None, unit="rad", doc="IK seed of the follower; default as leader_guess"
     )
+    robot: str | None = key(
+        Text(),
+        None,
+        doc="one URDF for both arms: a dual-arm robot (baxter, tiago_dual) or a URDF path;"
+        " leader and follower then name its arms (baxter_left) or their tool frames, the"
+        " rest is locked and leader_base places the shared base",
+    )
+    leader_joints: tuple[str, ...] | None = key(
+        Names(),
+        None,
+        doc="with robot: the leader's joints; default the registry arm's, or the chain to its"
+        " tool frame that the follower's does not share",
+    )
+    follower_joints: tuple[str, ...] | None = key(
+        Names(), None, doc="with robot: the follower's joints; default as leader_joints"
+    )
+    posture_joints: tuple[str, ...] = key(
+        Names(), (), doc="with robot: locked joints set to posture (the others at neutral)"
+    )
+    posture: tuple[float, ...] = key(
+        Vector(FINITE), (), unit="rad or m", doc="with robot: one value per posture_joints entry"
+    )
     leader_held_joints: tuple[str, ...] | None = key(
         Names(),
         None,
@@ -159,6 +181,24 @@ class SystemTable(Table):
                 f"scenario keys '{where}object' and '{where}box' both give the object; give one",
                 key=f"{where}object",
                 value=self.object,
+            )
+        if len(self.posture) != len(self.posture_joints):
+            raise ScenarioValueError(
+                f"{where}posture",
+                list(self.posture),
+                f"{numbers(len(self.posture_joints))} (one per posture_joints entry)",
+            )
+        if self.robot is None and (self.leader_joints or self.follower_joints or self.posture):
+            raise ScenarioError(
+                f"scenario keys {where}leader_joints, follower_joints and posture need"
+                f" {where}robot (two arms of one URDF)",
+                key=f"{where}robot",
+            )
+        if self.robot is not None and self.follower_base is not None:
+            raise ScenarioValueError(
+                f"{where}follower_base",
+                list(self.follower_base),
+                "left out: the arms of one robot share its base (leader_base places it)",
             )
         if self.leader_held_joints and self.task != "spatial":
             raise ScenarioValueError(
@@ -642,7 +682,7 @@ def _resolve_paths(raw: dict[str, Any], folder: Path) -> None:
     system = raw.get("system")
     if not isinstance(system, dict):
         return
-    for name in ("leader", "follower", "object"):
+    for name in ("leader", "follower", "object", "robot"):
         value = system.get(name)
         if isinstance(value, str) and value and "\x00" not in value:
             candidate = Path(value)
