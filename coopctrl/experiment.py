@@ -73,7 +73,8 @@ def execute(
     makes the whole motion happen in that time); beyond the scenario's duration it is cut
     to it, with a warning. ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`);
     ``budget`` the limits of :mod:`coopctrl.budget`. ``out`` is checked for writing before
-    the run; a diverged run is written too (without figures).
+    the run; a diverged run is written too, its figures and trajectory up to the divergence
+    (run.json's ``diverged_at_s``), so that ``play`` shows it.
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -106,18 +107,21 @@ def execute(
     if writer is None:
         return RunResult(metrics, signals, None, diverged, message, log.engine)
     info = run_info(run, log, diverged, message, length)
+    if diverged and len(signals.get("t", ())):
+        info["diverged_at_s"] = float(signals["t"][-1])  # the last period logged whole
     folder = _write(writer, info, metrics, signals, trajectory=trajectory, figures=figures)
     return RunResult(metrics, signals, folder, diverged, message, log.engine)
 
 
 def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figures: bool) -> Path:
-    """The run folder, whole: trajectory, run.json, metrics.json, figures (not diverged)."""
+    """The run folder, whole: trajectory, run.json, metrics.json, figures (a diverged
+    run's up to the divergence, which they mark)."""
     with writer:
         if trajectory:
             writer.write_arrays(TRAJECTORY, signals)
         writer.write_json(RUN_INFO, info)
         writer.write_json(METRICS, metrics)
-        if figures and not info["diverged"] and len(signals.get("t", ())):
+        if figures and len(signals.get("t", ())):
             from .plots import plot_run
 
             plot_run(writer.folder, signals, info)

@@ -7,7 +7,8 @@ then the object's position errors E_x, E_y in mm); in space the same on three pa
 estimated against actual parameters (actual dashed), as panels (c). :func:`plot_paper_figure`
 lays out the paper's figure: panels (a) inverse dynamics, (b) adaptive-robust, (c) the
 estimates, side by side, (a) and (b) on shared y-limits. Disturbance windows are shaded and
-parameter steps dotted, both named in the legend.
+parameter steps dotted, both named in the legend. A diverged run's figures end at the
+divergence, marked by a red line and named in the title.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _UNITS = {"F": "N", "T": "N m"}
 _PARAMETER_UNITS = {"mass": "kg", "mx": "kg m", "my": "kg m", "mz": "kg m"}
 _DISTURBANCE = {"color": "tab:red", "alpha": 0.08, "lw": 0}
 _STEP = {"color": "tab:purple", "lw": 0.8, "ls": ":"}
+_DIVERGED = {"color": "tab:red", "lw": 1.5, "ls": "-"}
 _MEASURED = {"lw": 1.0, "color": "tab:blue"}
 _DESIRED = {"lw": 0.8, "color": "k", "ls": "--"}
 _ACTUAL = {"lw": 1.0, "color": "k", "ls": "-."}
@@ -57,6 +59,8 @@ def _mark_events(axis: Axes, info: Info, end_time: float = np.inf) -> None:
     for t in info.get("parameter_change_times", []):
         if t <= end_time:
             axis.axvline(t, **_STEP)
+    if info.get("diverged_at_s") is not None:
+        axis.axvline(info["diverged_at_s"], **_DIVERGED)
 
 
 def _event_handles(info: Info, end_time: float) -> list[Any]:
@@ -66,6 +70,8 @@ def _event_handles(info: Info, end_time: float) -> list[Any]:
         handles.append(Patch(facecolor="tab:red", alpha=0.2, label="disturbance"))
     if any(t <= end_time for t in info.get("parameter_change_times", [])):
         handles.append(Line2D([], [], **_STEP, label="parameter step"))
+    if info.get("diverged_at_s") is not None:
+        handles.append(Line2D([], [], **_DIVERGED, label="diverged"))
     return handles
 
 
@@ -162,6 +168,8 @@ def plot_run(folder: Path, signals: Signals, info: Info) -> list[Path]:
     """Write the run's figures into ``folder`` (see the module's docstring); their paths."""
     t = signals["t"]
     title = f"{info['scenario'].get('name', '')}: {info['controller']}"
+    if info.get("diverged_at_s") is not None:
+        title += f" (diverged at t = {info['diverged_at_s']:.3f} s)"
     panels = _run_panels(signals, info)
     if list(info["wrench_labels"]) == ["F_x", "F_y", "T_z"]:
         pages = {"forces_errors.png": panels}

@@ -256,10 +256,11 @@ def play(
     been played). ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run
     if ``None``. Meshes shared by identical arms are sent once (:class:`SharedMeshes`).
 
-    A folder that holds no complete run, or a diverged one, raises :class:`RunFolderError`;
+    A diverged run plays up to its divergence (the title says when). A folder that holds
+    no complete run raises :class:`RunFolderError`;
     an ``html`` path that cannot be written, :class:`OutputError`, before anything is drawn.
     """
-    record = load_run(run_folder)
+    record = load_run(run_folder, allow_diverged=True)
     target = None if html is None else _html_target(Path(html))
     system = run_system(record)
     _signals(record, system)  # refuse a partial run before starting a server
@@ -322,7 +323,9 @@ def _draw_scene(
 
 
 def _title(record: RunRecord) -> str:
-    return f"{record.info['scenario'].get('name', 'run')} / {record.info.get('controller', '?')}"
+    title = f"{record.info['scenario'].get('name', 'run')} / {record.info.get('controller', '?')}"
+    diverged_at = record.info.get("diverged_at_s")
+    return title if diverged_at is None else f"{title} (diverged at t = {diverged_at:.3f} s)"
 
 
 def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> Path:

@@ -201,15 +201,19 @@ def test_hostile_command_line(argv, outcome, text, tmp_path, capsys):
 
 
 def test_a_re_run_replaces_the_folder_whole(tmp_path, capsys):
-    """A diverged re-run leaves no PNG of the previous run beside its metrics."""
+    """A diverged re-run leaves no PNG of the previous run beside its metrics: its own
+    figures replace them."""
     assert main(["run", "fig2", "--until", "0.05", "--quiet", "--out", str(tmp_path)]) == 0
     folder = tmp_path / "fig2" / "adaptive-robust"
-    assert (folder / "forces_errors.png").is_file()
+    before = {path.name: path.read_bytes() for path in folder.glob("*.png")}
+    assert "forces_errors.png" in before
     diverging = ["--set", "gains.K_pb=1e7", "--set", "gains.K_db=1.0"]
     assert (
         main(["run", "fig2", *diverging, "--until", "0.5", "--quiet", "--out", str(tmp_path)]) == 3
     )
-    assert not list(folder.glob("*.png"))
+    after = {path.name: path.read_bytes() for path in folder.glob("*.png")}
+    assert set(after) == set(before)
+    assert all(after[name] != before[name] for name in before)
     assert json.loads((folder / "metrics.json").read_text())["diverged"] is True
     assert load_run(folder, allow_diverged=True).diverged
     assert not [p for p in folder.parent.iterdir() if p.name.startswith(".")]  # no leftovers
