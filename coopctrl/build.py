@@ -209,7 +209,7 @@ def build_run(
     parameters, rates = _estimates(scenario, controller_name, nominal, true_values)
     path = _path(scenario.reference, truth.task.pose_labels, scenario.duration)
     force_path = _path(scenario.force_reference, truth.task.wrench_labels, scenario.duration)
-    reference = _leader_reference(scenario, nominal, path)
+    reference = leader_reference(scenario, nominal, path)
     q_b, qd_b, _ = reference.evaluate(0.0)
     reference.q_guess = q_b.copy()
     q_a = _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b)
@@ -260,7 +260,7 @@ def _check_inputs(scenario: object, controller_name: str) -> None:
 def _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a) -> PathReport:
     """The path check (:mod:`coopctrl.pathcheck`) with a reference of its own, so that
     the run's reference keeps its warm start."""
-    check = _leader_reference(scenario, nominal, path)
+    check = leader_reference(scenario, nominal, path)
     return check_path(
         truth.copy(),
         lambda t: check.evaluate(t)[0],
@@ -381,10 +381,11 @@ def held_joints(scenario: Scenario, system: TwoArmSystem) -> tuple[str, ...]:
     return spec.held_joints
 
 
-def _leader_reference(
+def leader_reference(
     scenario: Scenario, nominal: TwoArmSystem, path: TaskReference
 ) -> LeaderReference | SpatialLeaderReference:
-    """The leader's reference, its IK started from a start pose within the joint limits."""
+    """A fresh leader reference of ``scenario`` along ``path`` (its own IK warm start),
+    started from a start pose within the joint limits."""
     guess = _guess(scenario, "leader", nominal)
     held = held_joints(scenario, nominal)
     if not nominal.task.nonlinear_rate:
@@ -570,4 +571,13 @@ def _extended_gains(scenario) -> ExtendedGains:
     )
 
 
-__all__ = ["PulseDisturbance", "Run", "build_run", "system_from_scenario"]
+__all__ = [
+    "PulseDisturbance",
+    "Run",
+    "build_run",
+    "disturbance_pulses",
+    "held_joints",
+    "leader_reference",
+    "registry_arm",
+    "system_from_scenario",
+]

@@ -21,6 +21,8 @@ import numpy as np
 from . import budget as sizes
 from .budget import Budget
 from .build import Run, build_run, system_from_scenario
+from .control import CONTROLLERS
+from .control.bounds import eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
@@ -99,11 +101,14 @@ def execute(
         )
     )
     run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
+    eq34 = _check_eq34(run) if CONTROLLERS[controller][1] and plant is None else ""
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         log = simulate(run.plant, run.controller, length, progress=progress, engine=engine)
         signals, diverged, message = _signals(run, log)
         metrics = _metrics(run, log, signals, diverged, message)
+    if eq34:
+        metrics["eq34_prerun_warning"] = eq34
     if writer is None:
         return RunResult(metrics, signals, None, diverged, message, log.engine)
     info = run_info(run, log, diverged, message, length)
@@ -126,6 +131,15 @@ def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figur
 
             plot_run(writer.folder, signals, info)
         return writer.commit()
+
+
+def _check_eq34(run: Run) -> str:
+    """Eq 34 along the path before the run (:func:`~coopctrl.control.bounds.eq34_along_path`);
+    a warning naming the arm and time where it fails, also returned."""
+    message = eq34_warning(eq34_along_path(run))
+    if message:
+        warnings.warn(message, UserWarning, stacklevel=3)
+    return message
 
 
 def _run_length(scenario: Scenario, duration: float | None) -> float:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from ..kinematics import joint_rates, solve_ik
 from ..model import invert_jacobian
 from ..parameters import set_parameters
 from ..scenario import Scenario
+
+if TYPE_CHECKING:
+    from ..build import Run
 
 
 @dataclass(frozen=True)
@@ -87,46 +91,154 @@ def estimate_bounds(
         disturbance_bound = (d_b, d_a)
     d_b, d_a = disturbance_bound
     position, force = controller.position_gains, controller.force_gains
-    times = np.linspace(0.0, run.duration, samples)
+    states = path_states(run, np.linspace(0.0, run.duration, samples))
+    worst = {"leader": np.zeros(4), "follower": np.zeros(4)}
+    for corner in corners:
+        plant = truth.copy()
+        set_parameters(plant, dict(zip(names, corner, strict=True)))
+        for state in states:
+            omega2, a1_norm = _leader_terms(plant, nominal, state, d_b)
+            _worst(worst["leader"], omega2, a1_norm, position.K_pb, position.K_db)
+            omega2_f, a1_norm_f = _follower_terms(plant, nominal, state, K_pp, d_a)
+            _worst(worst["follower"], omega2_f, a1_norm_f, force.K_pf, force.K_df)
+    return {arm: RobustBounds(*values[:3], values[3]) for arm, values in worst.items()}
+
+
+class PathState(NamedTuple):
+    """The desired motion at one time: the leader's reference, F_da, the follower's pose."""
+
+    t: float
+    q_b: np.ndarray
+    qd_b: np.ndarray
+    qdd_b: np.ndarray
+    F_d: np.ndarray
+    Fd_d: np.ndarray
+    Fdd_d: np.ndarray
+    q_a: np.ndarray
+    qd_a: np.ndarray
+    xd_c: np.ndarray
+    xdd_c: np.ndarray
+    J_c: np.ndarray
+
+
+def path_states(run: Run, times: np.ndarray, reference=None) -> list[PathState]:
+    """The desired motion of ``run`` at ``times`` under perfect tracking (eq 7, 18).
+
+    The leader follows q_db of ``reference`` (default the controller's, whose warm start
+    this moves); the follower's tool sits at the contact point displaced by F_da / K_pp
+    (IK from the previous sample) and moves with it.
+    """
+    controller, truth = run.controller, run.plant.system
+    reference = controller.leader_reference if reference is None else reference
+    K_pp = run.plant.stiffness
+    tool = truth.follower.tool_frame_id
     states = []
     q_a = run.plant.q_follower.copy()
     for t in times:
-        q_b, qd_b, qdd_b = controller.leader_reference.evaluate(t)
+        q_b, qd_b, qdd_b = reference.evaluate(t)
         F_d, Fd_d, Fdd_d = controller.force_reference.evaluate(t)
         contact, J_c, J_c_dot = truth.contact_kinematics(q_b, qd_b)
         xd_c = J_c @ qd_b
         xdd_c = J_c @ qdd_b + J_c_dot @ qd_b
         target = truth.task.displaced(contact, F_d / K_pp)
-        tool = truth.follower.tool_frame_id
         q_a = solve_ik(truth, "follower", tool, target, q_a, what=f"follower at t = {t:.2f} s")
         qd_a, _ = joint_rates(
             truth, "follower", tool, q_a, xd_c + Fd_d / K_pp, np.zeros(truth.task.dim)
         )
-        states.append((q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c))
-    worst = {"leader": np.zeros(4), "follower": np.zeros(4)}
-    for corner in corners:
-        plant = truth.copy()
-        set_parameters(plant, dict(zip(names, corner, strict=True)))
-        for q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c in states:
-            H, n = plant.leader_dynamics(q_b, qd_b)
-            H_bar, n_bar = nominal.leader_dynamics(q_b, qd_b)
-            omega2 = np.linalg.solve(H, H_bar) - np.eye(len(q_b))
-            a1 = omega2 @ qdd_b + np.linalg.solve(H, n_bar - n + J_c.T @ F_d)
-            a1_norm = np.linalg.norm(a1) + np.linalg.norm(np.linalg.solve(H, d_b))
-            _worst(worst["leader"], omega2, a1_norm, position.K_pb, position.K_db)
-            H_a, n_a = plant.follower_dynamics(q_a, qd_a)
-            H_a_bar, n_a_bar = nominal.follower_dynamics(q_a, qd_a)
-            _, J_a, J_a_dot = plant.tool_kinematics(q_a, qd_a)
-            J_inv = invert_jacobian(J_a, "follower tool")  # J^+ for a redundant arm
-            beta = J_inv @ (Fdd_d / K_pp - J_a_dot @ (J_inv @ (Fd_d / K_pp)))
-            inner = np.linalg.solve(H_a, H_a_bar) - np.eye(len(q_a))
-            omega2_f = (K_pp[:, None] * (J_a @ inner @ J_inv)) / K_pp[None, :]
-            map_ = K_pp[:, None] * (J_a @ np.linalg.inv(H_a))
-            a1_f = map_ @ ((H_a_bar - H_a) @ beta + n_a_bar - n_a)
-            a1_f -= K_pp * (xdd_c - J_a_dot @ (J_inv @ xd_c))
-            a1_norm_f = np.linalg.norm(a1_f) + np.linalg.norm(map_ @ d_a)
-            _worst(worst["follower"], omega2_f, a1_norm_f, force.K_pf, force.K_df)
-    return {arm: RobustBounds(*values[:3], values[3]) for arm, values in worst.items()}
+        states.append(
+            PathState(float(t), q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c)
+        )
+    return states
+
+
+def _leader_terms(plant, nominal, s: PathState, d_b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Omega_2 of the leader and |a_1| (with the disturbance bound) of eq 30."""
+    H, n = plant.leader_dynamics(s.q_b, s.qd_b)
+    H_bar, n_bar = nominal.leader_dynamics(s.q_b, s.qd_b)
+    omega2 = np.linalg.solve(H, H_bar) - np.eye(len(s.q_b))
+    a1 = omega2 @ s.qdd_b + np.linalg.solve(H, n_bar - n + s.J_c.T @ s.F_d)
+    return omega2, float(np.linalg.norm(a1) + np.linalg.norm(np.linalg.solve(H, d_b)))
+
+
+def _follower_terms(plant, nominal, s: PathState, K_pp, d_a) -> tuple[np.ndarray, float]:
+    """Omega_2 of the follower and |a_1| (with the disturbance bound) of eq 30."""
+    H_a, n_a = plant.follower_dynamics(s.q_a, s.qd_a)
+    H_a_bar, n_a_bar = nominal.follower_dynamics(s.q_a, s.qd_a)
+    _, J_a, J_a_dot = plant.tool_kinematics(s.q_a, s.qd_a)
+    J_inv = invert_jacobian(J_a, "follower tool")  # J^+ for a redundant arm
+    beta = J_inv @ (s.Fdd_d / K_pp - J_a_dot @ (J_inv @ (s.Fd_d / K_pp)))
+    inner = np.linalg.solve(H_a, H_a_bar) - np.eye(len(s.q_a))
+    omega2 = (K_pp[:, None] * (J_a @ inner @ J_inv)) / K_pp[None, :]
+    map_ = K_pp[:, None] * (J_a @ np.linalg.inv(H_a))
+    a1 = map_ @ ((H_a_bar - H_a) @ beta + n_a_bar - n_a)
+    a1 -= K_pp * (s.xdd_c - J_a_dot @ (J_inv @ s.xd_c))
+    return omega2, float(np.linalg.norm(a1) + np.linalg.norm(map_ @ d_a))
+
+
+#: Samples of the pre-run check of eq 34 (:func:`eq34_along_path`) over the run.
+EQ34_SAMPLES = 101
+_EQ34_CACHE: dict[str, dict[str, Eq34Arm]] = {}
+
+
+class Eq34Arm(NamedTuple):
+    """Condition eq 34 for one arm along the path: its largest |Omega_2|, and when."""
+
+    worst: float  # max over the samples of the spectral norm of Omega_2
+    worst_time_s: float
+    first_failure_s: float | None  # the first sample with |Omega_2| >= 1, if any
+
+
+def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]:
+    """|Omega_2| of eq 30 per arm at ``samples`` times of the run's desired motion.
+
+    As ``coopctrl bounds`` computes it (:func:`estimate_bounds`), with the plant's true
+    parameters in effect at each time (a parameter step counts from its time) against
+    the controller's model, Pbar. Eq 34 asks |Omega_2| < 1: where it fails, no robust
+    bound rho of eq 32 exists. Cached per scenario (its digest): a sweep pays once.
+    """
+    from ..build import leader_reference
+
+    digest = run.scenario.digest()
+    if digest in _EQ34_CACHE:
+        return _EQ34_CACHE[digest]
+    nominal, truth = run.controller.system, run.plant.system
+    stepped, step = truth.copy(), run.scenario.object.step
+    if step is not None:
+        set_parameters(stepped, step.values())
+    reference = leader_reference(run.scenario, nominal, run.object_path)
+    states = path_states(run, np.linspace(0.0, run.duration, samples), reference)
+    zero_b, zero_a = np.zeros(truth.leader.nv), np.zeros(truth.follower.nv)
+    norms: dict[str, list[tuple[float, float]]] = {"leader": [], "follower": []}
+    for state in states:
+        plant = stepped if step is not None and state.t >= step.t else truth
+        omega_b, _ = _leader_terms(plant, nominal, state, zero_b)
+        omega_a, _ = _follower_terms(plant, nominal, state, run.plant.stiffness, zero_a)
+        norms["leader"].append((float(np.linalg.norm(omega_b, 2)), state.t))
+        norms["follower"].append((float(np.linalg.norm(omega_a, 2)), state.t))
+    result = {}
+    for arm, values in norms.items():
+        worst, when = max(values)
+        failing = [t for value, t in values if value >= 1.0]
+        result[arm] = Eq34Arm(worst, when, failing[0] if failing else None)
+    _EQ34_CACHE[digest] = result
+    return result
+
+
+def eq34_warning(check: dict[str, Eq34Arm]) -> str:
+    """A one-line warning naming the arms and times where eq 34 fails, or ''."""
+    failing = [
+        f"the {arm} from t = {value.first_failure_s:.2f} s (|Omega_2| up to"
+        f" {value.worst:.3f} at t = {value.worst_time_s:.2f} s)"
+        for arm, value in check.items()
+        if value.first_failure_s is not None
+    ]
+    if not failing:
+        return ""
+    return (
+        "before the run: condition eq 34 (|Omega_2| < 1) fails along the path for"
+        f" {'; '.join(failing)}; the robust bound rho of eq 32 does not exist there"
+        " (estimate.initial nearer the truth, heavier arms or a lighter object help)"
+    )
 
 
 def _worst(store: np.ndarray, omega2: np.ndarray, a1: float, K_p: float, K_d: float) -> None:
@@ -140,4 +252,12 @@ def _worst(store: np.ndarray, omega2: np.ndarray, a1: float, K_p: float, K_d: fl
     store[:3] = np.maximum(store[:3], scale * np.array([a1, K_p * size, K_d * size]))
 
 
-__all__ = ["RobustBounds", "estimate_bounds"]
+__all__ = [
+    "EQ34_SAMPLES",
+    "Eq34Arm",
+    "RobustBounds",
+    "eq34_along_path",
+    "eq34_warning",
+    "estimate_bounds",
+    "path_states",
+]
