@@ -29,7 +29,7 @@ from .errors import (
     SingularityError,
     StateError,
 )
-from .robots import RobotDescription, dual_arm, load_model, resolve
+from .robots import RobotDescription, dual_arm, load_model, portable_spec, resolve
 from .taskspace import TaskSpace, task_space
 
 
@@ -512,18 +512,21 @@ def manipulability(J: np.ndarray) -> float:
 RIGID_TOLERANCE = 1e-9
 #: Relative slack of the triangle inequalities of principal moments of inertia.
 INERTIA_TOLERANCE = 1e-9
-_KEPT_URDF_BYTES = 200_000  # a run folder keeps the text of a mesh-free URDF up to this size
+_KEPT_URDF_BYTES = 200_000  # a run folder keeps the text of a URDF given by path up to this
 
 
 @dataclass(frozen=True)
 class SystemSpec:
     """The arguments :func:`build_system` was called with, resolved, as plain data.
 
-    Arms and object are the names or absolute URDF paths given; bases are 4x4 matrices;
-    the tool frames are the ones used (defaults filled in). ``urdfs`` keeps the text of
-    each URDF given by a path that draws no meshes (a box object from
-    :func:`~coopctrl.objects.box_urdf` lives in a temporary folder): :meth:`build` makes
-    the same system again, e.g. to play a run folder, on another machine too.
+    Arms and object are the names given, or for a URDF given by its path a portable name
+    (a shipped URDF's name, ``example-robot-data:PATH``; :func:`~coopctrl.robots.portable_spec`)
+    or else its absolute path, whose text ``urdfs`` keeps (a box object from
+    :func:`~coopctrl.objects.box_urdf` lives in a temporary folder); bases are 4x4
+    matrices; the tool frames are the ones used (defaults filled in). ``robot`` and the
+    joint lists and posture describe two arms of one URDF (:func:`build_system`'s
+    ``robot``). :meth:`build` makes the same system again, e.g. to play a run folder, on
+    another machine too.
     """
 
     leader: str
@@ -587,7 +590,7 @@ class SystemSpec:
             object_frame=self.object_frame,
             task=self.task,
             gravity=self.gravity,
-            robot=self.robot,
+            robot=None if self.robot is None else _restored(self.robot, kept.get("robot")),
             leader_joints=self.leader_joints,
             follower_joints=self.follower_joints,
             posture=dict(self.posture) or None,
@@ -611,21 +614,29 @@ def _restored(spec: str, text: str | None) -> str:
     return str(path)
 
 
-def _kept_urdfs(descriptions: dict[str, RobotDescription], specs: dict[str, str]) -> tuple:
-    """(role, text) of each URDF given by a path whose file draws no meshes."""
+def _kept_urdfs(specs: dict[str, str]) -> tuple:
+    """(role, text) of each URDF recorded by its path (no portable name), up to a size.
+
+    Its meshes are not kept: on another machine they resolve against the folders of
+    ``ROS_PACKAGE_PATH`` and example-robot-data (:func:`~coopctrl.robots.resolve`).
+    """
     kept = []
     for role, spec in specs.items():
-        if Path(spec).is_file():
-            text = descriptions[role].urdf_path.read_text()
-            if "<mesh" not in text and len(text) < _KEPT_URDF_BYTES:
+        if Path(spec).is_absolute() and Path(spec).is_file():
+            text = Path(spec).read_text()
+            if len(text) < _KEPT_URDF_BYTES:
                 kept.append((role, text))
     return tuple(kept)
 
 
 def _spec_text(spec: str | Path) -> str:
-    """A robot spec as text that resolves the same from any folder (a path made absolute)."""
+    """A robot spec as text that resolves the same from any folder and, where it can, on
+    any machine: a URDF path becomes its portable name (:func:`~coopctrl.robots.portable_spec`),
+    else absolute; a name stays as it is."""
     path = Path(str(spec)).expanduser()
-    return str(path.resolve()) if str(spec).endswith(".urdf") or path.is_file() else str(spec)
+    if not path.is_file():
+        return str(spec)
+    return portable_spec(path) or str(path.resolve())
 
 
 def check_body_inertia(inertia: pin.Inertia, link: str, model_name: str) -> None:
@@ -790,20 +801,21 @@ def build_system(
     specs = {role: _spec_text(spec) for role, spec in given.items()}
     dual = {}
     if robot is not None:
+        specs["robot"] = _spec_text(robot)
         dual = {
-            "robot": _spec_text(robot),
+            "robot": specs["robot"],
             "leader_joints": tuple(arms["leader"].names[1:]),
             "follower_joints": tuple(arms["follower"].names[1:]),
             "posture": tuple(sorted(dict(posture or {}).items())),
         }
     spec = SystemSpec(
-        *specs.values(),
+        *(specs[role] for role in ("leader", "follower", "object")),
         *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
         *(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower")),
         *frames,
         space.name,
         tuple(float(g) for g in gravity_vector),
-        _kept_urdfs(descriptions, specs),
+        _kept_urdfs(specs),
         **dual,
     )
     return TwoArmSystem(

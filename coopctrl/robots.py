@@ -109,14 +109,42 @@ def _package_dirs(urdf: Path) -> tuple[Path, ...]:
     return tuple(dict.fromkeys(folders))
 
 
+#: How a run folder names a URDF file of example-robot-data: this prefix, then its path
+#: below the ``robots`` folder, so that it resolves on any machine that has the package.
+EXAMPLE_ROBOT_DATA = "example-robot-data:"
+
+
+def portable_spec(path: str | Path) -> str | None:
+    """A name that resolves to the URDF file ``path`` on any machine, or None.
+
+    A shipped URDF by its name (``planar_3dof``); a file of example-robot-data as
+    ``example-robot-data:ur_description/urdf/ur5_robot.urdf``.
+    """
+    path = Path(path).resolve()
+    if path.parent == URDF_DIR.resolve() and path.suffix == ".urdf":
+        return path.stem
+    try:
+        relative = path.relative_to(example_robot_data_dir().resolve())
+    except (ValueError, RobotNotFoundError):
+        return None
+    return f"{EXAMPLE_ROBOT_DATA}{relative.as_posix()}"
+
+
 def resolve(spec: str | Path) -> RobotDescription:
     """Turn a user's robot spec into a :class:`RobotDescription`.
 
     ``spec`` is a path to a URDF file, the name of a shipped URDF (``planar_3dof``,
-    ``object``) or the name of an example-robot-data arm (:data:`coopctrl.arms.ARMS`:
-    ``ur5``, ``panda``, ``baxter_left``, ...).
+    ``object``), the name of an example-robot-data arm (:data:`coopctrl.arms.ARMS`:
+    ``ur5``, ``panda``, ``baxter_left``, ...) or ``example-robot-data:PATH``, a file below
+    example-robot-data's ``robots`` folder (:func:`portable_spec`).
     """
     text = str(spec)
+    if text.startswith(EXAMPLE_ROBOT_DATA):
+        robots = example_robot_data_dir()
+        path = robots / text[len(EXAMPLE_ROBOT_DATA) :]
+        if not path.is_file():
+            raise RobotNotFoundError(f"example-robot-data has no file '{path.relative_to(robots)}'")
+        return RobotDescription(path, (robots, robots.parent, robots.parent.parent))
     path = Path(text).expanduser()
     if text.endswith(".urdf") or path.is_file():
         if not path.is_file():
@@ -450,6 +478,9 @@ def _robot_urdf(robot: str | Path) -> tuple[Path, tuple[Path, ...]]:
             robots.parent,
             robots.parent.parent,
         )
+    if text.startswith(EXAMPLE_ROBOT_DATA):
+        description = resolve(text)
+        return description.urdf_path, description.package_dirs
     path = Path(text).expanduser()
     if not path.is_file():
         raise RobotNotFoundError(
