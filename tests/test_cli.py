@@ -41,7 +41,7 @@ from coopctrl.scenario import SCENARIO_DIR
         ),
         (
             ["run", "ur5_box", "--set", "system.leader_base=[-1.5,0,0]", "--out", "OUT"],
-            "leader at t = 0.000 s",
+            "leader start pose: no joint configuration within the limits",
         ),
         (
             ["run", "panda_box", "--set", 'system.leader_held_joints=["nope"]', "--out", "OUT"],

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from coopctrl.build import Run, build_run, system_from_scenario
+from coopctrl.build import Run, build_run, held_joints, system_from_scenario
 from coopctrl.errors import GainError, JointLimitError, ReachabilityError, SingularityError
 from coopctrl.kinematics import solve_ik, spatial_frame_rates
 from coopctrl.model import (
@@ -541,7 +541,7 @@ def test_spatial_leader_reference_is_exact(name: str, ur5_run: Run, panda_run: R
     object_frame = run.controller.system.object_frame_id
     held = [
         leader.model.joints[leader.model.getJointId(joint)].idx_v
-        for joint in run.scenario.system.leader_held_joints
+        for joint in held_joints(run.scenario, run.controller.system)
     ]
     assert len(held) == leader.nv - 6
     start = np.array(run.scenario.system.leader_guess)

@@ -570,16 +570,22 @@ def test_a_folder_that_is_not_a_run_is_refused(tmp_path):
     assert not (tmp_path / "never.html").exists()
 
 
-def test_a_diverged_run_is_refused(run_folder, tmp_path):
-    folder = tmp_path / "diverged"
-    shutil.copytree(run_folder, folder)
-    info = json.loads((folder / "run.json").read_text())
-    info.update(diverged=True, message="state became NaN at t = 0.1 s")
-    (folder / "run.json").write_text(json.dumps(info))
-    write_manifest(folder)  # sealed again, as if written so
-    with pytest.raises(RunFolderError, match="diverged") as error:
-        viz.play(folder, html=tmp_path / "never.html")
-    assert "\n" not in str(error.value)
+def test_a_diverged_run_plays_up_to_its_divergence(tmp_path):
+    """A diverged run's folder holds figures up to the divergence, and play draws it with
+    the divergence time in its title."""
+    from coopctrl.experiment import execute
+    from coopctrl.scenario import load_scenario
+
+    out = tmp_path / "run"
+    diverging = load_scenario("fig2", ["gains.K_pb=1e7", "gains.K_db=1.0"])
+    result = execute(diverging, "adaptive-robust", out, duration=0.5)
+    assert result.diverged
+    info = json.loads((out / "run.json").read_text())
+    last = float(result.signals["t"][-1])
+    assert info["diverged_at_s"] == last < 0.5
+    assert (out / "forces_errors.png").is_file() and (out / "estimates.png").is_file()
+    page = viz.play(out, html=tmp_path / "diverged.html")
+    assert f"diverged at t = {last:.3f} s" in Path(page).read_text()
 
 
 def test_a_run_without_joint_angles_is_refused(run_folder, tmp_path):
