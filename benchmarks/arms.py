@@ -9,8 +9,14 @@ the final relative error of the mass estimate (acceptance: within 5 %). Kinova (
 joints, nq != nv) is listed as not yet runnable. Results go to
 ``benchmarks/results/arms.json``.
 
+``setup_s`` is what a new user waits for before the first period (build_run: models,
+start poses, path check); ``run_wall_s`` is one ``execute`` (it builds again, checks eq 34
+along the path and simulates 10 s). README's "Any arm" table is ``--markdown`` of the
+committed results; tests/test_benchmarks.py keeps them equal.
+
 Usage:
     .venv/bin/python benchmarks/arms.py --save benchmarks/results/arms.json
+    .venv/bin/python benchmarks/arms.py --load benchmarks/results/arms.json --markdown
     .venv/bin/python benchmarks/arms.py --quick      # first 0.3 s of each run only
 """
 
@@ -22,7 +28,7 @@ import time
 import warnings
 from typing import Any
 
-from _common import command_line, machine, save_json
+from _common import command_line, load_json, machine, save_json
 
 from coopctrl.build import build_run
 from coopctrl.errors import CoopCtrlError
@@ -74,11 +80,40 @@ def run_case(scenario_name: str, duration: float | None) -> dict[str, Any]:
     return row
 
 
+def markdown(data: dict[str, Any]) -> str:
+    """README's table of a results file."""
+    lines = [
+        f"Measured with `{data['command']}` on {data['machine']['cpu']}"
+        f" ({data['machine']['cores']} cores), coopctrl at {data['machine']['commit'][:7]}.",
+        "",
+        "| case | scenario | path check | mass error [%] | setup [s] | run [s] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for label, row in data["cases"].items():
+        if "not_runnable" in row:
+            lines.append(f"| {label} | - | not runnable: {row['not_runnable']} | - | - | - |")
+            continue
+        error = row.get("mass_relative_error_final")
+        shown = "-" if error is None else f"{100 * error:.2f}"
+        run = f"{row['run_wall_s']:.1f}" if "run_wall_s" in row else "-"
+        lines.append(
+            f"| {label} | `{row['scenario']}` | {row['path_check']} | {shown} |"
+            f" {row['setup_s']:.1f} | {run} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--save", help="write the results JSON here")
+    parser.add_argument("--load", help="read a results JSON instead of running")
+    parser.add_argument("--markdown", action="store_true", help="print README's table")
     parser.add_argument("--quick", action="store_true", help="first 0.3 s of each run only")
     args = parser.parse_args(argv)
+    if args.load:
+        data = load_json(args.load)
+        print(markdown(data) if args.markdown else data)
+        return 0
     duration = QUICK_DURATION if args.quick else None
     rows = {label: run_case(name, duration) for label, name in CASES.items()}
     kinova = arm_summary("kinova")
@@ -98,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         save_json(
             args.save,
             {
-                "command": command_line("benchmarks/arms.py", sys.argv[1:]),
+                "command": command_line("arms.py", sys.argv[1:] if argv is None else argv),
                 "machine": machine(),
                 "quick": args.quick,
                 "mass_tolerance": MASS_TOLERANCE,

@@ -214,3 +214,22 @@ def test_spatial_acceptance_recomputed_from_the_committed_runs(spatial, spatial_
     assert again == spatial_committed["acceptance"]
     for case, entry in again.items():
         assert entry["passed"], f"{case}: {entry}"
+
+
+# Any arm (benchmarks/arms.py): README's table is the committed run's, and every case of
+# issue 15's acceptance passed in it.
+
+
+def test_arms_readme_table_is_the_committed_run(capsys):
+    arms = _module("arms")
+    results = BENCHMARKS / "results" / "arms.json"
+    assert arms.main(["--load", str(results), "--markdown"]) == 0
+    table = capsys.readouterr().out.strip()
+    readme = (ROOT / "README.md").read_text()
+    region = readme.split("<!-- arms-results:start -->\n")[1].split("\n<!-- arms-results:end")[0]
+    assert region == table, "rerun: benchmarks/arms.py --load ... --markdown into README"
+    cases = json.loads(results.read_text())["cases"]
+    assert set(cases) == set(arms.CASES) | {"kinova"}
+    for label in arms.CASES:
+        assert cases[label]["path_check"] == "passed", label
+        assert cases[label]["mass_relative_error_final"] <= arms.MASS_TOLERANCE, label
