@@ -417,7 +417,7 @@ def _within_limits(scenario, role, arm, target, guess, *, free=None) -> np.ndarr
             what=f"{role} start pose",
         ).q
     except ReachabilityError as error:
-        box, roll = scenario.system.box, getattr(error, "roll", None)
+        box, roll = scenario.system.box, error.roll
         if box is None or roll is None:
             raise
         key = "grasp_rpy" if role == "leader" else "contact_rpy"

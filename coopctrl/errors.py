@@ -146,7 +146,17 @@ class BudgetError(ScenarioError):
 
 
 class ReachabilityError(CoopCtrlError):
-    """A desired motion cannot be reached by an arm (inverse kinematics failed)."""
+    """A desired motion cannot be reached by an arm (inverse kinematics failed).
+
+    ``roll``, when known, is a rotation vector in the tool frame [rad] with which the
+    pose would be reached within the joint limits (a tool roll about one of its axes).
+    """
+
+    def __init__(
+        self, message: str = "", *, key: str | None = None, value: Any = None, roll: Any = None
+    ) -> None:
+        super().__init__(message, key=key, value=value)
+        self.roll = roll
 
 
 class JointLimitError(ReachabilityError):

@@ -341,14 +341,13 @@ def solve_within_limits(
         axis = "xyz"[int(np.argmax(np.abs(roll)))]
         hint = f"the tool rolled by {math.degrees(np.abs(roll).max()):.0f} deg about its {axis}"
         hint += " axis reaches it"
-    error = ReachabilityError(
+    raise ReachabilityError(
         f"{what}: no joint configuration within the limits reaches the placement p ="
         f" {np.round(target.translation, 4).tolist()} from {len(seeds)} seed(s) and"
         f" {random_seeds} random ones; {hint}",
         value=np.round(target.translation, 4).tolist(),
+        roll=roll,
     )
-    error.roll = roll  # the tool-frame rotation vector that reaches it, or None
-    raise error
 
 
 def _margin(model: pin.Model, q: np.ndarray) -> float:

@@ -23,6 +23,7 @@ import time
 import uuid
 import webbrowser
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Collection
 from pathlib import Path
 from typing import NamedTuple
 
@@ -179,7 +180,9 @@ class UrdfVisual:
     Meshes resolve against the description's ``package_dirs``. The model is the one the
     system uses: with locked joints (Panda's fingers) the links past them ride on the
     joint before, where the lock holds them. ``opacity`` scales the URDF colours' alpha
-    (of primitives, STL and OBJ meshes; a COLLADA file keeps its own materials).
+    (of primitives, STL and OBJ meshes; a COLLADA file keeps its own materials). Two arms
+    of one robot draw it once: one arm with ``moving_only`` (its own links), the other
+    with ``omit``, the names of the first's (:attr:`moving_names`).
     """
 
     def __init__(
@@ -189,6 +192,8 @@ class UrdfVisual:
         node: str,
         *,
         opacity: float = 1.0,
+        moving_only: bool = False,
+        omit: Collection[str] = (),
     ) -> None:
         model = load_model(description)
         try:
@@ -204,6 +209,13 @@ class UrdfVisual:
             raise UrdfError(
                 f"visual geometry of URDF '{description.urdf_path}' does not load: {first_line}"
             ) from error
+        dropped = [
+            item.name
+            for item in geometry.geometryObjects
+            if item.name in omit or (moving_only and item.parentJoint == 0)
+        ]
+        for name in dropped:
+            geometry.removeGeometryObject(name)
         for item in geometry.geometryObjects:
             item.meshColor = np.append(item.meshColor[:3], item.meshColor[3] * opacity)
         self.viewer = _PartedMeshcatVisualizer(model, None, geometry)
@@ -215,6 +227,11 @@ class UrdfVisual:
             for index, item in enumerate(geometry.geometryObjects)
             if item.parentJoint > 0
         ]
+
+    @property
+    def moving_names(self) -> tuple[str, ...]:
+        """Names of the geometries that move with the joints."""
+        return tuple(self.viewer.visual_model.geometryObjects[i].name for i, _ in self._moving)
 
     def keyframe(self, frame: AnimationFrameVisualizer, q: np.ndarray) -> None:
         """Key the placement of every geometry that moves with the joints at ``q``."""
@@ -434,9 +451,19 @@ def draw_run(
     frames = [animation.at_frame(vis, float(time * frame_rate)) for time in frame_times]
 
     leader, follower = system.leader, system.follower
+    # Two arms of one robot: the follower draws its own links, the leader the rest.
+    one_robot = system.spec is not None and system.spec.robot is not None
+    follower_visual = UrdfVisual(
+        vis, system.descriptions["follower"], f"{ROOT}/follower", moving_only=one_robot
+    )
     arms = {
-        role: UrdfVisual(vis, system.descriptions[role], f"{ROOT}/{role}")
-        for role in ("leader", "follower")
+        "leader": UrdfVisual(
+            vis,
+            system.descriptions["leader"],
+            f"{ROOT}/leader",
+            omit=follower_visual.moving_names if one_robot else (),
+        ),
+        "follower": follower_visual,
     }
     for role, placement in system.base_placements.items():
         vis[f"{ROOT}/{role}"].set_transform(placement.homogeneous)

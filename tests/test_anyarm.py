@@ -252,10 +252,11 @@ def test_eq34_is_checked_before_the_run_naming_the_arm_and_time(tmp_path):
 
 
 def test_every_arms_scenario_passes_its_path_check():
+    """Every 50 ms here (the slow runs below check every 10 ms, as a run does)."""
     for name in ARM_SCENARIOS:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            report = build_run(load_scenario(name)).path_report
+            report = build_run(load_scenario(name, ["path_check.spacing=0.05"])).path_report
         assert min(report.min_joint_margin_rad.values()) >= 0, name
 
 
@@ -269,3 +270,23 @@ def test_acceptance_any_arm_carries_the_box_and_estimates_its_mass(name):
     assert not result.diverged, result.message
     error = result.metrics["parameters"]["object.mass"]["relative_error_final"]
     assert error <= MASS_TOLERANCE
+
+
+def test_two_arms_of_one_robot_draw_each_link_once():
+    """The follower draws its own links, the leader everything else: together every link
+    of the URDF's visual geometry, none twice."""
+    import meshcat
+
+    from coopctrl import viz
+
+    leader, follower = dual_arm("baxter", "right_gripper", "left_gripper")
+    vis = meshcat.Visualizer(window=viz.SharedMeshes(viz.RecordedScene().store))
+    drawn_follower = viz.UrdfVisual(vis, follower, "/follower", moving_only=True)
+    drawn_leader = viz.UrdfVisual(vis, leader, "/leader", omit=drawn_follower.moving_names)
+    names = [
+        [item.name for item in drawn.viewer.visual_model.geometryObjects]
+        for drawn in (drawn_leader, drawn_follower)
+    ]
+    whole = viz.UrdfVisual(vis, leader, "/whole").viewer.visual_model.geometryObjects
+    assert sorted(names[0] + names[1]) == sorted(item.name for item in whole)
+    assert set(drawn_follower.moving_names) == set(names[1])
