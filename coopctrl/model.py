@@ -12,7 +12,7 @@ import copy
 import hashlib
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -747,25 +747,8 @@ def build_system(
         "leader": as_se3(leader_base, "leader_base"),
         "follower": as_se3(follower_base, "follower_base"),
     }
-    if robot is None:
-        arm_descriptions = (resolve(leader), resolve(follower))
-    else:
-        if follower_base is not None and not bases["follower"].isApprox(bases["leader"]):
-            raise PlacementError(
-                f"the arms of robot '{robot}' share its base: leave follower_base out or"
-                f" make it leader_base, got {_plain_matrix(bases['follower'])}",
-                key="follower_base",
-                value=_plain_matrix(bases["follower"]),
-            )
-        bases["follower"] = bases["leader"].copy()
-        arm_descriptions = dual_arm(
-            robot,
-            str(leader),
-            str(follower),
-            leader_joints=leader_joints,
-            follower_joints=follower_joints,
-            posture=posture,
-        )
+    dual = {"leader_joints": leader_joints, "follower_joints": follower_joints, "posture": posture}
+    arm_descriptions = _arm_descriptions(leader, follower, robot, dual, bases, follower_base)
     descriptions = {
         "leader": arm_descriptions[0],
         "follower": arm_descriptions[1],
@@ -797,27 +780,11 @@ def build_system(
         built[role] = Arm(
             role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
         )
-    given = {"leader": leader, "follower": follower, "object": object_}
-    specs = {role: _spec_text(spec) for role, spec in given.items()}
-    dual = {}
+    given = {"leader": leader, "follower": follower, "object": object_, "robot": robot}
+    tools_used = tuple(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower"))
+    spec = _system_spec(given, arms, bases, (*tools_used, *frames), space.name, gravity_vector)
     if robot is not None:
-        specs["robot"] = _spec_text(robot)
-        dual = {
-            "robot": specs["robot"],
-            "leader_joints": tuple(arms["leader"].names[1:]),
-            "follower_joints": tuple(arms["follower"].names[1:]),
-            "posture": tuple(sorted(dict(posture or {}).items())),
-        }
-    spec = SystemSpec(
-        *(specs[role] for role in ("leader", "follower", "object")),
-        *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
-        *(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower")),
-        *frames,
-        space.name,
-        tuple(float(g) for g in gravity_vector),
-        _kept_urdfs(specs),
-        **dual,
-    )
+        spec = replace(spec, posture=tuple(sorted(dict(posture or {}).items())))
     return TwoArmSystem(
         built["leader"],
         built["follower"],
@@ -828,6 +795,52 @@ def build_system(
         bases,
         spec,
     )
+
+
+def _system_spec(given, arms, bases, frames, task: str, gravity: np.ndarray) -> SystemSpec:
+    """The :class:`SystemSpec` of a system :func:`build_system` makes: the arms, object
+    and robot by portable names (or paths with their text kept), ``frames`` the tools'
+    then the object's grasp, contact and body frames."""
+    roles = ("leader", "follower", "object")
+    specs = {role: _spec_text(given[role]) for role in roles}
+    recorded = {}
+    if given["robot"] is not None:
+        specs["robot"] = _spec_text(given["robot"])
+        recorded = {
+            "robot": specs["robot"],
+            "leader_joints": tuple(arms["leader"].names[1:]),
+            "follower_joints": tuple(arms["follower"].names[1:]),
+        }
+    return SystemSpec(
+        *(specs[role] for role in roles),
+        *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
+        *frames,
+        task,
+        tuple(float(g) for g in gravity),
+        _kept_urdfs(specs),
+        **recorded,
+    )
+
+
+def _arm_descriptions(
+    leader, follower, robot, dual: dict[str, Any], bases: dict[str, pin.SE3], follower_base
+) -> tuple[RobotDescription, RobotDescription]:
+    """The arms' descriptions: each resolved alone, or both of ``robot``, one URDF.
+
+    Two arms of one robot share its base: ``bases["follower"]`` becomes the leader's, and
+    a ``follower_base`` given elsewhere is refused with :class:`PlacementError`.
+    """
+    if robot is None:
+        return resolve(leader), resolve(follower)
+    if follower_base is not None and not bases["follower"].isApprox(bases["leader"]):
+        raise PlacementError(
+            f"the arms of robot '{robot}' share its base: leave follower_base out or"
+            f" make it leader_base, got {_plain_matrix(bases['follower'])}",
+            key="follower_base",
+            value=_plain_matrix(bases["follower"]),
+        )
+    bases["follower"] = bases["leader"].copy()
+    return dual_arm(robot, str(leader), str(follower), **dual)
 
 
 def _carried(

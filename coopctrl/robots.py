@@ -395,40 +395,10 @@ def dual_arm(
     movable joint is locked at ``posture`` (name -> value [rad or m]), else at neutral.
     """
     urdf, package_dirs = _robot_urdf(robot)
-    model = load_model(RobotDescription(urdf, ()))
-    arms = {}
-    for role, name in (("leader", leader), ("follower", follower)):
-        spec = ARMS.get(name) or registry_arm_by_tool(urdf.name, name)
-        if spec is not None and Path(spec.urdf).name != urdf.name:
-            raise RobotNotFoundError(
-                f"{role} arm '{name}' is an arm of {spec.urdf}, not of the robot '{robot}'"
-            )
-        tool = spec.tool_frame if spec is not None else name
-        if not model.existFrame(tool):
-            known = [spec.name for spec in ARMS.values() if Path(spec.urdf).name == urdf.name]
-            raise FrameNotFoundError(
-                tool,
-                str(robot),
-                (frame.name for frame in model.frames),
-                f" (the {role} arm: a tool frame of the URDF, or one of {known or 'no'} arms)",
-            )
-        arms[role] = (spec, tool, _chain(model, tool))
-    given = {"leader": leader_joints, "follower": follower_joints}
-    joints = {}
-    for role, other in (("leader", "follower"), ("follower", "leader")):
-        spec, _, chain = arms[role]
-        default = (
-            spec.joints
-            if spec is not None
-            else tuple(joint for joint in chain if joint not in arms[other][2])
-        )
-        joints[role] = tuple(given[role]) if given[role] is not None else default
-    shared = set(joints["leader"]) & set(joints["follower"])
-    if shared:
-        raise ModelError(
-            f"robot '{robot}': joints {sorted(shared)} belong to both arms; an arm's joints"
-            " must be its own (name them with leader_joints and follower_joints)"
-        )
+    arms = _named_arms(urdf, str(robot), {"leader": leader, "follower": follower})
+    joints = _dual_arm_joints(
+        str(robot), arms, {"leader": leader_joints, "follower": follower_joints}
+    )
     movable = _movable_joints(str(urdf))
     values = dict(posture or {})
     descriptions = []
@@ -443,6 +413,49 @@ def dual_arm(
         descriptions.append(RobotDescription(urdf, package_dirs, tool, locked, kept, registry))
     _check_posture(values, movable, joints)
     return descriptions[0], descriptions[1]
+
+
+def _named_arms(urdf: Path, robot: str, names: dict[str, str]) -> dict[str, tuple]:
+    """(registry spec or None, tool frame, chain of joints to it) of each named arm."""
+    model = load_model(RobotDescription(urdf, ()))
+    arms = {}
+    for role, name in names.items():
+        spec = ARMS.get(name) or registry_arm_by_tool(urdf.name, name)
+        if spec is not None and Path(spec.urdf).name != urdf.name:
+            raise RobotNotFoundError(
+                f"{role} arm '{name}' is an arm of {spec.urdf}, not of the robot '{robot}'"
+            )
+        tool = spec.tool_frame if spec is not None else name
+        if not model.existFrame(tool):
+            known = [spec.name for spec in ARMS.values() if Path(spec.urdf).name == urdf.name]
+            raise FrameNotFoundError(
+                tool,
+                robot,
+                (frame.name for frame in model.frames),
+                f" (the {role} arm: a tool frame of the URDF, or one of {known or 'no'} arms)",
+            )
+        arms[role] = (spec, tool, _chain(model, tool))
+    return arms
+
+
+def _dual_arm_joints(robot: str, arms: dict, given: dict) -> dict[str, tuple[str, ...]]:
+    """Each arm's joints: given, the registry arm's, or its chain less the other's."""
+    joints = {}
+    for role, other in (("leader", "follower"), ("follower", "leader")):
+        spec, _, chain = arms[role]
+        if given[role] is not None:
+            joints[role] = tuple(given[role])
+        elif spec is not None:
+            joints[role] = spec.joints
+        else:
+            joints[role] = tuple(joint for joint in chain if joint not in arms[other][2])
+    shared = set(joints["leader"]) & set(joints["follower"])
+    if shared:
+        raise ModelError(
+            f"robot '{robot}': joints {sorted(shared)} belong to both arms; an arm's joints"
+            " must be its own (name them with leader_joints and follower_joints)"
+        )
+    return joints
 
 
 def registry_arm_by_tool(urdf_name: str, tool: str) -> ArmSpec | None:

@@ -245,6 +245,18 @@ class UrdfVisual:
             _key_placement(frame[name], viewer.visual_data.oMg[index])
 
 
+def _arm_visuals(vis: meshcat.Visualizer, system: TwoArmSystem) -> dict[str, UrdfVisual]:
+    """Both arms' visuals; two arms of one robot draw it once (the follower its own links,
+    the leader the rest)."""
+    one_robot = system.spec is not None and system.spec.robot is not None
+    follower = UrdfVisual(
+        vis, system.descriptions["follower"], f"{ROOT}/follower", moving_only=one_robot
+    )
+    omit = follower.moving_names if one_robot else ()
+    leader = UrdfVisual(vis, system.descriptions["leader"], f"{ROOT}/leader", omit=omit)
+    return {"leader": leader, "follower": follower}
+
+
 def _key_placement(frame: AnimationFrameVisualizer, placement: pin.SE3) -> None:
     """Key a node's position and orientation (meshcat's ``set_transform``, its quaternion
     taken from Pinocchio instead of an eigen-decomposition per key)."""
@@ -451,20 +463,7 @@ def draw_run(
     frames = [animation.at_frame(vis, float(time * frame_rate)) for time in frame_times]
 
     leader, follower = system.leader, system.follower
-    # Two arms of one robot: the follower draws its own links, the leader the rest.
-    one_robot = system.spec is not None and system.spec.robot is not None
-    follower_visual = UrdfVisual(
-        vis, system.descriptions["follower"], f"{ROOT}/follower", moving_only=one_robot
-    )
-    arms = {
-        "leader": UrdfVisual(
-            vis,
-            system.descriptions["leader"],
-            f"{ROOT}/leader",
-            omit=follower_visual.moving_names if one_robot else (),
-        ),
-        "follower": follower_visual,
-    }
+    arms = _arm_visuals(vis, system)
     for role, placement in system.base_placements.items():
         vis[f"{ROOT}/{role}"].set_transform(placement.homogeneous)
     carried = UrdfVisual(
