@@ -177,6 +177,7 @@ def _follower_terms(plant, nominal, s: PathState, K_pp, d_a) -> tuple[np.ndarray
 
 #: Samples of the pre-run check of eq 34 (:func:`eq34_along_path`) over the run.
 EQ34_SAMPLES = 101
+_EQ34_CACHED = 256  # scenarios whose check is kept
 _EQ34_CACHE: dict[str, dict[str, Eq34Arm]] = {}
 
 
@@ -220,6 +221,8 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
         worst, when = max(values)
         failing = [t for value, t in values if value >= 1.0]
         result[arm] = Eq34Arm(worst, when, failing[0] if failing else None)
+    if len(_EQ34_CACHE) >= _EQ34_CACHED:
+        _EQ34_CACHE.pop(next(iter(_EQ34_CACHE)))  # the oldest
     _EQ34_CACHE[digest] = result
     return result
 
