@@ -547,10 +547,10 @@ def time_peer(peer, law: ComputedTorque, start, steps: int) -> dict[str, float]:
 
 
 def time_coopctrl(config, duration: float) -> float:
-    """Wall time of simulate() on the compiled loop (building excluded) [s]."""
+    """Wall time of simulate() (building excluded) [s]."""
     run = build_run(config, CONTROLLER)
     t0 = _ns()
-    log = simulate(run.plant, run.controller, duration, engine="compiled")
+    log = simulate(run.plant, run.controller, duration)
     wall = (_ns() - t0) * 1e-9
     if log.diverged:
         raise PeerError(f"coopctrl's {run.name} diverged: {log.message}")

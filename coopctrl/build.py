@@ -11,10 +11,12 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from .arms import ARMS, DUAL_ARM_ROBOTS, ArmSpec
 from .budget import Budget
 from .budget import path_check as path_check_estimate
 from .control import (
@@ -27,9 +29,15 @@ from .control import (
 )
 from .control.cooperative import CooperativeController
 from .control.extended import ExtendedGains
-from .errors import CoopCtrlError, PlantError, ScenarioError, ScenarioValueError
+from .errors import (
+    CoopCtrlError,
+    PlantError,
+    ReachabilityError,
+    ScenarioError,
+    ScenarioValueError,
+)
 from .keys import numbers
-from .kinematics import solve_ik
+from .kinematics import solve_ik, solve_within_limits
 from .model import TwoArmSystem, build_system, check_joint_inertia
 from .parameters import ParameterSet, set_parameters
 from .pathcheck import PathReport, check_path
@@ -41,6 +49,7 @@ from .reference import (
     TaskReference,
     task_reference,
 )
+from .robots import configuration, registry_arm_by_tool
 from .scenario import Scenario
 from .simulate import require_loop_plant
 from .uncertainty import Uncertainty
@@ -67,6 +76,8 @@ class Run:
     system: TwoArmSystem
     #: What the loop puts between plant and controller (the scenario's ``[uncertainty]``).
     uncertainty: Uncertainty
+    #: (arm, start, end, peak torque [N m]) of the scenario's pulses (:func:`disturbance_pulses`).
+    pulses: tuple[tuple[str, float, float, np.ndarray], ...] = ()
 
     @property
     def name(self) -> str:
@@ -96,21 +107,46 @@ def system_from_scenario(scenario: Scenario) -> TwoArmSystem:
         contact_frame=section.contact_frame,
         task=section.task,
         gravity=section.gravity,
+        robot=section.robot,
+        leader_joints=section.leader_joints,
+        follower_joints=section.follower_joints,
+        posture=dict(zip(section.posture_joints, section.posture, strict=True)) or None,
     )
 
 
+#: The box frames of an arm the registry does not know: the leader's tool meets the
+#: box's left end along +x, the follower's its right end along -x.
+_BOX_GRASP_RPY = (0.0, 0.0, 0.0)
+_BOX_CONTACT_RPY = (0.0, 0.0, math.pi)
+
+
 def _object_description(scenario: Scenario) -> str:
-    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``."""
+    """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``.
+
+    A box's frames left out take the leader arm's ``grasp_rpy`` and the follower arm's
+    ``contact_rpy`` (:class:`~coopctrl.arms.ArmSpec`) when the registry knows the arm.
+    """
     box = scenario.system.box
     if box is None:
         return scenario.system.object or "object"
     from .objects import box_urdf
 
-    return str(
-        box_urdf(
-            box.size, box.mass, box.inertia, grasp_rpy=box.grasp_rpy, contact_rpy=box.contact_rpy
-        )
-    )
+    leader, follower = (registry_arm(scenario, role) for role in ("leader", "follower"))
+    grasp = box.grasp_rpy or (leader.grasp_rpy if leader else _BOX_GRASP_RPY)
+    contact = box.contact_rpy or (follower.contact_rpy if follower else _BOX_CONTACT_RPY)
+    return str(box_urdf(box.size, box.mass, box.inertia, grasp_rpy=grasp, contact_rpy=contact))
+
+
+def registry_arm(scenario: Scenario, role: str) -> ArmSpec | None:
+    """The :class:`~coopctrl.arms.ArmSpec` a scenario's ``system.ROLE`` names, if any
+    (by name, or with ``system.robot`` by its tool frame)."""
+    section = scenario.system
+    name = getattr(section, role)
+    if name in ARMS or section.robot is None:
+        return ARMS.get(name)
+    robot = section.robot
+    urdf = ARMS[DUAL_ARM_ROBOTS[robot][0]].urdf if robot in DUAL_ARM_ROBOTS else robot
+    return registry_arm_by_tool(Path(urdf).name, name)
 
 
 @dataclass(frozen=True)
@@ -176,7 +212,7 @@ def build_run(
     parameters, rates = _estimates(scenario, controller_name, nominal, true_values)
     path = _path(scenario.reference, truth.task.pose_labels, scenario.duration)
     force_path = _path(scenario.force_reference, truth.task.wrench_labels, scenario.duration)
-    reference = _leader_reference(scenario, nominal, path)
+    reference = leader_reference(scenario, nominal, path)
     q_b, qd_b, _ = reference.evaluate(0.0)
     reference.q_guess = q_b.copy()
     q_a = _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b)
@@ -184,8 +220,9 @@ def build_run(
         check_joint_inertia(model.leader, q_b, "leader at its start pose")
         check_joint_inertia(model.follower, q_a, "follower at its start pose")
     report = _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
+    pulses = disturbance_pulses(scenario, truth, q_b, q_a)
     if plant is None:
-        plant, windows, changes = _plant(scenario, truth, stiffness, q_b, qd_b, q_a)
+        plant, windows, changes = _plant(scenario, truth, stiffness, (q_b, qd_b, q_a), pulses)
     else:
         _check_plant(plant, nominal)
         windows, changes = [], []
@@ -205,6 +242,7 @@ def build_run(
         report,
         built,
         uncertainty_of(scenario),
+        pulses,
     )
 
 
@@ -226,7 +264,7 @@ def _check_inputs(scenario: object, controller_name: str) -> None:
 def _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a) -> PathReport:
     """The path check (:mod:`coopctrl.pathcheck`) with a reference of its own, so that
     the run's reference keeps its warm start."""
-    check = _leader_reference(scenario, nominal, path)
+    check = leader_reference(scenario, nominal, path)
     return check_path(
         truth.copy(),
         lambda t: check.evaluate(t)[0],
@@ -255,11 +293,18 @@ def _check_system(scenario: Scenario, system: TwoArmSystem) -> None:
                 f"system.{role}_guess", list(guess), f"{numbers(nv)} (the {role}'s joints)"
             )
     for index, pulse in enumerate(scenario.disturbance):
-        if len(pulse.torque) != sizes[pulse.arm]:
+        nv = sizes[pulse.arm]
+        if pulse.torque is not None and len(pulse.torque) != nv:
             raise ScenarioValueError(
                 f"disturbance[{index}].torque",
                 list(pulse.torque),
-                f"{numbers(sizes[pulse.arm])} (the {pulse.arm}'s joints)",
+                f"{numbers(nv)} (the {pulse.arm}'s joints)",
+            )
+        if pulse.acceleration is not None and len(pulse.acceleration) not in (1, nv):
+            raise ScenarioValueError(
+                f"disturbance[{index}].acceleration",
+                list(pulse.acceleration),
+                f"{numbers(nv)} (the {pulse.arm}'s joints) or one number for every joint",
             )
 
 
@@ -308,20 +353,87 @@ def _path(section, labels: tuple[str, ...], duration: float) -> TaskReference:
     )
 
 
+def _registry_spec(system: TwoArmSystem, role: str) -> ArmSpec | None:
+    """The registry's :class:`~coopctrl.arms.ArmSpec` of the system's arm ``role``, if any."""
+    name = system.descriptions[role].name
+    return ARMS.get(name) if name else None
+
+
 def _guess(scenario: Scenario, role: str, system: TwoArmSystem) -> np.ndarray:
+    """``system.ROLE_guess``, else the registry arm's ``ik_seed``, else the neutral posture."""
     guess = getattr(scenario.system, f"{role}_guess")
     model = system.arm(role).model
-    return pin.neutral(model) if guess is None else np.asarray(guess, dtype=float)
+    if guess is not None:
+        return np.asarray(guess, dtype=float)
+    spec = _registry_spec(system, role)
+    if spec is not None and spec.ik_seed is not None and len(spec.ik_seed) == model.nv:
+        return configuration(model, spec.ik_seed)
+    return pin.neutral(model)
 
 
-def _leader_reference(
+def held_joints(scenario: Scenario, system: TwoArmSystem) -> tuple[str, ...]:
+    """The leader's held joints: ``system.leader_held_joints``, else the registry arm's.
+
+    The registry's apply to a redundant leader in a task space with fewer coordinates.
+    """
+    given = scenario.system.leader_held_joints
+    if given is not None:
+        return given
+    spec = _registry_spec(system, "leader")
+    if spec is None or system.leader.nv <= system.task.dim:
+        return ()
+    return spec.held_joints
+
+
+def leader_reference(
     scenario: Scenario, nominal: TwoArmSystem, path: TaskReference
 ) -> LeaderReference | SpatialLeaderReference:
+    """A fresh leader reference of ``scenario`` along ``path`` (its own IK warm start),
+    started from a start pose within the joint limits."""
     guess = _guess(scenario, "leader", nominal)
-    held = scenario.system.leader_held_joints
-    if nominal.task.nonlinear_rate:
-        return SpatialLeaderReference(nominal, path, guess, held)
-    return LeaderReference(nominal, path, guess)
+    held = held_joints(scenario, nominal)
+    if not nominal.task.nonlinear_rate:
+        return LeaderReference(nominal, path, guess)
+    reference = SpatialLeaderReference(nominal, path, guess, held)
+    leader = nominal.leader
+    start = _within_limits(
+        scenario,
+        "leader",
+        leader,
+        reference.tool_motion(0.0)[0],
+        guess,
+        free=reference.free,
+    )
+    reference.q_guess = start
+    return reference
+
+
+def _within_limits(scenario, role, arm, target, guess, *, free=None) -> np.ndarray:
+    """:func:`~coopctrl.kinematics.solve_within_limits` from ``guess``; a failure that a
+    roll of the tool would mend names the box frame's rpy that reaches the pose."""
+    try:
+        return solve_within_limits(
+            arm,
+            arm.tool_frame_id,
+            target,
+            [guess],
+            free=free,
+            what=f"{role} start pose",
+        ).q
+    except ReachabilityError as error:
+        box, roll = scenario.system.box, error.roll
+        if box is None or roll is None:
+            raise
+        key = "grasp_rpy" if role == "leader" else "contact_rpy"
+        spec = registry_arm(scenario, role)
+        now = getattr(box, key) or getattr(spec, key, None) or (0.0, 0.0, 0.0)
+        rolled = pin.rpy.matrixToRpy(pin.rpy.rpyToMatrix(*now) @ pin.exp3(roll))
+        raise ReachabilityError(
+            f"{error}: system.box.{key} = {np.round(rolled, 4).tolist()} (now"
+            f" {np.round(now, 4).tolist()}) would reach it",
+            key=f"system.box.{key}",
+            value=list(now),
+        ) from None
 
 
 def _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b) -> np.ndarray:
@@ -329,12 +441,15 @@ def _follower_start(scenario, truth, force_path, stiffness, q_b, qd_b) -> np.nda
     contact, _, _ = truth.contact_kinematics(q_b, qd_b)
     F_0 = force_path.evaluate(0.0)[0]
     target = truth.task.displaced(contact, F_0 / stiffness)
+    guess = _guess(scenario, "follower", truth)
+    if truth.task.nonlinear_rate:
+        return _within_limits(scenario, "follower", truth.follower, target, guess)
     return solve_ik(
         truth,
         "follower",
         truth.follower.tool_frame_id,
         target,
-        _guess(scenario, "follower", truth),
+        guess,
         what="follower start",
     )
 
@@ -356,8 +471,9 @@ def _warn_after_the_end(scenario: Scenario) -> None:
         )
 
 
-def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
-    """The simulated plant with the scenario's disturbances and parameter step."""
+def _plant(scenario, truth, stiffness, state, pulses):
+    """The simulated plant at ``state`` (q_b, qd_b, q_a) with the pulses and parameter step."""
+    q_b, qd_b, q_a = state
     _warn_after_the_end(scenario)
     step = scenario.object.step
     changes = [] if step is None else [ParameterChange(step.t, step.values())]
@@ -365,10 +481,6 @@ def _plant(scenario, truth, stiffness, q_b, qd_b, q_a):
         # The step's values must make a physical body too (checked on a copy now).
         _set(truth.copy(), step.values(), "object.step")
     nb, na = truth.leader.nv, truth.follower.nv
-    pulses = tuple(
-        (pulse.arm, pulse.start, pulse.end, np.asarray(pulse.torque, dtype=float))
-        for pulse in scenario.disturbance
-    )
     plant = SimulatedPlant(
         truth,
         stiffness,
@@ -398,6 +510,29 @@ def uncertainty_of(scenario: Scenario) -> Uncertainty:
         table.torque_limit,
         table.seed,
     )
+
+
+def disturbance_pulses(
+    scenario: Scenario, truth: TwoArmSystem, q_b: np.ndarray, q_a: np.ndarray
+) -> tuple[tuple[str, float, float, np.ndarray], ...]:
+    """(arm, start, end, peak torque [N m]) of each of the scenario's pulses.
+
+    A pulse given as a joint acceleration qdd [rad/s^2] becomes tau = H(q0) qdd with the
+    true joint-space inertia at the start pose: H_b*(q_b0) of eq 6 (object included) for
+    the leader, H_a(q_a0) of eq 1 for the follower. So one scenario's pulses shake any arm
+    about as hard.
+    """
+    starts = {"leader": q_b, "follower": q_a}
+    pulses = []
+    for pulse in scenario.disturbance:
+        if pulse.torque is not None:
+            torque = np.asarray(pulse.torque, dtype=float)
+        else:
+            arm = truth.arm(pulse.arm)
+            acceleration = np.broadcast_to(np.asarray(pulse.acceleration, dtype=float), arm.nv)
+            torque = arm.mass_matrices(starts[pulse.arm])[0] @ acceleration
+        pulses.append((pulse.arm, pulse.start, pulse.end, torque))
+    return tuple(pulses)
 
 
 def _check_plant(plant: object, nominal: TwoArmSystem) -> None:
@@ -459,4 +594,13 @@ def _extended_gains(scenario) -> ExtendedGains:
     )
 
 
-__all__ = ["PulseDisturbance", "Run", "build_run", "system_from_scenario"]
+__all__ = [
+    "PulseDisturbance",
+    "Run",
+    "build_run",
+    "disturbance_pulses",
+    "held_joints",
+    "leader_reference",
+    "registry_arm",
+    "system_from_scenario",
+]

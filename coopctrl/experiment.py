@@ -21,6 +21,8 @@ import numpy as np
 from . import budget as sizes
 from .budget import Budget
 from .build import Run, build_run, system_from_scenario
+from .control import CONTROLLERS
+from .control.bounds import eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
@@ -71,8 +73,9 @@ def execute(
     early: the first seconds of the scenario's motion (``--set duration=...`` instead
     makes the whole motion happen in that time); beyond the scenario's duration it is cut
     to it, with a warning. ``budget`` sets the limits of :mod:`coopctrl.budget`. ``out``
-    is checked for writing before the run; a diverged run is written too (without
-    figures).
+    is checked for writing before the run; a diverged run is written too, its figures and
+    trajectory up to the divergence (run.json's ``diverged_at_s``), so that ``play`` shows
+    it.
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -97,6 +100,7 @@ def execute(
         )
     )
     run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
+    eq34 = _check_eq34(run) if CONTROLLERS[controller][1] and plant is None else ""
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         log = simulate(
@@ -108,25 +112,39 @@ def execute(
         )
         signals, diverged, message = _signals(run, log)
         metrics = _metrics(run, log, signals, diverged, message)
+    if eq34:
+        metrics["eq34_prerun_warning"] = eq34
     if writer is None:
         return RunResult(metrics, signals, None, diverged, message, log.engine)
     info = run_info(run, log, diverged, message, length)
+    if diverged and len(signals.get("t", ())):
+        info["diverged_at_s"] = float(signals["t"][-1])  # the last period logged whole
     folder = _write(writer, info, metrics, signals, trajectory=trajectory, figures=figures)
     return RunResult(metrics, signals, folder, diverged, message, log.engine)
 
 
 def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figures: bool) -> Path:
-    """The run folder, whole: trajectory, run.json, metrics.json, figures (not diverged)."""
+    """The run folder, whole: trajectory, run.json, metrics.json, figures (a diverged
+    run's up to the divergence, which they mark)."""
     with writer:
         if trajectory:
             writer.write_arrays(TRAJECTORY, signals)
         writer.write_json(RUN_INFO, info)
         writer.write_json(METRICS, metrics)
-        if figures and not info["diverged"] and len(signals.get("t", ())):
+        if figures and len(signals.get("t", ())):
             from .plots import plot_run
 
             plot_run(writer.folder, signals, info)
         return writer.commit()
+
+
+def _check_eq34(run: Run) -> str:
+    """Eq 34 along the path before the run (:func:`~coopctrl.control.bounds.eq34_along_path`);
+    a warning naming the arm and time where it fails, also returned."""
+    message = eq34_warning(eq34_along_path(run))
+    if message:
+        warnings.warn(message, UserWarning, stacklevel=3)
+    return message
 
 
 def _run_length(scenario: Scenario, duration: float | None) -> float:

@@ -12,7 +12,7 @@ import copy
 import hashlib
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -29,7 +29,7 @@ from .errors import (
     SingularityError,
     StateError,
 )
-from .robots import RobotDescription, load_model, resolve
+from .robots import RobotDescription, dual_arm, load_model, portable_spec, resolve
 from .taskspace import TaskSpace, task_space
 
 
@@ -512,18 +512,21 @@ def manipulability(J: np.ndarray) -> float:
 RIGID_TOLERANCE = 1e-9
 #: Relative slack of the triangle inequalities of principal moments of inertia.
 INERTIA_TOLERANCE = 1e-9
-_KEPT_URDF_BYTES = 200_000  # a run folder keeps the text of a mesh-free URDF up to this size
+_KEPT_URDF_BYTES = 200_000  # a run folder keeps the text of a URDF given by path up to this
 
 
 @dataclass(frozen=True)
 class SystemSpec:
     """The arguments :func:`build_system` was called with, resolved, as plain data.
 
-    Arms and object are the names or absolute URDF paths given; bases are 4x4 matrices;
-    the tool frames are the ones used (defaults filled in). ``urdfs`` keeps the text of
-    each URDF given by a path that draws no meshes (a box object from
-    :func:`~coopctrl.objects.box_urdf` lives in a temporary folder): :meth:`build` makes
-    the same system again, e.g. to play a run folder, on another machine too.
+    Arms and object are the names given, or for a URDF given by its path a portable name
+    (a shipped URDF's name, ``example-robot-data:PATH``; :func:`~coopctrl.robots.portable_spec`)
+    or else its absolute path, whose text ``urdfs`` keeps (a box object from
+    :func:`~coopctrl.objects.box_urdf` lives in a temporary folder); bases are 4x4
+    matrices; the tool frames are the ones used (defaults filled in). ``robot`` and the
+    joint lists and posture describe two arms of one URDF (:func:`build_system`'s
+    ``robot``). :meth:`build` makes the same system again, e.g. to play a run folder, on
+    another machine too.
     """
 
     leader: str
@@ -539,6 +542,10 @@ class SystemSpec:
     task: str
     gravity: tuple[float, ...]
     urdfs: tuple[tuple[str, str], ...] = ()  # (role, URDF text)
+    robot: str | None = None  # both arms of one URDF (build_system's robot)
+    leader_joints: tuple[str, ...] | None = None
+    follower_joints: tuple[str, ...] | None = None
+    posture: tuple[tuple[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """The spec as JSON-ready data."""
@@ -556,6 +563,10 @@ class SystemSpec:
                 for name, value in values.items()
             }
             values["gravity"] = tuple(values["gravity"])
+            for name in ("leader_joints", "follower_joints"):
+                if values.get(name) is not None:
+                    values[name] = tuple(values[name])
+            values["posture"] = tuple(tuple(pair) for pair in values.get("posture", ()))
             spec = cls(**values)
         except (KeyError, TypeError, ValueError) as error:
             raise ModelError(f"not a system description ({error!r} missing or malformed)") from None
@@ -579,6 +590,10 @@ class SystemSpec:
             object_frame=self.object_frame,
             task=self.task,
             gravity=self.gravity,
+            robot=None if self.robot is None else _restored(self.robot, kept.get("robot")),
+            leader_joints=self.leader_joints,
+            follower_joints=self.follower_joints,
+            posture=dict(self.posture) or None,
         )
 
 
@@ -599,21 +614,29 @@ def _restored(spec: str, text: str | None) -> str:
     return str(path)
 
 
-def _kept_urdfs(descriptions: dict[str, RobotDescription], specs: dict[str, str]) -> tuple:
-    """(role, text) of each URDF given by a path whose file draws no meshes."""
+def _kept_urdfs(specs: dict[str, str]) -> tuple:
+    """(role, text) of each URDF recorded by its path (no portable name), up to a size.
+
+    Its meshes are not kept: on another machine they resolve against the folders of
+    ``ROS_PACKAGE_PATH`` and example-robot-data (:func:`~coopctrl.robots.resolve`).
+    """
     kept = []
     for role, spec in specs.items():
-        if Path(spec).is_file():
-            text = descriptions[role].urdf_path.read_text()
-            if "<mesh" not in text and len(text) < _KEPT_URDF_BYTES:
+        if Path(spec).is_absolute() and Path(spec).is_file():
+            text = Path(spec).read_text()
+            if len(text) < _KEPT_URDF_BYTES:
                 kept.append((role, text))
     return tuple(kept)
 
 
 def _spec_text(spec: str | Path) -> str:
-    """A robot spec as text that resolves the same from any folder (a path made absolute)."""
+    """A robot spec as text that resolves the same from any folder and, where it can, on
+    any machine: a URDF path becomes its portable name (:func:`~coopctrl.robots.portable_spec`),
+    else absolute; a name stays as it is."""
     path = Path(str(spec)).expanduser()
-    return str(path.resolve()) if str(spec).endswith(".urdf") or path.is_file() else str(spec)
+    if not path.is_file():
+        return str(spec)
+    return portable_spec(path) or str(path.resolve())
 
 
 def check_body_inertia(inertia: pin.Inertia, link: str, model_name: str) -> None:
@@ -700,6 +723,10 @@ def build_system(
     object_frame: str = "object",
     task: str | TaskSpace = "planar",
     gravity: np.ndarray | list[float] = (0.0, -9.81, 0.0),
+    robot: str | Path | None = None,
+    leader_joints: Sequence[str] | None = None,
+    follower_joints: Sequence[str] | None = None,
+    posture: Mapping[str, float] | None = None,
 ) -> TwoArmSystem:
     """Build the two-arm system from URDFs (paths, shipped names or example-robot-data names).
 
@@ -708,16 +735,24 @@ def build_system(
     default makes the paper's arms move in a vertical x-y plane with y up. Bases must be
     rigid and right-handed (:func:`as_se3`), every moving body physical
     (:func:`check_body_inertia`).
+
+    With ``robot`` (a URDF path, or ``baxter``, ``tiago_dual``) both arms are two arms of
+    that one URDF: ``leader`` and ``follower`` name them by registry name or tool frame,
+    ``*_joints`` list their joints, the rest is locked at ``posture``
+    (:func:`~coopctrl.robots.dual_arm`), and ``leader_base`` places the shared base
+    (``follower_base`` must be left out or equal).
     """
     space = task_space(task) if isinstance(task, str) else task
-    descriptions = {
-        "leader": resolve(leader),
-        "follower": resolve(follower),
-        "object": resolve(object_),
-    }
     bases = {
         "leader": as_se3(leader_base, "leader_base"),
         "follower": as_se3(follower_base, "follower_base"),
+    }
+    dual = {"leader_joints": leader_joints, "follower_joints": follower_joints, "posture": posture}
+    arm_descriptions = _arm_descriptions(leader, follower, robot, dual, bases, follower_base)
+    descriptions = {
+        "leader": arm_descriptions[0],
+        "follower": arm_descriptions[1],
+        "object": resolve(object_),
     }
     gravity_vector = as_gravity(gravity)
     tools = {"leader": leader_tool, "follower": follower_tool}
@@ -745,17 +780,11 @@ def build_system(
         built[role] = Arm(
             role, model, model.getFrameId(model.frames[tool_ids[role]].name), bodies[role]
         )
-    given = {"leader": leader, "follower": follower, "object": object_}
-    specs = {role: _spec_text(spec) for role, spec in given.items()}
-    spec = SystemSpec(
-        *specs.values(),
-        *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
-        *(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower")),
-        *frames,
-        space.name,
-        tuple(float(g) for g in gravity_vector),
-        _kept_urdfs(descriptions, specs),
-    )
+    given = {"leader": leader, "follower": follower, "object": object_, "robot": robot}
+    tools_used = tuple(arms[role].frames[tool_ids[role]].name for role in ("leader", "follower"))
+    spec = _system_spec(given, arms, bases, (*tools_used, *frames), space.name, gravity_vector)
+    if robot is not None:
+        spec = replace(spec, posture=tuple(sorted(dict(posture or {}).items())))
     return TwoArmSystem(
         built["leader"],
         built["follower"],
@@ -766,6 +795,52 @@ def build_system(
         bases,
         spec,
     )
+
+
+def _system_spec(given, arms, bases, frames, task: str, gravity: np.ndarray) -> SystemSpec:
+    """The :class:`SystemSpec` of a system :func:`build_system` makes: the arms, object
+    and robot by portable names (or paths with their text kept), ``frames`` the tools'
+    then the object's grasp, contact and body frames."""
+    roles = ("leader", "follower", "object")
+    specs = {role: _spec_text(given[role]) for role in roles}
+    recorded = {}
+    if given["robot"] is not None:
+        specs["robot"] = _spec_text(given["robot"])
+        recorded = {
+            "robot": specs["robot"],
+            "leader_joints": tuple(arms["leader"].names[1:]),
+            "follower_joints": tuple(arms["follower"].names[1:]),
+        }
+    return SystemSpec(
+        *(specs[role] for role in roles),
+        *(_plain_matrix(bases[role]) for role in ("leader", "follower")),
+        *frames,
+        task,
+        tuple(float(g) for g in gravity),
+        _kept_urdfs(specs),
+        **recorded,
+    )
+
+
+def _arm_descriptions(
+    leader, follower, robot, dual: dict[str, Any], bases: dict[str, pin.SE3], follower_base
+) -> tuple[RobotDescription, RobotDescription]:
+    """The arms' descriptions: each resolved alone, or both of ``robot``, one URDF.
+
+    Two arms of one robot share its base: ``bases["follower"]`` becomes the leader's, and
+    a ``follower_base`` given elsewhere is refused with :class:`PlacementError`.
+    """
+    if robot is None:
+        return resolve(leader), resolve(follower)
+    if follower_base is not None and not bases["follower"].isApprox(bases["leader"]):
+        raise PlacementError(
+            f"the arms of robot '{robot}' share its base: leave follower_base out or"
+            f" make it leader_base, got {_plain_matrix(bases['follower'])}",
+            key="follower_base",
+            value=_plain_matrix(bases["follower"]),
+        )
+    bases["follower"] = bases["leader"].copy()
+    return dual_arm(robot, str(leader), str(follower), **dual)
 
 
 def _carried(

@@ -21,7 +21,6 @@ import copy
 import dataclasses
 import hashlib
 import json
-import math
 import re
 import sys
 from collections.abc import Mapping, Sequence
@@ -80,11 +79,19 @@ class BoxTable(Table):
     inertia: tuple[float, ...] | None = key(
         Vector(POSITIVE, (3,)), None, unit="kg m^2", doc="principal moments; default a solid box's"
     )
-    grasp_rpy: tuple[float, ...] = key(
-        _VECTOR3, (0.0, 0.0, 0.0), unit="rad", doc="orientation of the leader's grasp frame"
+    grasp_rpy: tuple[float, ...] | None = key(
+        _VECTOR3,
+        None,
+        unit="rad",
+        doc="orientation of the leader's grasp frame; default the leader arm's grasp_rpy"
+        " (coopctrl.arms), else [0, 0, 0]",
     )
-    contact_rpy: tuple[float, ...] = key(
-        _VECTOR3, (0.0, 0.0, math.pi), unit="rad", doc="orientation of the follower's contact frame"
+    contact_rpy: tuple[float, ...] | None = key(
+        _VECTOR3,
+        None,
+        unit="rad",
+        doc="orientation of the follower's contact frame; default the follower arm's"
+        " contact_rpy (coopctrl.arms), else [0, 0, pi]",
     )
 
     def check(self, where: str) -> None:
@@ -131,13 +138,41 @@ class SystemTable(Table):
         _VECTOR3, (0.0, -9.81, 0.0), unit="m/s^2", doc="in the world frame"
     )
     leader_guess: tuple[float, ...] | None = key(
-        Vector(FINITE), None, unit="rad", doc="IK seed of the leader; default its neutral posture"
+        Vector(FINITE),
+        None,
+        unit="rad",
+        doc="IK seed of the leader; default the arm's ik_seed (coopctrl.arms), else neutral",
     )
     follower_guess: tuple[float, ...] | None = key(
-        Vector(FINITE), None, unit="rad", doc="IK seed of the follower; default its neutral posture"
+        Vector(FINITE), None, unit="rad", doc="IK seed of the follower; default as leader_guess"
     )
-    leader_held_joints: tuple[str, ...] = key(
-        Names(), (), doc="a redundant leader's joints held at their start in q_db (spatial task)"
+    robot: str | None = key(
+        Text(),
+        None,
+        doc="one URDF for both arms: a dual-arm robot (baxter, tiago_dual) or a URDF path;"
+        " leader and follower then name its arms (baxter_left) or their tool frames, the"
+        " rest is locked and leader_base places the shared base",
+    )
+    leader_joints: tuple[str, ...] | None = key(
+        Names(),
+        None,
+        doc="with robot: the leader's joints; default the registry arm's, or the chain to its"
+        " tool frame that the follower's does not share",
+    )
+    follower_joints: tuple[str, ...] | None = key(
+        Names(), None, doc="with robot: the follower's joints; default as leader_joints"
+    )
+    posture_joints: tuple[str, ...] = key(
+        Names(), (), doc="with robot: locked joints set to posture (the others at neutral)"
+    )
+    posture: tuple[float, ...] = key(
+        Vector(FINITE), (), unit="rad or m", doc="with robot: one value per posture_joints entry"
+    )
+    leader_held_joints: tuple[str, ...] | None = key(
+        Names(),
+        None,
+        doc="a redundant leader's joints held at their start in q_db (spatial task); default"
+        " the arm's held_joints (coopctrl.arms), else none",
     )
 
     def check(self, where: str) -> None:
@@ -146,6 +181,24 @@ class SystemTable(Table):
                 f"scenario keys '{where}object' and '{where}box' both give the object; give one",
                 key=f"{where}object",
                 value=self.object,
+            )
+        if len(self.posture) != len(self.posture_joints):
+            raise ScenarioValueError(
+                f"{where}posture",
+                list(self.posture),
+                f"{numbers(len(self.posture_joints))} (one per posture_joints entry)",
+            )
+        if self.robot is None and (self.leader_joints or self.follower_joints or self.posture):
+            raise ScenarioError(
+                f"scenario keys {where}leader_joints, follower_joints and posture need"
+                f" {where}robot (two arms of one URDF)",
+                key=f"{where}robot",
+            )
+        if self.robot is not None and self.follower_base is not None:
+            raise ScenarioValueError(
+                f"{where}follower_base",
+                list(self.follower_base),
+                "left out: the arms of one robot share its base (leader_base places it)",
             )
         if self.leader_held_joints and self.task != "spatial":
             raise ScenarioValueError(
@@ -369,19 +422,37 @@ class PathCheckTable(Table):
 
 @dataclass(frozen=True, kw_only=True)
 class DisturbanceTable(Table):
-    DOC = "A half-sine torque pulse sin(pi (t - start) / (end - start)) torque on one arm."
+    DOC = (
+        "A half-sine torque pulse sin(pi (t - start) / (end - start)) torque on one arm;"
+        " give torque, or acceleration (torque = H(q0) acceleration)."
+    )
 
     arm: str = key(Text(("leader", "follower")), doc="the arm it acts on")
     start: float = key(NONNEGATIVE, unit="s", doc="when the pulse starts (>= 0)")
     end: float = key(NONNEGATIVE, unit="s", doc="when it ends (after start)")
-    torque: tuple[float, ...] = key(
-        Vector(FINITE), unit="N m", doc="the peak torque, one entry per joint of the arm"
+    torque: tuple[float, ...] | None = key(
+        Vector(FINITE), None, unit="N m", doc="the peak torque, one entry per joint of the arm"
+    )
+    acceleration: tuple[float, ...] | None = key(
+        Vector(FINITE),
+        None,
+        unit="rad/s^2",
+        doc="the peak joint acceleration instead of torque, one entry per joint or one for"
+        " every joint; made a torque with the arm's H(q0) at its start pose (the leader's"
+        " with the object)",
     )
 
     def check(self, where: str) -> None:
         if not self.end > self.start:
             raise ScenarioValueError(
                 f"{where}end", self.end, f"a time after start ({self.start:g} s)"
+            )
+        if (self.torque is None) == (self.acceleration is None):
+            raise ScenarioError(
+                f"scenario table [{where[:-1]}] must give one of torque [N m] and"
+                " acceleration [rad/s^2]",
+                key=f"{where}torque",
+                value=self.torque,
             )
 
 
@@ -643,7 +714,7 @@ def _resolve_paths(raw: dict[str, Any], folder: Path) -> None:
     system = raw.get("system")
     if not isinstance(system, dict):
         return
-    for name in ("leader", "follower", "object"):
+    for name in ("leader", "follower", "object", "robot"):
         value = system.get(name)
         if isinstance(value, str) and value and "\x00" not in value:
             candidate = Path(value)

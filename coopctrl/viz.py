@@ -23,6 +23,7 @@ import time
 import uuid
 import webbrowser
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Collection
 from pathlib import Path
 from typing import NamedTuple
 
@@ -179,7 +180,9 @@ class UrdfVisual:
     Meshes resolve against the description's ``package_dirs``. The model is the one the
     system uses: with locked joints (Panda's fingers) the links past them ride on the
     joint before, where the lock holds them. ``opacity`` scales the URDF colours' alpha
-    (of primitives, STL and OBJ meshes; a COLLADA file keeps its own materials).
+    (of primitives, STL and OBJ meshes; a COLLADA file keeps its own materials). Two arms
+    of one robot draw it once: one arm with ``moving_only`` (its own links), the other
+    with ``omit``, the names of the first's (:attr:`moving_names`).
     """
 
     def __init__(
@@ -189,6 +192,8 @@ class UrdfVisual:
         node: str,
         *,
         opacity: float = 1.0,
+        moving_only: bool = False,
+        omit: Collection[str] = (),
     ) -> None:
         model = load_model(description)
         try:
@@ -204,6 +209,13 @@ class UrdfVisual:
             raise UrdfError(
                 f"visual geometry of URDF '{description.urdf_path}' does not load: {first_line}"
             ) from error
+        dropped = [
+            item.name
+            for item in geometry.geometryObjects
+            if item.name in omit or (moving_only and item.parentJoint == 0)
+        ]
+        for name in dropped:
+            geometry.removeGeometryObject(name)
         for item in geometry.geometryObjects:
             item.meshColor = np.append(item.meshColor[:3], item.meshColor[3] * opacity)
         self.viewer = _PartedMeshcatVisualizer(model, None, geometry)
@@ -216,6 +228,11 @@ class UrdfVisual:
             if item.parentJoint > 0
         ]
 
+    @property
+    def moving_names(self) -> tuple[str, ...]:
+        """Names of the geometries that move with the joints."""
+        return tuple(self.viewer.visual_model.geometryObjects[i].name for i, _ in self._moving)
+
     def keyframe(self, frame: AnimationFrameVisualizer, q: np.ndarray) -> None:
         """Key the placement of every geometry that moves with the joints at ``q``."""
         viewer = self.viewer
@@ -226,6 +243,18 @@ class UrdfVisual:
         for index, name in self._moving:
             # Only position and orientation are keyed; a mesh's scale stays as displayed.
             _key_placement(frame[name], viewer.visual_data.oMg[index])
+
+
+def _arm_visuals(vis: meshcat.Visualizer, system: TwoArmSystem) -> dict[str, UrdfVisual]:
+    """Both arms' visuals; two arms of one robot draw it once (the follower its own links,
+    the leader the rest)."""
+    one_robot = system.spec is not None and system.spec.robot is not None
+    follower = UrdfVisual(
+        vis, system.descriptions["follower"], f"{ROOT}/follower", moving_only=one_robot
+    )
+    omit = follower.moving_names if one_robot else ()
+    leader = UrdfVisual(vis, system.descriptions["leader"], f"{ROOT}/leader", omit=omit)
+    return {"leader": leader, "follower": follower}
 
 
 def _key_placement(frame: AnimationFrameVisualizer, placement: pin.SE3) -> None:
@@ -256,10 +285,11 @@ def play(
     been played). ``force_scale`` [N/m] fixes the force arrow's scale, chosen from the run
     if ``None``. Meshes shared by identical arms are sent once (:class:`SharedMeshes`).
 
-    A folder that holds no complete run, or a diverged one, raises :class:`RunFolderError`;
+    A diverged run plays up to its divergence (the title says when). A folder that holds
+    no complete run raises :class:`RunFolderError`;
     an ``html`` path that cannot be written, :class:`OutputError`, before anything is drawn.
     """
-    record = load_run(run_folder)
+    record = load_run(run_folder, allow_diverged=True)
     target = None if html is None else _html_target(Path(html))
     system = run_system(record)
     _signals(record, system)  # refuse a partial run before starting a server
@@ -322,7 +352,9 @@ def _draw_scene(
 
 
 def _title(record: RunRecord) -> str:
-    return f"{record.info['scenario'].get('name', 'run')} / {record.info.get('controller', '?')}"
+    title = f"{record.info['scenario'].get('name', 'run')} / {record.info.get('controller', '?')}"
+    diverged_at = record.info.get("diverged_at_s")
+    return title if diverged_at is None else f"{title} (diverged at t = {diverged_at:.3f} s)"
 
 
 def arm_page(arm: str | Path, html: str | Path, q: np.ndarray | None = None) -> Path:
@@ -431,10 +463,7 @@ def draw_run(
     frames = [animation.at_frame(vis, float(time * frame_rate)) for time in frame_times]
 
     leader, follower = system.leader, system.follower
-    arms = {
-        role: UrdfVisual(vis, system.descriptions[role], f"{ROOT}/{role}")
-        for role in ("leader", "follower")
-    }
+    arms = _arm_visuals(vis, system)
     for role, placement in system.base_placements.items():
         vis[f"{ROOT}/{role}"].set_transform(placement.homogeneous)
     carried = UrdfVisual(

@@ -2,7 +2,7 @@
 memory cap; run by tests/test_property.py (``python tests/property_runs.py N``).
 
 Each example is a command line: a shipped scenario or a TOML file (fig2 changed at random,
-or random text), up to four random ``--set`` overrides, a controller and an engine, with
+or random text), up to four random ``--set`` overrides, a controller, with
 a small compute budget so that every run is short. The outcome must be one of: exit 0 or
 3 with a complete, loadable run folder whose every number is finite; or exit 2 with one
 ``coopctrl: error:`` line. Anything else (an exception, another status, a NaN, a file
@@ -185,7 +185,6 @@ def command_lines(draw) -> tuple[list[str], bytes | None]:
             argv += ["--set", f"{draw(st.sampled_from(KEYS))}={toml_value(draw(VALUES))}"]
     argv += ["--controller", draw(st.sampled_from(["adaptive-robust", "inverse-dynamics",
                                                    "robust", "adaptive"]))]  # fmt: skip
-    argv += ["--engine", draw(st.sampled_from(["auto", "auto", "auto", "python"]))]
     return argv, file
 
 
