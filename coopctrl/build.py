@@ -8,9 +8,12 @@ vector sizes against their joints, and the physical inertias that the parameters
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import warnings
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -96,6 +99,51 @@ def system_from_scenario(scenario: Scenario) -> TwoArmSystem:
     )
 
 
+#: The scenario tables the path check reads: the arms and object's kinematics, the sensor,
+#: both references and their duration. The inertial parameters, the gains and the
+#: disturbances do not move a single sample of it.
+PATH_TABLES = ("system", "sensor", "reference", "force_reference", "duration", "path_check")
+
+
+@dataclass
+class BuildCache:
+    """What the runs of one process (a sweep worker) can share: the two-arm system of each
+    distinct ``[system]`` table, and the path check of each distinct desired motion
+    (:data:`PATH_TABLES`). Each holds at most ``limit`` entries (the oldest go first)."""
+
+    limit: int = 32
+    systems: dict[str, TwoArmSystem] = field(default_factory=dict)
+    path_reports: dict[str, PathReport] = field(default_factory=dict)
+
+    def system(self, scenario: Scenario) -> TwoArmSystem:
+        """The system the scenario's ``[system]`` table names, built once per table."""
+        return self._get(
+            self.systems, _digest(scenario, ("system",)), lambda: system_from_scenario(scenario)
+        )
+
+    def path_report(self, scenario: Scenario, compute: Callable[[], PathReport]) -> PathReport:
+        """The path check of the scenario's motion, computed once per distinct motion."""
+        return self._get(self.path_reports, _digest(scenario, PATH_TABLES), compute)
+
+    def owns(self, system: TwoArmSystem) -> bool:
+        """Whether ``system`` is one this cache built (so its path check can be shared)."""
+        return any(system is built for built in self.systems.values())
+
+    def _get(self, store: dict, name: str, compute: Callable):
+        if name not in store:
+            if len(store) >= self.limit:
+                store.pop(next(iter(store)))
+            store[name] = compute()
+        return store[name]
+
+
+def _digest(scenario: Scenario, tables: tuple[str, ...]) -> str:
+    """SHA-256 of the scenario's ``tables`` in canonical form."""
+    data = scenario.as_dict()
+    text = json.dumps({name: data.get(name) for name in tables}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _object_description(scenario: Scenario) -> str:
     """The object's URDF: ``system.object`` (a name or path) or a box from ``system.box``."""
     box = scenario.system.box
@@ -152,6 +200,7 @@ def build_run(
     system: TwoArmSystem | None = None,
     plant: PlantInterface | None = None,
     budget: Budget | None = None,
+    cache: BuildCache | None = None,
 ) -> Run:
     """Build plant and controller for ``scenario``; bad values raise a :class:`CoopCtrlError`.
 
@@ -160,7 +209,8 @@ def build_run(
     scenario's other values (reference, sensor, gains, ...) must fit it. ``plant``
     replaces the scenario's plant (its truth, disturbances and parameter steps); the
     controller's references start where the scenario puts the arms. ``budget`` bounds
-    the path check's samples (:mod:`coopctrl.budget`).
+    the path check's samples (:mod:`coopctrl.budget`). ``cache`` shares the path check
+    between runs of the same motion when ``system`` is one the cache built.
     """
     _check_inputs(scenario, controller_name)
     built = system_from_scenario(scenario) if system is None else system
@@ -180,7 +230,12 @@ def build_run(
     for model in (truth, nominal):
         check_joint_inertia(model.leader, q_b, "leader at its start pose")
         check_joint_inertia(model.follower, q_a, "follower at its start pose")
-    report = _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
+
+    def check() -> PathReport:
+        return _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
+
+    shared = cache is not None and cache.owns(built)
+    report = cache.path_report(scenario, check) if shared else check()
     if plant is None:
         plant, windows, changes = _plant(scenario, truth, stiffness, q_b, qd_b, q_a)
     else:
@@ -436,4 +491,11 @@ def _extended_gains(scenario) -> ExtendedGains:
     )
 
 
-__all__ = ["PulseDisturbance", "Run", "build_run", "system_from_scenario"]
+__all__ = [
+    "PATH_TABLES",
+    "BuildCache",
+    "PulseDisturbance",
+    "Run",
+    "build_run",
+    "system_from_scenario",
+]

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import budget as sizes
 from .budget import Budget
-from .build import Run, build_run, system_from_scenario
+from .build import BuildCache, Run, build_run, system_from_scenario
 from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
@@ -61,6 +61,7 @@ def execute(
     duration: float | None = None,
     engine: str = "auto",
     budget: Budget | None = None,
+    cache: BuildCache | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
 
@@ -73,7 +74,9 @@ def execute(
     makes the whole motion happen in that time); beyond the scenario's duration it is cut
     to it, with a warning. ``engine`` picks the loop (:func:`~coopctrl.simulate.simulate`);
     ``budget`` the limits of :mod:`coopctrl.budget`. ``out`` is checked for writing before
-    the run; a diverged run is written too (without figures).
+    the run; a diverged run is written too (without figures). ``cache``
+    (:class:`~coopctrl.build.BuildCache`) shares the system and the path check between
+    the runs of one process, as a sweep worker does.
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -85,7 +88,10 @@ def execute(
     writer = RunWriter(Path(out)) if out is not None else None
     if writer is not None:
         writer.check()
-    built = system if system is not None else system_from_scenario(scenario)
+    if system is not None:
+        built = system
+    else:
+        built = cache.system(scenario) if cache is not None else system_from_scenario(scenario)
     substeps = getattr(plant, "substeps", 1) if plant is not None else scenario.plant_substeps
     budget.check(
         sizes.loop(
@@ -97,7 +103,7 @@ def execute(
             len(scenario.estimate.parameters),
         )
     )
-    run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
+    run = build_run(scenario, controller, system=built, plant=plant, budget=budget, cache=cache)
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         log = simulate(run.plant, run.controller, length, progress=progress, engine=engine)
@@ -159,11 +165,11 @@ def _signals(run: Run, log: Trajectory) -> tuple[dict[str, np.ndarray], bool, st
     diverged, message = log.diverged, log.message
     if len(signals.get("t", ())):
         times = signals["t"]
-        signals["object_pose_desired"] = np.array([run.object_path.evaluate(t)[0] for t in times])
-        windows = run.disturbance_windows
-        signals["disturbance_active"] = np.array(
-            [any(start <= t < end for start, end, _ in windows) for t in times.tolist()]
-        )
+        signals["object_pose_desired"] = run.object_path.evaluate_many(times)[0]
+        active = np.zeros(len(times), dtype=bool)
+        for start, end, _ in run.disturbance_windows:
+            active |= (start <= times) & (times < end)
+        signals["disturbance_active"] = active
         _add_lyapunov(run, signals)
     found = _first_overflow(signals)
     if found is not None:
@@ -220,7 +226,7 @@ def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: fl
     spec = run.system.spec
     return {
         "format": 1,
-        "coopctrl": _version(),
+        "coopctrl": version(),
         "scenario": run.scenario.as_dict(),
         "scenario_digest": run.scenario.digest(),
         "system": spec.as_dict() if spec is not None else None,
@@ -239,7 +245,8 @@ def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: fl
     }
 
 
-def _version() -> str:
+def version() -> str:
+    """The installed coopctrl's version ("unknown" when it is run from a checkout only)."""
     try:
         return importlib.metadata.version("coopctrl")
     except importlib.metadata.PackageNotFoundError:  # pragma: no cover - not installed
@@ -300,4 +307,4 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
     return summary
 
 
-__all__ = ["OVERFLOW", "RunResult", "execute", "run_info"]
+__all__ = ["OVERFLOW", "RunResult", "execute", "run_info", "version"]

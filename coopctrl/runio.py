@@ -96,10 +96,20 @@ def write_json(path: str | Path, data: Any) -> None:
 
 def write_text(path: str | Path, text: str) -> None:
     """Write ``text`` whole or not at all: into a temporary file beside ``path``, renamed."""
+    write_bytes(path, text.encode())
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` whole or not at all: into a temporary file beside ``path``, renamed.
+
+    The temporary name is unique to the writer (host, process, token), so that two
+    writers of the same path never write into one file; the last rename wins whole.
+    """
     path = Path(path)
-    temporary = path.with_name(f".{path.name}.partial.{_HOST}.{os.getpid()}")
+    token = secrets.token_hex(4)
+    temporary = path.with_name(f".{path.name}.partial.{_HOST}.{os.getpid()}.{token}")
     try:
-        temporary.write_text(text)
+        temporary.write_bytes(data)
         os.replace(temporary, path)
     except OSError as error:
         temporary.unlink(missing_ok=True)
