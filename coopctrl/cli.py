@@ -1,7 +1,9 @@
-"""Command line: ``coopctrl run``, ``reproduce``, ``play``, ``bounds``, ``arms``, ``schema``.
+"""Command line: ``coopctrl run``, ``reproduce``, ``sweep``, ``sweep-plot``, ``play``,
+``bounds``, ``arms``, ``schema``.
 
 Errors that a user can cause are printed on one line (``coopctrl: error: ...``) and the
-command exits with status 2; a run that diverges is reported and exits with status 3;
+command exits with status 2; a run that diverges is reported and exits with status 3 (a
+sweep's diverged or refused runs are rows of its table: it exits 0, or 1 if a run failed);
 Ctrl-C exits with status 130 and leaves the run folder as it was.
 """
 
@@ -109,6 +111,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
+    _add_sweep(commands)
     commands.add_parser("arms", help="list the example-robot-data arms known by name")
     for command in (run, reproduce, bounds):
         _add_budget(command)
@@ -150,6 +153,65 @@ def _add_run(commands) -> argparse.ArgumentParser:
         "--no-trajectory", action="store_true", help="write no trajectory.npz (metrics only)"
     )
     return run
+
+
+def _add_sweep(commands) -> None:
+    sweep = commands.add_parser(
+        "sweep", help="run a sweep spec (grid, random draws, repetitions) into one table"
+    )
+    sweep.add_argument("spec", help="a sweep TOML file or a shipped spec (fig2_mass_grid)")
+    sweep.add_argument("--out", type=Path, required=True, help="the sweep's folder")
+    sweep.add_argument("--jobs", type=int, help="worker processes (default: the CPU count)")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument("--dask", action="store_true", help="run on a Dask LocalCluster")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask scheduler there")
+    sweep.add_argument(
+        "--no-trajectories", action="store_true", help="keep each run's metrics only"
+    )
+    sweep.add_argument("--figures", action="store_true", help="write each run's PNG figures")
+    sweep.add_argument("--plot", action="store_true", help="write the summary figures at the end")
+    sweep.add_argument("--quiet", action="store_true", help="no progress")
+    plot = commands.add_parser("sweep-plot", help="summary figures of a sweep's table")
+    plot.add_argument("folder", type=Path, help="a sweep's --out folder")
+    plot.add_argument(
+        "--metric",
+        dest="metrics",
+        action="append",
+        metavar="COLUMN",
+        help="a column of the table to box-plot per controller (repeatable)",
+    )
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    table = run_sweep(
+        args.spec,
+        args.out,
+        jobs=args.jobs,
+        dask=args.dask,
+        scheduler=args.scheduler,
+        trajectories=not args.no_trajectories,
+        figures=args.figures,
+        progress=not args.quiet,
+    )
+    counts = table["status"].value_counts().to_dict()
+    summary = ", ".join(
+        f"{counts[s]} {s}" for s in ("ok", "diverged", "refused", "failed") if s in counts
+    )
+    print(f"{len(table)} runs: {summary or 'none'}")
+    print(f"wrote {args.out / 'sweep.parquet'} and {args.out / 'sweep.csv'}")
+    if args.plot:
+        _sweep_plot(args.out, None)
+    return 1 if counts.get("failed") else 0
+
+
+def _sweep_plot(folder: Path, metrics: list[str] | None) -> int:
+    from .sweepplot import plot_sweep
+
+    for path in plot_sweep(folder, metrics):
+        print(f"wrote {path}")
+    return 0
 
 
 def _budget(args: argparse.Namespace) -> Budget:
@@ -238,6 +300,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from .scenario import load_scenario
 
         return _bounds(load_scenario(args.scenario, args.overrides), args)
+    if args.command == "sweep":
+        return _sweep(args)
+    if args.command == "sweep-plot":
+        return _sweep_plot(args.folder, args.metrics)
     if args.command == "play":
         return _play(args.folder, args.html, open_browser=not args.no_browser)
     if args.command == "arms":

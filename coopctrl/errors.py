@@ -145,6 +145,18 @@ class BudgetError(ScenarioError):
         self.unit = unit
 
 
+class SweepSpecError(CoopCtrlError):
+    """A sweep spec (coopctrl.sweepspec) is malformed: ``key`` names the spec's entry."""
+
+    def __init__(self, where: str, key: str, value: Any, expected: str) -> None:
+        super().__init__(
+            f"{where}: sweep key '{key}' must be {expected}, got {_shown(value)}",
+            key=key,
+            value=value,
+        )
+        self.expected = expected
+
+
 class ReachabilityError(CoopCtrlError):
     """A desired motion cannot be reached by an arm (inverse kinematics failed)."""
 

@@ -1,0 +1,70 @@
+"""Progress of many runs with an ETA: a tqdm bar on a terminal, plain lines otherwise.
+
+Used by sweeps and the benchmark scripts. When stderr is not a terminal (a log file, CI)
+a line is written at most every :data:`EVERY_S` seconds and at the end, never a bar.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+EVERY_S = 10.0  # [s] between plain progress lines
+
+
+class Progress:
+    """``with Progress(total, label) as bar: bar.update(1)``; says done, failed, ETA."""
+
+    def __init__(
+        self, total: int, label: str, *, enabled: bool = True, stream: TextIO | None = None
+    ) -> None:
+        self.total, self.label, self.enabled = total, label, enabled
+        self.stream = stream or sys.stderr
+        self.done = self.failed = self.skipped = 0
+        self._start = self._last = time.perf_counter()
+        self._bar = None
+
+    def __enter__(self) -> Progress:
+        if self.enabled and self.stream.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, desc=self.label, unit="run", file=self.stream)
+        return self
+
+    def update(self, count: int = 1, *, failed: bool = False, skipped: bool = False) -> None:
+        """``count`` more runs finished (``failed``: not ok; ``skipped``: done before)."""
+        if count <= 0:
+            return
+        self.done += count
+        self.failed += count if failed else 0
+        self.skipped += count if skipped else 0
+        if self._bar is not None:
+            self._bar.update(count)
+            self._bar.set_postfix(failed=self.failed, skipped=self.skipped, refresh=False)
+        elif self.enabled and (time.perf_counter() - self._last >= EVERY_S or skipped):
+            self._line()
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        elif self.enabled:
+            self._line()
+
+    def eta(self) -> float | None:
+        """Seconds left at the rate of the runs done here (skipped ones not counted)."""
+        ran = self.done - self.skipped
+        if ran <= 0:
+            return None
+        rate = (time.perf_counter() - self._start) / ran
+        return rate * (self.total - self.done)
+
+    def _line(self) -> None:
+        self._last = time.perf_counter()
+        eta = self.eta()
+        self.stream.write(
+            f"{self.label}: {self.done}/{self.total} runs ({self.failed} not ok,"
+            f" {self.skipped} done before), {self._last - self._start:.0f} s elapsed"
+            f"{'' if eta is None else f', ETA {eta:.0f} s'}\n"
+        )
+        self.stream.flush()
