@@ -294,3 +294,31 @@ def test_no_trajectories_keeps_complete_metrics_only_runs(tmp_path):
     assert all(
         "trajectory.npz" in check_complete(tmp_path / RUNS / i)["files"] for i in again["id"]
     )
+
+
+def test_summary_figures_from_the_table(tmp_path):
+    spec = _spec(
+        controllers=["adaptive-robust"],
+        grid={"object.mass": [15.0, 25.0], "object.Izz": [2.0, 4.0]},
+    )
+    run_sweep(spec, tmp_path, jobs=1, trajectories=False, progress=False)
+    assert main(["sweep-plot", str(tmp_path)]) == 0
+    for name in ("estimate_error_grid.png", "metrics.png"):
+        assert (tmp_path / "figures" / name).read_bytes().startswith(b"\x89PNG")
+    assert main(["sweep-plot", str(tmp_path), "--metric", "no_such_metric"]) == 2
+
+
+def test_a_sweep_without_figures_never_imports_matplotlib():
+    code = (
+        "import sys; from coopctrl.sweep import run_sweep;"
+        f" run_sweep({_spec(grid={}, controllers=['adaptive'])!r}, sys.argv[1], jobs=1,"
+        " progress=False); print('matplotlib' in sys.modules)"
+    )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        done = subprocess.run(
+            [sys.executable, "-c", code, out], env=ENV, capture_output=True, text=True, timeout=60
+        )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"
