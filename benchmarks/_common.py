@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from coopctrl.experiment import execute
+from coopctrl.progress import Progress
 from coopctrl.runio import write_json
 from coopctrl.scenario import SCENARIO_DIR, Scenario, load_scenario
 
@@ -108,13 +109,23 @@ def warm_up() -> None:
 
 
 def parallel_map(function: Callable[[T], R], items: Iterable[T], jobs: int) -> list[R]:
-    """``[function(item) for item in items]`` on ``jobs`` warmed-up worker processes."""
+    """``[function(item) for item in items]`` on ``jobs`` warmed-up worker processes, with
+    progress and an ETA on stderr (:class:`coopctrl.progress.Progress`)."""
     items = list(items)
-    if jobs <= 1 or len(items) <= 1:
-        warm_up()
-        return [function(item) for item in items]
-    with multiprocessing.Pool(min(jobs, len(items)), initializer=warm_up) as pool:
-        return pool.map(function, items, chunksize=1)
+    with Progress(len(items), Path(sys.argv[0]).stem or "benchmark") as progress:
+        if jobs <= 1 or len(items) <= 1:
+            warm_up()
+            results = []
+            for item in items:
+                results.append(function(item))
+                progress.update()
+            return results
+        with multiprocessing.Pool(min(jobs, len(items)), initializer=warm_up) as pool:
+            results = []
+            for result in pool.imap(function, items, chunksize=1):
+                results.append(result)
+                progress.update()
+            return results
 
 
 def summarize(values: Sequence[float]) -> dict[str, float | int]:

@@ -26,8 +26,10 @@ Usage:
     .venv/bin/python benchmarks/estimation.py --load benchmarks/results/estimation.json
     .venv/bin/python benchmarks/estimation.py --quick --out /tmp/est   # smoke run
 
-``--jobs N`` worker processes (default 2). ``--out DIR`` writes ``estimated_vs_actual.png``
-(identity dashed), ``estimate_trajectories.png`` (estimates against time for each gain of
+The runs go through ``coopctrl.sweep`` (one sweep case per distinct run, with progress
+and an ETA on stderr); ``--runs DIR`` keeps its run folders and table there, and a rerun
+into the same folder resumes. ``--jobs N`` worker processes (default 2). ``--out DIR``
+writes ``estimated_vs_actual.png`` (identity dashed), ``estimate_trajectories.png`` (estimates against time for each gain of
 the sweep, as the paper's Fig. 2c / 3c; disturbance windows shaded) and
 ``gain_tradeoff.png``. The full run is 116 simulations of 10 s (about 70 s on 2 cores at
 about 1.1 s each on the compiled loop); ``--quick`` runs a 0.3 s smoke grid whose numbers
@@ -37,33 +39,35 @@ mean nothing.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from _common import (
     CASES,
+    TRAJECTORY_KEYS,
     case_config,
     command_line,
     control_period,
     load_json,
     machine,
-    parallel_map,
     print_changes,
     results_parser,
-    run,
     save_json,
     scenario_sha256,
     summarize,
 )
 
 from coopctrl.control import CONTROLLERS
-from coopctrl.scenario import Scenario
+from coopctrl.runio import load_run
+from coopctrl.scenario import Scenario, parse_value
+from coopctrl.sweep import RUNS, run_sweep
 
 CONTROLLER = "adaptive-robust"
 PARAMETERS = ("object.mass", "object.Izz")
@@ -93,16 +97,6 @@ QUICK = {
 }
 PLOT_EVERY = 10  # keep every 10th logged row of a sweep run for the trajectory figure
 DPI = 100
-
-
-@dataclass(frozen=True)
-class Job:
-    """One simulation: a case, its overrides, whether its estimates are kept."""
-
-    case: str
-    overrides: tuple[str, ...]
-    trajectory: bool
-    controller: str = CONTROLLER
 
 
 def _grid(quick: bool) -> dict[str, tuple[float, ...]]:
@@ -138,12 +132,10 @@ def overshoot(t: np.ndarray, estimate: np.ndarray, truth: np.ndarray, t_change: 
     return max(0.0, float(np.max(direction * (path - actual)))) / abs(actual)
 
 
-def _simulate(job: tuple[Job, bool]) -> dict[str, Any]:
-    spec, quick = job
-    config = case_config(spec.case, spec.overrides, quick=quick)
-    outcome = run(config, spec.controller, trajectory=spec.trajectory)
-    metrics, t_change = outcome.metrics, _change_time(config)
-    result: dict[str, Any] = {"diverged": bool(metrics["diverged"]), "wall_s": outcome.wall_s}
+def _record(metrics: dict[str, Any], signals: dict | None, config: Scenario) -> dict[str, Any]:
+    """A run's numbers as the results file reports them (``signals``: its trajectory)."""
+    t_change = _change_time(config)
+    result: dict[str, Any] = {"diverged": bool(metrics["diverged"])}
     result["consistency_violations"] = metrics.get("consistency_violations", 0)
     if result["diverged"]:
         result["diverged_at_s"] = metrics.get("steps", 0) * control_period(config)
@@ -164,21 +156,81 @@ def _simulate(job: tuple[Job, bool]) -> dict[str, Any]:
             "relative_error": values["relative_error_final"],
             "time_within_5_percent_s": None if settled is None else settled - t_change,
         }
-        if outcome.signals is not None:
-            signals = outcome.signals
+        if signals is not None:
             estimate = signals["estimate"][:, index]
             entry["overshoot"] = overshoot(
                 signals["t"], estimate, signals["true_parameters"][:, index], t_change
             )
             entry["range"] = [float(estimate.min()), float(estimate.max())]
         result["parameters"][name] = entry
-    if outcome.signals is not None:
+    if signals is not None:
         rows = slice(None, None, PLOT_EVERY)
-        result["trajectory"] = {key: value[rows] for key, value in outcome.signals.items()}
+        result["trajectory"] = {key: signals[key][rows] for key in TRAJECTORY_KEYS}
     return result
 
 
-def _plan(quick: bool) -> list[dict[str, Any]]:
+def _case_label(case: str, overrides: Sequence[str]) -> str:
+    """A sweep case's label for one distinct run: the case and a hash of its overrides."""
+    digest = hashlib.sha256("\n".join(overrides).encode()).hexdigest()[:10]
+    return f"{case}-{digest}"
+
+
+def sweep_spec(keys: list[tuple[str, tuple[str, ...]]], controller: str, quick: bool) -> dict:
+    """One sweep case per distinct run: its base scenario and its overrides."""
+    cases = []
+    for case, overrides in keys:
+        config = case_config(case, quick=quick)
+        base = ["duration=" + repr(config.duration)] if quick else []
+        if quick and config.object.step is not None:
+            base.append(f"object.step.t={config.object.step.t!r}")
+        changes = dict(_pairs([*base, *overrides]))
+        cases.append({"label": _case_label(case, overrides), "scenario": case, "set": changes})
+    return {"name": "estimation", "scenario": CASES[0], "controllers": [controller], "case": cases}
+
+
+def _pairs(overrides: Sequence[str]) -> list[tuple[str, Any]]:
+    """``key=value`` overrides as (key, value), values read as the scenario reads them."""
+    pairs = []
+    for text in overrides:
+        key, _, value = text.partition("=")
+        pairs.append((key, parse_value(value)))
+    return pairs
+
+
+def _simulate_all(
+    wanted: dict[tuple[str, tuple[str, ...]], bool],
+    controller: str,
+    quick: bool,
+    jobs: int,
+    runs: Path,
+) -> dict[tuple[str, tuple[str, ...]], dict[str, Any]]:
+    """Every distinct run through ``coopctrl.sweep`` (into ``runs``): its record and wall time.
+
+    The runs whose estimates are kept (the gain sweeps) go first, with trajectories; the
+    grid's runs then skip those already done (a grid point that is also a sweep point).
+    """
+    results: dict[tuple[str, tuple[str, ...]], dict[str, Any]] = {}
+    for keep in (True, False):
+        keys = [key for key, trajectory in wanted.items() if trajectory is keep]
+        if not keys:
+            continue
+        table = run_sweep(sweep_spec(keys, controller, quick), runs, jobs=jobs, trajectories=keep)
+        by_label = {row["case"]: row for row in table.to_dict("records")}
+        for case, overrides in keys:
+            row = by_label[_case_label(case, overrides)]
+            if row["status"] not in ("ok", "diverged"):
+                raise SystemExit(f"run {row['id']} was {row['status']}: {row['reason']}")
+            folder = runs / RUNS / row["id"]
+            record = load_run(folder, allow_diverged=True)
+            config = case_config(case, overrides, quick=quick)
+            signals = record.signals if keep and not record.diverged else None
+            results[case, overrides] = _record(record.metrics, signals, config) | {
+                "wall_s": row["wall_s"]
+            }
+    return results
+
+
+def plan_runs(quick: bool) -> list[dict[str, Any]]:
     """Every record the benchmark reports, with the (case, overrides) that produce it."""
     grid = _grid(quick)
     plan = []
@@ -219,20 +271,24 @@ def _plan(quick: bool) -> list[dict[str, Any]]:
 
 
 def run_benchmark(
-    *, quick: bool, jobs: int, command: str, controller: str = CONTROLLER
+    *, quick: bool, jobs: int, command: str, controller: str = CONTROLLER, runs: Path | None = None
 ) -> tuple[dict[str, Any], dict]:
-    """The results file's content and the sweep's estimate trajectories (for the figures)."""
-    plan = _plan(quick)
+    """The results file's content and the sweep's estimate trajectories (for the figures).
+
+    The runs go through ``coopctrl.sweep``: into ``runs`` (kept, and resumed when run
+    again), or a temporary folder.
+    """
+    plan = plan_runs(quick)
     # Each distinct run is simulated once; a sweep point keeps its trajectory.
     wanted: dict[tuple[str, tuple[str, ...]], bool] = {}
     for item in plan:
         wanted[item["run_key"]] = wanted.get(item["run_key"], False) or item["kind"] == "gains"
-    work = [
-        (Job(case, overrides, keep, controller), quick)
-        for (case, overrides), keep in wanted.items()
-    ]
     start = time.perf_counter()
-    results = dict(zip(wanted, parallel_map(_simulate, work, jobs), strict=True))
+    if runs is None:
+        with tempfile.TemporaryDirectory(prefix="coopctrl-estimation-") as folder:
+            results = _simulate_all(wanted, controller, quick, jobs, Path(folder))
+    else:
+        results = _simulate_all(wanted, controller, quick, jobs, runs)
     wall = time.perf_counter() - start
     records, trajectories = [], {}
     for item in plan:
@@ -273,7 +329,7 @@ def run_benchmark(
         "sweeps": {name: summarize_sweep(records, name) for name in SWEEPS},
         "timing": {
             "wall_s": wall,
-            "simulations": len(work),
+            "simulations": len(wanted),
             "per_simulation_s": summarize([result["wall_s"] for result in results.values()]),
         },
     }
@@ -715,6 +771,11 @@ def _parser() -> argparse.ArgumentParser:
     parser = results_parser(__doc__, "tiny 0.3 s grid (numbers moot)")
     parser.add_argument("--out", type=Path, help="write the PNG figures into this folder")
     parser.add_argument(
+        "--runs",
+        type=Path,
+        help="keep the sweep's run folders and table here (a rerun resumes; default: temporary)",
+    )
+    parser.add_argument(
         "--controller",
         default=CONTROLLER,
         choices=list(CONTROLLERS),
@@ -733,7 +794,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         command = command_line("estimation.py", argv)
         data, trajectories = run_benchmark(
-            quick=args.quick, jobs=args.jobs, command=command, controller=args.controller
+            quick=args.quick,
+            jobs=args.jobs,
+            command=command,
+            controller=args.controller,
+            runs=args.runs,
         )
     print(format_report(data))
     if args.out:
