@@ -29,11 +29,11 @@ Usage:
 The runs go through ``coopctrl.sweep`` (one sweep case per distinct run, with progress
 and an ETA on stderr); ``--runs DIR`` keeps its run folders and table there, and a rerun
 into the same folder resumes. ``--jobs N`` worker processes (default 2). ``--out DIR``
-writes ``estimated_vs_actual.png`` (identity dashed), ``estimate_trajectories.png`` (estimates against time for each gain of
-the sweep, as the paper's Fig. 2c / 3c; disturbance windows shaded) and
-``gain_tradeoff.png``. The full run is 116 simulations of 10 s (about 70 s on 2 cores at
-about 1.1 s each on the compiled loop); ``--quick`` runs a 0.3 s smoke grid whose numbers
-mean nothing.
+writes ``estimated_vs_actual.png`` (identity dashed), ``estimate_trajectories.png``
+(estimates against time for each gain of the sweep, as the paper's Fig. 2c / 3c;
+disturbance windows shaded) and ``gain_tradeoff.png``. The full run is 116 simulations
+of 10 s (about 70 s on 2 cores at about 1.1 s each on the compiled loop); ``--quick``
+runs a 0.3 s smoke grid whose numbers mean nothing.
 """
 
 from __future__ import annotations
