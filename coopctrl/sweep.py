@@ -45,7 +45,7 @@ from .sweepspec import PlannedRun, SweepSpec, load_spec
 
 STATUSES = ("ok", "diverged", "refused", "failed")
 #: Columns that differ from one execution of the same sweep to another.
-TIMING_COLUMNS = ("wall_s", "host", "worker")
+TIMING_COLUMNS = ("wall_s", "cpu_s", "host", "worker")
 TABLE = "sweep.parquet"
 CSV = "sweep.csv"
 SPEC = "spec.json"
@@ -148,7 +148,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     row = _row_from_folder(run, folder, task["trajectory"])
     if row is not None:
         return row
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     status, reason = "ok", ""
     try:
         with warnings.catch_warnings():
@@ -173,7 +173,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     row = _base_row(run) | {"status": status, "reason": reason}
     if status in ("ok", "diverged"):
         row |= _metrics_columns(read_json(folder / METRICS))
-    return row | _timing(time.perf_counter() - start)
+    return row | _timing(time.perf_counter() - start, time.process_time() - cpu)
 
 
 def _row_from_folder(run: PlannedRun, folder: Path, trajectory: bool) -> dict[str, Any] | None:
@@ -190,15 +190,16 @@ def _row_from_folder(run: PlannedRun, folder: Path, trajectory: bool) -> dict[st
         "status": status,
         "reason": info.get("message", "") if status != "ok" else "",
     }
-    return row | _metrics_columns(read_json(folder / METRICS)) | _timing(None)
+    return row | _metrics_columns(read_json(folder / METRICS)) | _timing(None, None)
 
 
 def _diverged(folder: Path) -> bool:
     return bool(read_json(folder / RUN_INFO).get("diverged"))
 
 
-def _timing(wall: float | None) -> dict[str, Any]:
-    return {"wall_s": wall, "host": socket.gethostname(), "worker": os.getpid()}
+def _timing(wall: float | None, cpu: float | None) -> dict[str, Any]:
+    """The run's wall and CPU time [s] (None: not run here) and where it ran."""
+    return {"wall_s": wall, "cpu_s": cpu, "host": socket.gethostname(), "worker": os.getpid()}
 
 
 def _base_row(run: PlannedRun) -> dict[str, Any]:

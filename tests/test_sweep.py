@@ -322,3 +322,26 @@ def test_a_sweep_without_figures_never_imports_matplotlib():
         )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "False"
+
+
+def test_the_shipped_spec_resolves_and_names_its_runs():
+    runs = load_spec("fig2_mass_grid").plan()
+    assert len(runs) == 18 and len({run.id for run in runs}) == 18
+    assert {run.controller for run in runs} == {"inverse-dynamics", "adaptive-robust"}
+    assert "fig2_mass=20_Izz=3-adaptive-robust-" in " ".join(run.id for run in runs)
+    assert all(run.scenario.estimate.initial == (14.0, 2.0) for run in runs)
+
+
+def test_progress_prints_plain_lines_with_an_eta_off_a_terminal():
+    import io
+
+    from coopctrl.progress import Progress
+
+    stream = io.StringIO()
+    with Progress(4, "demo", stream=stream) as progress:
+        progress.update(1, skipped=True)
+        progress.update(2, failed=True)
+        assert progress.eta() is not None
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("demo: 1/4 runs (0 not ok, 1 done before)")
+    assert lines[-1].startswith("demo: 3/4 runs (2 not ok, 1 done before)") and "ETA" in lines[-1]
