@@ -20,7 +20,7 @@ import numpy as np
 
 from . import budget as sizes
 from .budget import Budget
-from .build import Run, build_run, system_from_scenario
+from .build import BuildCache, Run, build_run, system_from_scenario
 from .control import CONTROLLERS
 from .control.bounds import eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
@@ -62,6 +62,7 @@ def execute(
     progress: Callable[[float], None] | None = None,
     duration: float | None = None,
     budget: Budget | None = None,
+    cache: BuildCache | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
 
@@ -76,6 +77,8 @@ def execute(
     is checked for writing before the run; a diverged run is written too, its figures and
     trajectory up to the divergence (run.json's ``diverged_at_s``), so that ``play`` shows
     it.
+    ``cache`` (:class:`~coopctrl.build.BuildCache`) shares the system and the path check
+    between the runs of one process, as a sweep worker does.
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -87,7 +90,10 @@ def execute(
     writer = RunWriter(Path(out)) if out is not None else None
     if writer is not None:
         writer.check()
-    built = system if system is not None else system_from_scenario(scenario)
+    if system is not None:
+        built = system
+    else:
+        built = cache.system(scenario) if cache is not None else system_from_scenario(scenario)
     substeps = getattr(plant, "substeps", 1) if plant is not None else scenario.plant_substeps
     budget.check(
         sizes.loop(
@@ -99,7 +105,7 @@ def execute(
             len(scenario.estimate.parameters),
         )
     )
-    run = build_run(scenario, controller, system=built, plant=plant, budget=budget)
+    run = build_run(scenario, controller, system=built, plant=plant, budget=budget, cache=cache)
     eq34 = _check_eq34(run) if CONTROLLERS[controller][1] and plant is None else ""
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -250,7 +256,7 @@ def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: fl
     spec = run.system.spec
     return {
         "format": 1,
-        "coopctrl": _version(),
+        "coopctrl": version(),
         "scenario": run.scenario.as_dict(),
         "scenario_digest": run.scenario.digest(),
         "system": spec.as_dict() if spec is not None else None,
@@ -269,7 +275,8 @@ def run_info(run: Run, log: Trajectory, diverged: bool, message: str, length: fl
     }
 
 
-def _version() -> str:
+def version() -> str:
+    """The installed coopctrl's version ("unknown" when it is run from a checkout only)."""
     try:
         return importlib.metadata.version("coopctrl")
     except importlib.metadata.PackageNotFoundError:  # pragma: no cover - not installed
@@ -329,4 +336,4 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
     return summary
 
 
-__all__ = ["OVERFLOW", "RunResult", "execute", "run_info"]
+__all__ = ["OVERFLOW", "RunResult", "execute", "run_info", "version"]
