@@ -13,12 +13,14 @@ right after each step; the wall time of the whole case through
 (per period; the object's pose and eq 34 after the run, in batches); and the peak memory.
 Ratios (step / floor, simulated / wall time) come from the same run, since the machine is
 shared and noisy.
-The same is measured for the compiled loop (``core/``, the default engine): its step on
-its own clock (measure + controller, plant), one period called from Python, its floor and
-the case's wall time; the two loops' case times come from the same run, interleaved
-(``--repeats`` runs each). The compiled loop's floor is exactly the Pinocchio calls that
-period made: the core counts each call by kind and model, and the floor makes those
-calls again from C++ right after the period (``floor_calls`` in the results gives the
+The same is measured for the core's loop (``core/``, the one ``simulate`` runs): its step
+on its own clock (measure + controller, plant), one period called from Python, its floor
+and the case's wall time; against it, the same loop with plant and controller both called
+back into Python every period (what the Python loop, now tests/oracle.py, computed; the
+"Python loop" columns), the case times interleaved in one run (``--repeats`` runs each).
+The compiled loop's floor is exactly the Pinocchio calls that period made: the core
+counts each call by kind and model, and the floor makes those calls again from C++ right
+after the period (``floor_calls`` in the results gives the
 most frequent counts). The Python loop's floor is the planar case's call list from
 Python (:func:`floor_calls`), a rough guide in space, where the IK may iterate more.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.

@@ -11,7 +11,8 @@ Measurements (``--only NAME,...`` picks some; all by default):
   hand (``dask scheduler --host 127.0.0.1``, ``dask worker tcp://127.0.0.1:PORT --host
   127.0.0.1``); the tables must be equal apart from timing and host columns.
 - ``montecarlo``: 1,000 runs of fig2 with adaptive-robust, object.mass uniform over
-  4-40 kg and object.Izz uniform over 0.6-6 kg m^2, ``--no-trajectories``, 2 workers:
+  4-40 kg and object.Izz uniform over 0.6-6 kg m^2, force-sensor noise 0.03 N / 0.003 N m
+  (``uncertainty.*``, seeded per run), ``--no-trajectories``, 2 workers:
   wall time (target < 240 s) and the table's size (target < 10 MB).
 - ``overhead``: per run in a sweep worker, wall minus simulation time (target < 0.25 s):
   ``run_task`` against ``simulate`` alone on the same built run, medians of
@@ -59,6 +60,8 @@ MONTE_CARLO = {
     "scenario": "fig2",
     "controllers": ["adaptive-robust"],
     "seed": 13,
+    # Force-sensor noise of 1 % of the 3 N squeeze (each run its own seed from the spec's).
+    "set": {"uncertainty.force_noise": 0.03, "uncertainty.torque_noise": 0.003},
     "random": {
         "draws": 1000,
         "keys": {

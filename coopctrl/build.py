@@ -54,7 +54,7 @@ from .reference import (
 )
 from .robots import configuration, registry_arm_by_tool
 from .scenario import Scenario
-from .simulate import require_loop_plant
+from .simulate import first_measurement, require_loop_plant
 from .uncertainty import Uncertainty
 
 
@@ -595,7 +595,7 @@ def _check_plant(plant: object, nominal: TwoArmSystem) -> None:
     (its true system's, or for a plant that reports none, its measurement's)."""
     require_loop_plant(plant)
     system = getattr(plant, "system", None)
-    measured = None if isinstance(system, TwoArmSystem) else plant.measure()
+    measured = None if isinstance(system, TwoArmSystem) else first_measurement(plant)
     for role in ("leader", "follower"):
         nv = system.arm(role).nv if measured is None else len(getattr(measured, f"q_{role}"))
         if nv != nominal.arm(role).nv:

@@ -94,7 +94,7 @@ OVERRIDABLE: dict[type, tuple[str, ...]] = {
 }
 
 
-def unsupported(plant: object, controller: object) -> str | None:
+def refusal(plant: object, controller: object) -> str | None:
     """Why the core cannot run this plant and controller at all, or None if it can (it
     needs its extension, and twins of the controller's models and of the plant's)."""
     if _loop is None:
@@ -503,7 +503,7 @@ def prepare(
     from the plant's state and time, Phat and the leader reference's state. ``uncertainty``
     (:class:`~coopctrl.uncertainty.Uncertainty`) is applied between plant and controller.
     """
-    reason = unsupported(plant, controller)
+    reason = refusal(plant, controller)
     if reason:
         raise CoopCtrlError(f"the loop cannot run this case: {reason}")
     from .simulate import LOGGED

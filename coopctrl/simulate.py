@@ -21,7 +21,7 @@ from .control import CooperativeController
 from .errors import CoopCtrlError, GainError, PlantError
 from .model import TwoArmSystem
 from .parameters import ParameterSet
-from .plant import SimulatedPlant
+from .plant import Measurement, SimulatedPlant
 from .uncertainty import Uncertainty
 
 
@@ -213,10 +213,12 @@ def simulate(
     period = controller.period
     steps = _steps(duration, period)
     _check_memory(plant, controller, steps)
-    reason = compiled.unsupported(plant, controller)
+    reason = compiled.refusal(plant, controller)
     if reason:
         raise CoopCtrlError(f"the loop cannot run this case: {reason}")
     missing = truth_missing(plant)
+    if missing:
+        first_measurement(plant)
     monitor = None if missing else TruthMonitor(plant, controller)
     log = Trajectory(steps, no_truth=missing, engine="compiled")
     log.columns["t"] = np.zeros(steps)
@@ -258,6 +260,25 @@ def require_loop_plant(plant: object) -> None:
             f" no {', '.join(missing)}",
             value=type(plant).__name__,
         )
+
+
+MEASURED = ("t", "q_leader", "v_leader", "q_follower", "v_follower", "wrench", "wrench_rate")
+
+
+def first_measurement(plant: object) -> Measurement:
+    """``plant.measure()``, refused by :class:`PlantError` unless it has every field of
+    :class:`~coopctrl.plant.Measurement` (the loop checks the sizes each period)."""
+    measured = plant.measure()
+    missing = [name for name in MEASURED if not hasattr(measured, name)]
+    if missing:
+        raise PlantError(
+            f"the plant's measure() gave {type(measured).__name__}, without"
+            f" {', '.join(missing)}; expected a Measurement (t, q, v of both arms, wrench,"
+            " wrench_rate)",
+            key="measure",
+            value=type(measured).__name__,
+        )
+    return measured
 
 
 def _steps(duration: object, period: float) -> int:

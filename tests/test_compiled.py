@@ -194,7 +194,7 @@ def test_a_subclass_that_overrides_nothing_runs_compiled():
 
     mine = Mine.__new__(Mine)
     mine.__dict__.update(run.controller.__dict__)
-    assert compiled.unsupported(run.plant, mine) is None
+    assert compiled.refusal(run.plant, mine) is None
     assert compiled.hooks(mine) == {}
     assert simulate(run.plant, mine, 0.01).engine == "compiled"
 

@@ -107,7 +107,7 @@ HOOKED = ["adaptive_update", "robust_term", "leader_torque", "follower_torque", 
 @pytest.mark.parametrize("what", HOOKED)
 def test_an_overridden_step_runs_compiled_and_matches_the_python_loop(what):
     plant, controller = _variant(what)
-    assert compiled.unsupported(plant, controller) is None
+    assert compiled.refusal(plant, controller) is None
     if what != "external_torque":
         assert what in compiled.hooks(controller)
     fast = simulate(plant, controller, DURATION)

@@ -332,7 +332,7 @@ def test_simulate_refuses_a_duration_that_is_not_one_period_or_more(short_run, d
     assert error.value.key == "duration"
 
 
-def test_simulate_refuses_a_plant_it_cannot_drive(short_run):
+def test_simulate_refuses_a_plant_whose_measurement_is_not_one(short_run):
     class Foreign:
         time = 0.0
 
@@ -340,9 +340,9 @@ def test_simulate_refuses_a_plant_it_cannot_drive(short_run):
 
         def step(self, tau_leader, tau_follower, duration): ...
 
-    with pytest.raises(PlantError, match=r"\.system"):
+    with pytest.raises(PlantError, match=r"measure\(\) gave NoneType, without t, q_leader"):
         simulate(Foreign(), short_run.controller, 0.01)
-    with pytest.raises(PlantError, match=r"\.system"):
+    with pytest.raises(PlantError, match=r"measure\(\) gave NoneType"):
         execute(load_scenario("fig2", STILL), "inverse-dynamics", plant=Foreign())
 
 
