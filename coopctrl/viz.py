@@ -249,11 +249,13 @@ def _arm_visuals(vis: meshcat.Visualizer, system: TwoArmSystem) -> dict[str, Urd
     """Both arms' visuals; two arms of one robot draw it once (the follower its own links,
     the leader the rest)."""
     one_robot = system.spec is not None and system.spec.robot is not None
-    follower = UrdfVisual(
-        vis, system.descriptions["follower"], f"{ROOT}/follower", moving_only=one_robot
-    )
-    omit = follower.moving_names if one_robot else ()
-    leader = UrdfVisual(vis, system.descriptions["leader"], f"{ROOT}/leader", omit=omit)
+    descriptions = system.descriptions
+    if not one_robot:  # the leader first: the follower's meshes are copies of its own
+        leader = UrdfVisual(vis, descriptions["leader"], f"{ROOT}/leader")
+        follower = UrdfVisual(vis, descriptions["follower"], f"{ROOT}/follower")
+        return {"leader": leader, "follower": follower}
+    follower = UrdfVisual(vis, descriptions["follower"], f"{ROOT}/follower", moving_only=True)
+    leader = UrdfVisual(vis, descriptions["leader"], f"{ROOT}/leader", omit=follower.moving_names)
     return {"leader": leader, "follower": follower}
 
 
