@@ -6,7 +6,7 @@ e.g. a build of an older commit:
     git worktree add ../coopctrl-old 39c9432
     (cd ../coopctrl-old && python3 -m venv .venv && .venv/bin/pip install -e .)
     .venv/bin/python benchmarks/against_build.py ../coopctrl-old/.venv/bin/python \\
-        [--case fig2 --case fig3] [--repeats 5]
+        [--case fig2 --case fig3] [--repeats 5] [--save PATH]
 
 Each repeat runs the case once in each installation, in a fresh process, and times
 build_run and simulate there (imports and Python start-up are not counted); the two
@@ -21,6 +21,8 @@ import json
 import statistics
 import subprocess
 import sys
+
+from _common import machine, save_json
 
 #: Timed in each installation; either API (typed scenarios, or the older dict ones).
 SNIPPET = """
@@ -58,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("other", help="the Python of the other installation")
     parser.add_argument("--case", dest="cases", action="append", help="default fig2, fig3")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--save", help="write the times and ratios as JSON to this file")
     args = parser.parse_args(argv)
+    saved: dict = {"other": args.other, "repeats": args.repeats, "machine": machine()}
     for case in args.cases or ["fig2", "fig3"]:
         times: dict[str, list[float]] = {"this": [], "other": []}
         engines = {}
@@ -73,7 +77,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"{case} {name:5s} ({engines[name]} loop): simulate {medians[name]:.3f} s"
                 f" (range {min(values):.3f}-{max(values):.3f}, {len(values)} runs)"
             )
-        print(f"{case}: this / other = {medians['this'] / medians['other']:.3f}")
+        ratio = medians["this"] / medians["other"]
+        print(f"{case}: this / other = {ratio:.3f}")
+        saved[case] = {"simulate_s": times, "median_s": medians, "this_over_other": ratio}
+    if args.save:
+        save_json(args.save, saved)
     return 0
 
 

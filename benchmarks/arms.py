@@ -5,8 +5,8 @@ leader with an xArm7 follower, Baxter's two arms from one URDF) that takes IK se
 joints, box frames from the arms and gives its pulses as joint accelerations. For each:
 the path check's result, the build time (what a new user waits for before the first
 period: models, start poses, path check), the 10 s adaptive-robust run's wall time, and
-the final relative error of the mass estimate (acceptance: within 5 %). Kinova (continuous
-joints, nq != nv) is listed as not yet runnable. Results go to
+the final relative error of the mass estimate (acceptance: within 5 %). Kinova's
+continuous joints are taken as angles (coopctrl.robots.continuous_as_angles). Results go to
 ``benchmarks/results/arms.json``.
 
 ``setup_s`` is what a new user waits for before the first period (build_run: models,
@@ -33,13 +33,13 @@ from _common import command_line, load_json, machine, save_json
 from coopctrl.build import build_run
 from coopctrl.errors import CoopCtrlError
 from coopctrl.experiment import execute
-from coopctrl.robots import arm_summary
 from coopctrl.scenario import load_scenario
 
 #: The acceptance cases: scenario (below coopctrl/scenarios/) by label.
 CASES = {
     "ur3": "arms/ur3_box",
     "ur10": "arms/ur10_box",
+    "kinova": "arms/kinova_box",
     "xarm7": "arms/xarm7_box",
     "z1": "arms/z1_box",
     "ur10+xarm7": "arms/ur10_xarm7_box",
@@ -116,11 +116,6 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     duration = QUICK_DURATION if args.quick else None
     rows = {label: run_case(name, duration) for label, name in CASES.items()}
-    kinova = arm_summary("kinova")
-    rows["kinova"] = {
-        "not_runnable": f"continuous joints {', '.join(kinova.continuous_joints)} (nq"
-        f" {kinova.nq} != nv {kinova.dof}) wait for continuous-joint support in the C++ core"
-    }
     for label, row in rows.items():
         if "mass_relative_error_final" in row:
             print(

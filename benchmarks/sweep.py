@@ -22,7 +22,10 @@ Measurements (``--only NAME,...`` picks some; all by default):
 
 Usage:
     .venv/bin/python benchmarks/sweep.py --save benchmarks/results/sweep.json
-    .venv/bin/python benchmarks/sweep.py --only overhead,cli --repeats 5
+    .venv/bin/python benchmarks/sweep.py --only overhead,cli --repeats 5 --save ...
+
+``--save`` to an existing file replaces only the measurements taken (each carries the
+load average at its start; ``machine`` is this run's).
 """
 
 from __future__ import annotations
@@ -268,6 +271,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "cli": lambda: measure_cli(args.repeats),
     }
     results: dict[str, Any] = {"benchmark": "sweep", "machine": machine(), "targets": TARGETS}
+    if args.save and args.save.exists():  # measurements not taken now keep their record
+        kept = json.loads(args.save.read_text())
+        results = {name: kept[name] for name in MEASUREMENTS if name in kept} | results
     for name in wanted:
         load = os.getloadavg()[0]
         results[name] = steps[name]() | {"load_average_at_start": load}

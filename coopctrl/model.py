@@ -879,12 +879,16 @@ def _arm_model(
 ) -> tuple[pin.Model, int]:
     """One arm's model placed at its base, and its tool frame's index (checked)."""
     raw = load_model(description)
-    if raw.nq != raw.nv:
-        continuous = [raw.names[j] for j in range(1, raw.njoints) if raw.joints[j].nq != 1]
+    if raw.nq != raw.nv:  # continuous joints are angles by now (robots.load_model)
+        joints = [
+            f"{raw.names[j]} ({raw.joints[j].shortname()})"
+            for j in range(1, raw.njoints)
+            if raw.joints[j].nq != raw.joints[j].nv
+        ]
         raise DimensionError(
-            f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv} (continuous joints"
-            f" {', '.join(continuous)}); only joints with nq == nv (revolute, prismatic)"
-            " are supported until continuous-joint support arrives with the C++ core"
+            f"{role} arm '{raw.name}' has nq={raw.nq} != nv={raw.nv} at joints"
+            f" {', '.join(joints)}; coopctrl takes one-DOF joints (revolute, continuous,"
+            " prismatic)"
         )
     if raw.nv < space.dim:
         raise DimensionError(

@@ -214,7 +214,21 @@ def _captured_stderr():
 
 
 def load_model(description: RobotDescription) -> pin.Model:
-    """Parse a URDF into a Pinocchio model, re-raising parser errors as :class:`UrdfError`."""
+    """Parse a URDF into a Pinocchio model, re-raising parser errors as :class:`UrdfError`.
+
+    A continuous joint becomes a revolute joint with no position limits, its coordinate
+    the angle (:func:`continuous_as_angles`), so every coordinate of q is one joint value.
+    """
+    model = _parsed(description)
+    _rename_shadowed_joint_frames(model)
+    model = continuous_as_angles(model)
+    if not description.locked_joints:
+        return model
+    return _locked(model, description)
+
+
+def _parsed(description: RobotDescription) -> pin.Model:
+    """The model Pinocchio's URDF parser makes of ``description`` (continuous joints kept)."""
     try:
         xml = description.urdf_path.read_text()
     except OSError as error:
@@ -241,10 +255,67 @@ def load_model(description: RobotDescription) -> pin.Model:
         ) from failure
     if parser_output.text.strip():
         sys.stderr.write(parser_output.text)
-    _rename_shadowed_joint_frames(model)
-    if not description.locked_joints:
+    return model
+
+
+#: Pinocchio's continuous joints (q = (cos, sin) of the angle, nq = 2, nv = 1) and the
+#: revolute joint about the same axis that takes the angle itself.
+_AS_ANGLE = {
+    "JointModelRUBX": pin.JointModelRX,
+    "JointModelRUBY": pin.JointModelRY,
+    "JointModelRUBZ": pin.JointModelRZ,
+}
+
+
+def continuous_joints(model: pin.Model) -> tuple[str, ...]:
+    """Names of the continuous joints (nq = 2, nv = 1) of a model as Pinocchio parsed it."""
+    return tuple(
+        model.names[j]
+        for j in range(1, model.njoints)
+        if model.joints[j].nq == 2 and model.joints[j].nv == 1
+    )
+
+
+def continuous_as_angles(model: pin.Model) -> pin.Model:
+    """``model`` with each continuous joint replaced by a revolute joint about the same axis
+    with no position limits (-inf, inf), so that nq = nv and q holds angles.
+
+    The two are the same mechanism: placements, inertias, frames (same indices), effort,
+    velocity, friction and damping are kept, so H, C, g, the Jacobians and the regressors
+    at angle theta equal the continuous joint's at (cos theta, sin theta). An angle grows
+    without wrapping; a run of minutes turns a joint a few times at most, far from where
+    a double loses the radian's last digits. A model without continuous joints is
+    returned as it is.
+    """
+    if not continuous_joints(model):
         return model
-    return _locked(model, description)
+    new = pin.Model()
+    new.name, new.gravity = model.name, model.gravity
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        v, q = (
+            slice(joint.idx_v, joint.idx_v + joint.nv),
+            slice(joint.idx_q, joint.idx_q + joint.nq),
+        )
+        kind, low, high = joint, model.lowerPositionLimit[q], model.upperPositionLimit[q]
+        if joint.nq == 2 and joint.nv == 1:
+            kind = _AS_ANGLE.get(
+                joint.shortname(), lambda j=joint: pin.JointModelRevoluteUnaligned(j.axis)
+            )()
+            low, high = np.full(1, -np.inf), np.full(1, np.inf)
+        index = new.addJoint(
+            model.parents[j], kind, model.jointPlacements[j], model.names[j],
+            model.lowerEffortLimit[v], model.upperEffortLimit[v],
+            model.lowerVelocityLimit[v], model.upperVelocityLimit[v], low, high,
+            model.lowerDryFrictionLimit[v], model.upperDryFrictionLimit[v], model.damping[v],
+        )  # fmt: skip
+        new.inertias[index] = model.inertias[j]
+    for frame in list(model.frames)[1:]:  # the universe frame comes with pin.Model()
+        new.addFrame(pin.Frame(frame), False)  # their inertia is in the joints' already
+    new.armature = model.armature.copy()
+    new.rotorInertia = model.rotorInertia.copy()
+    new.rotorGearRatio = model.rotorGearRatio.copy()
+    return new
 
 
 def _rename_shadowed_joint_frames(model: pin.Model) -> None:
@@ -289,11 +360,10 @@ class ArmSummary(NamedTuple):
     """What ``coopctrl arms`` lists about a named arm."""
 
     name: str
-    dof: int  # joints the arm moves (nv)
-    nq: int  # position coordinates: nq > dof when joints are continuous
+    dof: int  # joints the arm moves (nv = nq)
     reach: float  # [m] see arm_summary
     tool_frame: str
-    continuous_joints: tuple[str, ...]
+    continuous_joints: tuple[str, ...]  # taken as angles (:func:`continuous_as_angles`)
 
 
 @functools.cache
@@ -316,20 +386,18 @@ def arm_summary(name: str) -> ArmSummary:
         pin.forwardKinematics(model, data, q)
         tip = pin.updateFramePlacement(model, data, tool).translation
         reach = max(reach, float(np.linalg.norm(tip - data.oMi[1].translation)))
-    continuous = tuple(
-        model.names[index] for index in range(1, model.njoints) if model.joints[index].nq == 2
-    )
-    return ArmSummary(name, model.nv, model.nq, reach, description.tool_frame, continuous)
+    locked = set(description.locked_joints)
+    continuous = tuple(n for n in continuous_joints(_parsed(description)) if n not in locked)
+    return ArmSummary(name, model.nv, reach, description.tool_frame, continuous)
 
 
 def _sampled_configurations(model: pin.Model, count: int, rng: np.random.Generator) -> np.ndarray:
-    """``count`` x nq configurations, each joint uniform within its limits (or on its circle)."""
-    q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit, (count, model.nq))
-    for joint in model.joints[1:]:
-        if joint.nq == 2:  # continuous: (cos, sin) of an angle
-            angle = rng.uniform(-np.pi, np.pi, count)
-            q[:, joint.idx_q], q[:, joint.idx_q + 1] = np.cos(angle), np.sin(angle)
-    return q
+    """``count`` x nq configurations, each joint uniform within its limits (one with no
+    limits, a continuous joint's angle: uniform over one turn)."""
+    low, high = model.lowerPositionLimit, model.upperPositionLimit
+    unlimited = ~(np.isfinite(low) & np.isfinite(high))
+    low, high = np.where(unlimited, -np.pi, low), np.where(unlimited, np.pi, high)
+    return rng.uniform(low, high, (count, model.nq))
 
 
 def arms_table() -> str:
@@ -343,11 +411,7 @@ def arms_table() -> str:
         if spec.held_joints:
             notes.append(f"a leader holds {', '.join(spec.held_joints)}")
         if summary.continuous_joints:
-            notes.append(
-                f"continuous joints {', '.join(summary.continuous_joints)} (nq {summary.nq}"
-                f" != nv {summary.dof}): needs continuous-joint support (coming with the C++"
-                " core, issue 12)"
-            )
+            notes.append(f"continuous joints {', '.join(summary.continuous_joints)} (as angles)")
         row = f"{name:<18}{summary.dof:>4}{summary.reach:>11.2f}  {summary.tool_frame:<27}"
         lines.append((row + "; ".join(notes)).rstrip())
     lines.append(

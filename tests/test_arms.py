@@ -21,6 +21,7 @@ from coopctrl.objects import box_urdf
 from coopctrl.robots import (
     arm_summary,
     configuration,
+    continuous_as_angles,
     example_robot_data_dir,
     load_model,
     resolve,
@@ -162,10 +163,6 @@ def test_build_system_accepts_every_name(name):
     spec = ARMS[name]
     box = box_urdf([0.3, 0.2, 0.2], 4.0, grasp_rpy=spec.grasp_rpy, contact_rpy=spec.contact_rpy)
     options = {"follower_base": [1.5, 0, 0, 0, 0, math.pi], "task": "spatial"}
-    if arm_summary(name).continuous_joints:
-        with pytest.raises(DimensionError, match="continuous joints j2s6s200_joint_1"):
-            build_system(name, name, box, **options)
-        return
     system = build_system(name, name, box, **options)
     assert system.leader.nv == system.follower.nv == spec.dof
     frames = system.leader.model.frames
@@ -199,11 +196,54 @@ def test_coopctrl_arms_lists_every_arm(capsys):
         assert int(row[1]) == ARMS[name].dof
         assert float(row[2]) == pytest.approx(arm_summary(name).reach, abs=0.005)
         assert row[3] == ARMS[name].tool_frame
-    assert "needs continuous-joint support" in " ".join(rows["kinova"])
+    assert "continuous joints j2s6s200_joint_1, j2s6s200_joint_4, j2s6s200_joint_6 (as angles)" in (
+        " ".join(rows["kinova"])
+    )
+
+
+def test_continuous_joints_become_angles_of_the_same_mechanism():
+    """Kinova as Pinocchio parses it (q = cos, sin at joints 1, 4, 6) against the model
+    coopctrl loads (q = angles): the same RNEA, mass matrix, frame placements, Jacobians
+    and joint torque regressor at random states."""
+    raw = full_model("kinova")
+    model = continuous_as_angles(raw)
+    assert (raw.nq, raw.nv, model.nq, model.nv) == (9, 6, 6, 6)
+    assert [model.frames[i].name for i in range(model.nframes)] == [f.name for f in raw.frames]
+    assert np.isinf(model.lowerPositionLimit[[0, 3, 5]]).all()
+    np.testing.assert_array_equal(model.upperEffortLimit, raw.upperEffortLimit)
+    rng = np.random.default_rng(4)
+    data, raw_data = model.createData(), raw.createData()
+    tool = model.getFrameId("j2s6s200_end_effector")
+    for _ in range(5):
+        angles, v, a = rng.uniform(-4, 4, 6), rng.normal(size=6), rng.normal(size=6)
+        q_raw = configuration(raw, angles)
+        np.testing.assert_allclose(
+            pin.rnea(model, data, angles, v, a), pin.rnea(raw, raw_data, q_raw, v, a), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            pin.crba(model, data, angles), pin.crba(raw, raw_data, q_raw), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            pin.computeJointTorqueRegressor(model, data, angles, v, a),
+            pin.computeJointTorqueRegressor(raw, raw_data, q_raw, v, a),
+            atol=1e-12,
+        )
+        pin.framesForwardKinematics(model, data, angles)
+        pin.framesForwardKinematics(raw, raw_data, q_raw)
+        for i in range(model.nframes):
+            np.testing.assert_allclose(
+                data.oMf[i].homogeneous, raw_data.oMf[i].homogeneous, atol=1e-12
+            )
+        np.testing.assert_allclose(
+            pin.computeFrameJacobian(model, data, angles, tool, pin.WORLD),
+            pin.computeFrameJacobian(raw, raw_data, q_raw, tool, pin.WORLD),
+            atol=1e-12,
+        )
+    assert load_model(resolve("kinova")).nq == 6
 
 
 def test_configuration_takes_one_value_per_joint_and_circles_continuous_ones():
-    model = load_model(resolve("kinova"))
+    model = full_model("kinova")
     angles = np.linspace(0.1, 0.6, model.nv)
     q = configuration(model, angles)
     assert q.shape == (model.nq,)

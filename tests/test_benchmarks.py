@@ -229,7 +229,7 @@ def test_arms_readme_table_is_the_committed_run(capsys):
     region = readme.split("<!-- arms-results:start -->\n")[1].split("\n<!-- arms-results:end")[0]
     assert region == table, "rerun: benchmarks/arms.py --load ... --markdown into README"
     cases = json.loads(results.read_text())["cases"]
-    assert set(cases) == set(arms.CASES) | {"kinova"}
+    assert set(cases) == set(arms.CASES)
     for label in arms.CASES:
         assert cases[label]["path_check"] == "passed", label
         assert cases[label]["mass_relative_error_final"] <= arms.MASS_TOLERANCE, label
