@@ -147,7 +147,7 @@ class BuildCache:
 
     def path_report(self, scenario: Scenario, compute: Callable[[], PathReport]) -> PathReport:
         """The path check of the scenario's motion, computed once per distinct motion."""
-        return self._get(self.path_reports, _digest(scenario, PATH_TABLES), compute)
+        return self._get(self.path_reports, motion_digest(scenario), compute)
 
     def owns(self, system: TwoArmSystem) -> bool:
         """Whether ``system`` is one this cache built (so its path check can be shared)."""
@@ -159,6 +159,12 @@ class BuildCache:
                 store.pop(next(iter(store)))
             store[name] = compute()
         return store[name]
+
+
+def motion_digest(scenario: Scenario) -> str:
+    """SHA-256 of what the desired motion depends on (:data:`PATH_TABLES`): two scenarios
+    with one digest have the same path check and the same joint states along the path."""
+    return _digest(scenario, PATH_TABLES)
 
 
 def _digest(scenario: Scenario, tables: tuple[str, ...]) -> str:
@@ -658,6 +664,7 @@ __all__ = [
     "disturbance_pulses",
     "held_joints",
     "leader_reference",
+    "motion_digest",
     "registry_arm",
     "system_from_scenario",
 ]

@@ -179,6 +179,7 @@ def _follower_terms(plant, nominal, s: PathState, K_pp, d_a) -> tuple[np.ndarray
 EQ34_SAMPLES = 101
 _EQ34_CACHED = 256  # scenarios whose check is kept
 _EQ34_CACHE: dict[str, dict[str, Eq34Arm]] = {}
+_PATH_CACHE: dict[str, list[PathState]] = {}  # per desired motion (build.motion_digest)
 
 
 class Eq34Arm(NamedTuple):
@@ -195,9 +196,11 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
     As ``coopctrl bounds`` computes it (:func:`estimate_bounds`), with the plant's true
     parameters in effect at each time (a parameter step counts from its time) against
     the controller's model, Pbar. Eq 34 asks |Omega_2| < 1: where it fails, no robust
-    bound rho of eq 32 exists. Cached per scenario (its digest): a sweep pays once.
+    bound rho of eq 32 exists. Cached per scenario (its digest): a sweep pays once; the
+    joint states along the path (IK, no inertia in them) are cached per desired motion,
+    so a sweep over the object's parameters computes them once.
     """
-    from ..build import leader_reference
+    from ..build import leader_reference, motion_digest
 
     digest = run.scenario.digest()
     if digest in _EQ34_CACHE:
@@ -206,8 +209,12 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
     stepped, step = truth.copy(), run.scenario.object.step
     if step is not None:
         set_parameters(stepped, step.values())
-    reference = leader_reference(run.scenario, nominal, run.object_path)
-    states = path_states(run, np.linspace(0.0, run.duration, samples), reference)
+    motion = f"{motion_digest(run.scenario)}:{samples}"
+    if motion not in _PATH_CACHE:
+        reference = leader_reference(run.scenario, nominal, run.object_path)
+        states = path_states(run, np.linspace(0.0, run.duration, samples), reference)
+        _remember(_PATH_CACHE, motion, states)
+    states = _PATH_CACHE[motion]
     zero_b, zero_a = np.zeros(truth.leader.nv), np.zeros(truth.follower.nv)
     norms: dict[str, list[tuple[float, float]]] = {"leader": [], "follower": []}
     for state in states:
@@ -221,10 +228,15 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
         worst, when = max(values)
         failing = [t for value, t in values if value >= 1.0]
         result[arm] = Eq34Arm(worst, when, failing[0] if failing else None)
-    if len(_EQ34_CACHE) >= _EQ34_CACHED:
-        _EQ34_CACHE.pop(next(iter(_EQ34_CACHE)))  # the oldest
-    _EQ34_CACHE[digest] = result
+    _remember(_EQ34_CACHE, digest, result)
     return result
+
+
+def _remember(cache: dict, key: str, value) -> None:
+    """Keep ``value`` under ``key``, dropping the oldest entry beyond _EQ34_CACHED."""
+    if len(cache) >= _EQ34_CACHED:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 def eq34_warning(check: dict[str, Eq34Arm]) -> str:
