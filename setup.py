@@ -12,12 +12,13 @@ build that recompiles only the edited units keeps its objects in ``build/``:
     .venv/bin/python setup.py build_ext --inplace
 
 (``core/model.cpp`` holds every Pinocchio algorithm and takes most of the time; a law's
-unit recompiles in seconds. A unit is recompiled when it, or any header of ``core/``, is
-newer than its object.)
+unit recompiles in seconds. A unit is recompiled when it, or a header of ``core/`` that it
+includes directly or through another header, is newer than its object.)
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -58,12 +59,28 @@ class BuildPy(build_py):
         shutil.copytree(HERE / "urdf", target, dirs_exist_ok=True)
 
 
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.MULTILINE)
+
+
+def _headers(unit: Path, seen: set[Path] | None = None) -> set[Path]:
+    """The headers of core/ that ``unit`` includes, directly or through another."""
+    seen = set() if seen is None else seen
+    for name in _INCLUDE.findall(unit.read_text()):
+        header = unit.parent / name
+        if header.exists() and header not in seen:
+            seen.add(header)
+            _headers(header, seen)
+    return seen
+
+
 def _stale(obj: str, src: str) -> bool:
-    """Whether a unit's object is older than the unit or than any header of core/."""
+    """Whether a unit's object is older than the unit or than a header of core/ it
+    includes (directly or not): editing one law recompiles the units that use it."""
     if naive_recompile(obj, src):
         return True
-    newest_header = max(path.stat().st_mtime for path in (HERE / "core").glob("*.hpp"))
-    return Path(obj).stat().st_mtime < newest_header
+    headers = _headers(HERE / src) if (HERE / src).exists() else set()
+    newest = max((path.stat().st_mtime for path in headers), default=0.0)
+    return Path(obj).stat().st_mtime < newest
 
 
 ParallelCompile("COOPCTRL_BUILD_JOBS", default=2, needs_recompile=_stale).install()
@@ -84,9 +101,9 @@ setup(
             define_macros=PINOCCHIO_DEFINES,
             cxx_std=17,
             extra_compile_args=["-O3", "-g0"],
-            # Without a C++17 compiler the install goes on without it: coopctrl then runs
-            # the Python loop and says so (coopctrl.compiled). CI requires it to be built.
-            optional=True,
+            # Not optional: every run goes through the core (there is no Python loop to
+            # fall back on), so an install that cannot compile it fails, saying why. The
+            # binary wheel (`pip wheel .`) is the way onto a machine without a compiler.
         )
     ],
     cmdclass={"build_ext": build_ext, "build_py": BuildPy},

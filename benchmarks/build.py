@@ -15,10 +15,12 @@ installs the repaired wheel and its dependencies (binary wheels only) and runs
 to find no ``gcc``, ``g++``, ``c++``, ``cc`` or ``clang``; it passes when the run folder's
 run.json says the compiled loop ran.
 ``incremental``: the developer build, ``python setup.py build_ext --inplace`` with its
-objects in ``build/`` (setup.py recompiles a unit when it or a header of ``core/`` is newer
-than its object), in a clone whose ``build/`` is kept (``--tree``, default a new clone:
-its first build is a full one, timed too); then the rebuild after touching one law's unit
-(``core/follower_law.cpp``) and after touching a header (``core/common.hpp``: every unit).
+objects in ``build/`` (setup.py recompiles a unit when it or a header of ``core/`` it
+includes is newer than its object), in a clone whose ``build/`` is kept (``--tree``,
+default a new clone: its first build is a full one, timed too); then the rebuild after
+touching one law's unit (``core/follower_law.cpp``), a header-only law
+(``core/robust.hpp``: the units that include it) and the header every unit includes
+(``core/common.hpp``).
 The clone's venv comes from ``first-install`` when it ran in this run, else a new one.
 ``first-install``: the README's test set-up, ``python3 -m venv .venv && .venv/bin/pip
 install -e '.[test]'``, in a fresh clone: wall time and the peak of the summed resident
@@ -46,6 +48,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 COMPILERS = ("gcc", "g++", "c++", "cc", "clang", "clang++")
 LAW_UNIT = "core/follower_law.cpp"
+LAW_HEADER = "core/robust.hpp"  # a header-only law: the units that include it
 HEADER = "core/common.hpp"
 
 
@@ -229,7 +232,7 @@ def incremental(tree: Path | None, work: Path, venv_bin: Path | None) -> dict:
     subprocess.run([venv_bin / "pip", "install", "-q", "pybind11", "cmeel-eigen"], check=True)
     command = [str(venv_bin / "python"), "setup.py", "build_ext", "--inplace"]
     result["full"] = _run(command, tree, log=work / "dev-full.log")
-    for name, path in (("law_unit", LAW_UNIT), ("header", HEADER)):
+    for name, path in (("law_unit", LAW_UNIT), ("law_header", LAW_HEADER), ("header", HEADER)):
         (tree / path).touch()
         log = work / f"dev-{name}.log"
         result[name] = {"touched": path, **_run(command, tree, log=log)}

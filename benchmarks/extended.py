@@ -14,14 +14,16 @@ Sections (``--section NAME``, repeatable; default all but ``grid``):
 - ``shipped``: fig2-follower (the other shipped scenarios are in ``paper`` and
   ``spatial``): nothing diverges where adaptive-robust does not.
 - ``noise``: fig2 and fig3 with force-sensor noise of 0.03 N / 0.003 N m standard
-  deviation (seeded, added to the measured wrench only: the measured rate stays the
-  plant's), errors against the plant's TRUE wrench; three seeds.
+  deviation (the scenario's ``uncertainty.force_noise``, ``torque_noise`` and ``seed``:
+  added to the measured wrench by the core; the measured rate stays the plant's), errors
+  against the plant's TRUE wrench, which the log keeps; three seeds.
 - ``grid``: the 5 x 5 estimation grid is ``benchmarks/estimation.py --controller
   extended`` (116 runs); this script does not repeat it.
 
 Every run counts the logged estimates that are not physically consistent
 (:func:`coopctrl.control.consistency.consistency_violations`) and the periods in which
-the projection acted. All runs use the Python loop (``extended`` runs nowhere else).
+the projection acted. ``extended`` runs in the core's loop with its ``step`` called back
+in Python (coopctrl.compiled.controller_in_python).
 
 ``--figure DIR`` also runs fig2 and fig3 with both controllers once more and writes
 ``DIR/extended_vs_adaptive_robust.png``: force errors, position errors and estimates of
@@ -48,13 +50,12 @@ from _common import command_line, load_json, machine, parallel_map, results_pars
 from coopctrl.build import build_run
 from coopctrl.control.consistency import consistency_violations
 from coopctrl.metrics import compute_metrics
-from coopctrl.plant import Measurement
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
 CONTROLLERS = ("adaptive-robust", "extended")
-#: Force-sensor noise standard deviation per wrench component: 1 % of the 3 N squeeze.
-NOISE = {"planar": (0.03, 0.03, 0.003), "spatial": (0.03,) * 3 + (0.003,) * 3}
+#: Force-sensor noise standard deviation [N, N m] per component: 1 % of the 3 N squeeze.
+NOISE = ("uncertainty.force_noise=0.03", "uncertainty.torque_noise=0.003")
 SEEDS = (0, 1, 2)
 #: Objects off the grid (mass [kg], Izz [kg m^2]); Izz about 0.15 m^2 times the mass.
 OFF_GRID = ((1.5, 0.225), (2.5, 0.4), (7.0, 1.0), (25.0, 5.0), (50.0, 7.5), (60.0, 9.0))
@@ -116,29 +117,9 @@ def _plan(sections: Sequence[str]) -> list[dict[str, Any]]:
         for case in ("fig2", "fig3"):
             for controller in CONTROLLERS:
                 for seed in SEEDS:
-                    add("noise", f"{case} noise", case, controller, (), seed)
+                    seeded = (*NOISE, f"uncertainty.seed={seed}")
+                    add("noise", f"{case} noise", case, controller, seeded, seed)
     return plan
-
-
-def _noisy(plant, sigma: np.ndarray, seed: int, true_wrench: list) -> None:
-    """Make ``plant.measure`` add seeded Gaussian noise to the wrench it reports."""
-    rng = np.random.default_rng(seed)
-    measure = plant.measure
-
-    def noisy_measure() -> Measurement:
-        m = measure()
-        true_wrench.append(m.wrench.copy())
-        return Measurement(
-            m.t,
-            m.q_leader,
-            m.v_leader,
-            m.q_follower,
-            m.v_follower,
-            m.wrench + sigma * rng.standard_normal(len(sigma)),
-            m.wrench_rate,
-        )
-
-    plant.measure = noisy_measure
 
 
 def measure(item: dict[str, Any]) -> dict[str, Any]:
@@ -147,9 +128,6 @@ def measure(item: dict[str, Any]) -> dict[str, Any]:
     config = load_scenario(item["case"], item["overrides"])
     run = build_run(config, item["controller"])
     task = run.plant.system.task
-    true_wrench: list[np.ndarray] = []
-    if item["seed"] is not None:
-        _noisy(run.plant, np.array(NOISE[task.name]), item["seed"], true_wrench)
     start = time.perf_counter()
     log = simulate(run.plant, run.controller, run.duration)
     wall = time.perf_counter() - start
@@ -161,8 +139,6 @@ def measure(item: dict[str, Any]) -> dict[str, Any]:
     signals["object_pose_desired"] = np.array(
         [run.object_path.evaluate(t)[0] for t in signals["t"]]
     )
-    if true_wrench:
-        signals["wrench"] = np.array(true_wrench[: len(signals["t"])])
     names = list(run.controller.parameters.names)
     metrics = compute_metrics(signals, names, task.wrench_labels, False, task)
     t, estimate, truth = signals["t"], signals["estimate"], signals["true_parameters"]
@@ -200,7 +176,7 @@ def measure(item: dict[str, Any]) -> dict[str, Any]:
             run.controller.parameters, run.controller.system, estimate
         ),
         projections=getattr(run.controller.law, "projections", None),
-        true_wrench=bool(true_wrench),
+        true_wrench=True,  # the log keeps the plant's wrench, whatever the sensor reported
     )
     return result
 

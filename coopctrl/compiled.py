@@ -156,8 +156,13 @@ def controller_in_python(controller: object) -> str | None:
 
 
 def overridden(value: object, kind: type) -> list[str]:
-    """The methods of ``kind`` that ``value``'s class (a subclass of ``kind``) redefines."""
-    names: list[str] = []
+    """The methods of ``kind`` that ``value``'s class (a subclass of ``kind``) redefines,
+    or that ``value`` itself shadows with an attribute (``plant.measure = my_measure``)."""
+    names: list[str] = [
+        name
+        for name, attribute in getattr(value, "__dict__", {}).items()
+        if not name.startswith("__") and callable(getattr(kind, name, None)) and callable(attribute)
+    ]
     for cls in type(value).__mro__:
         if cls is kind:
             break

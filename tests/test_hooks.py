@@ -231,6 +231,28 @@ def test_a_foreign_plant_that_reports_its_truth_has_it_logged():
     assert log.arrays()["eq34"].shape == (50, 2)
 
 
+def test_a_method_replaced_on_the_instance_is_called_back_too():
+    """``plant.measure = ...`` on coopctrl's own plant: the core drives the plant through
+    the replacement (it does not silently use its own measure)."""
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    measure, bias = run.plant.measure, np.array([0.5, 0.0, 0.0])
+
+    def biased() -> Measurement:
+        m = measure()
+        return Measurement(
+            m.t, m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench + bias,
+            m.wrench_rate,
+        )  # fmt: skip
+
+    run.plant.measure = biased
+    assert "overrides measure" in compiled.plant_in_python(run.plant)
+    log = simulate(run.plant, run.controller, 0.01)
+    assert any("measure" in item for item in log.python)
+    own = build_run(load_scenario("fig2"), "adaptive-robust")
+    plain = simulate(own.plant, own.controller, 0.01).arrays()["wrench"]
+    np.testing.assert_allclose(log.arrays()["wrench"][0] - plain[0], bias, atol=1e-12)
+
+
 def test_a_foreign_plant_that_diverges_stops_the_run_and_says_so():
     run = build_run(load_scenario("fig2"), "adaptive-robust")
     log = simulate(MinimalPlant(run.plant, fail_at=0.02), run.controller, 0.1)
