@@ -654,6 +654,44 @@ def eq34_evaluator(prepared: Prepared, stiffness: np.ndarray):
     return evaluate
 
 
+_EQ34_TWINS: dict[int, tuple] = {}  # id(system) -> (system, its arms' twins)
+
+
+def _eq34_twins(system) -> tuple:
+    """The leader's and the follower's twins (the follower's tool frame first) of a system,
+    kept for the last few systems asked for."""
+    key = id(system)
+    if key not in _EQ34_TWINS:
+        if len(_EQ34_TWINS) >= 16:
+            _EQ34_TWINS.pop(next(iter(_EQ34_TWINS)))
+        follower = system.follower
+        _EQ34_TWINS[key] = (
+            system,
+            arm_model(system.leader.model, []),
+            arm_model(follower.model, [follower.tool_frame_id]),
+        )
+    return _EQ34_TWINS[key][1:]
+
+
+def eq34_norms(truth, nominal, stiffness, q_leader: np.ndarray, q_follower: np.ndarray):
+    """|Omega_2| of eq 34 (columns leader, follower) at rows of joint positions, the true
+    system ``truth`` against the controller's ``nominal``, by the core (``core/monitor``):
+    what :func:`eq34_evaluator` computes after a run, for states given ahead of one."""
+    true_leader, true_follower = _eq34_twins(truth)
+    nominal_leader, nominal_follower = _eq34_twins(nominal)
+    return _loop.eq34(
+        true_leader,
+        nominal_leader,
+        true_follower,
+        nominal_follower,
+        0,
+        bool(nominal.task.nonlinear_rate),
+        np.asarray(stiffness, dtype=float),
+        np.ascontiguousarray(q_leader, dtype=float),
+        np.ascontiguousarray(q_follower, dtype=float),
+    )
+
+
 def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> None:
     """Leave the Python objects where the run ended: the plant's state and time (a plant
     driven through Python is there already), Phat, and the leader reference's warm start

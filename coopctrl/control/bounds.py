@@ -201,6 +201,7 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
     so a sweep over the object's parameters computes them once.
     """
     from ..build import leader_reference, motion_digest
+    from ..compiled import eq34_norms
 
     digest = run.scenario.digest()
     if digest in _EQ34_CACHE:
@@ -215,14 +216,18 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
         states = path_states(run, np.linspace(0.0, run.duration, samples), reference)
         _remember(_PATH_CACHE, motion, states)
     states = _PATH_CACHE[motion]
-    zero_b, zero_a = np.zeros(truth.leader.nv), np.zeros(truth.follower.nv)
-    norms: dict[str, list[tuple[float, float]]] = {"leader": [], "follower": []}
-    for state in states:
-        plant = stepped if step is not None and state.t >= step.t else truth
-        omega_b, _ = _leader_terms(plant, nominal, state, zero_b)
-        omega_a, _ = _follower_terms(plant, nominal, state, run.plant.stiffness, zero_a)
-        norms["leader"].append((float(np.linalg.norm(omega_b, 2)), state.t))
-        norms["follower"].append((float(np.linalg.norm(omega_a, 2)), state.t))
+    times = np.array([state.t for state in states])
+    q_b = np.array([state.q_b for state in states])
+    q_a = np.array([state.q_a for state in states])
+    after = times >= step.t if step is not None else np.zeros(len(times), dtype=bool)
+    omega = np.empty((len(times), 2))
+    for rows, plant in ((~after, truth), (after, stepped)):
+        if rows.any():
+            omega[rows] = eq34_norms(plant, nominal, run.plant.stiffness, q_b[rows], q_a[rows])
+    norms = {
+        arm: [(float(value), float(t)) for value, t in zip(omega[:, column], times, strict=True)]
+        for column, arm in enumerate(("leader", "follower"))
+    }
     result = {}
     for arm, values in norms.items():
         worst, when = max(values)
