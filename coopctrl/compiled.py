@@ -363,13 +363,11 @@ def _free_joints(reference) -> list[int]:
 
 
 def _clock(start: float, step: float, count: int) -> np.ndarray:
-    """start, start + step, (start + step) + step, ...: the plant's clock, ``count`` times."""
-    times = [start]
-    t = start
-    for _ in range(count - 1):
-        t += step
-        times.append(t)
-    return np.array(times)
+    """start, start + step, (start + step) + step, ...: the plant's clock, ``count`` times
+    (numpy's cumsum adds in order, so each time has the bits of ``t += step``)."""
+    increments = np.full(max(count, 1), float(step))
+    increments[0] = start
+    return np.cumsum(increments)
 
 
 def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):

@@ -5,6 +5,7 @@
 #include <Eigen/LU>
 #include <Eigen/SVD>
 
+#include <algorithm>
 #include <cmath>
 
 namespace coopctrl
@@ -190,6 +191,12 @@ namespace coopctrl
 
   double spectral_norm(const MatX & M)
   {
-    return Eigen::JacobiSVD<MatX>(M).singularValues()[0];
+    // The largest singular value as the root of M^T M's largest eigenvalue: a symmetric
+    // eigenvalue problem of the small size here is several times cheaper than a Jacobi SVD,
+    // and the largest value keeps full relative accuracy (its error is eps |M|^2).
+    const MatX gram = M.transpose() * M;
+    const double largest =
+      Eigen::SelfAdjointEigenSolver<MatX>(gram, Eigen::EigenvaluesOnly).eigenvalues().maxCoeff();
+    return std::sqrt(std::max(largest, 0.0));
   }
 } // namespace coopctrl

@@ -176,7 +176,8 @@ def test_a_run_can_go_on_in_the_other_loop():
     first = run_loop("compiled", split.plant, split.controller, 0.2)
     assert split.plant.time == pytest.approx(0.2, abs=1e-12)
     reference = split.controller.leader_reference
-    assert reference._solution is not None and len(reference._recent) == 4  # its warm start
+    solution, recent = reference.warm_start()
+    assert solution is not None and len(recent) == 4  # the IK's warm start came back
     second = run_loop("python", split.plant, split.controller, 0.2)
     for name in ("q_leader", "v_follower", "wrench", "estimate", "tau_follower"):
         joined = np.concatenate([first.arrays()[name], second.arrays()[name]])
@@ -347,10 +348,9 @@ def test_the_after_run_batches_match_python(case):
     )
     monitor = TruthMonitor(run.plant, run.controller)
     evaluate = compiled.eq34_evaluator(prepared, run.plant.stiffness)
-    truth = run.plant.system
     np.testing.assert_allclose(
-        evaluate(truth, q_b[::10], q_a[::10]),
-        monitor._eq34(truth, q_b[::10], q_a[::10]),
+        monitor.eq34_rows(q_b, q_a, evaluate),  # the core's
+        monitor.eq34_rows(q_b, q_a),  # Python's
         rtol=1e-9,
         atol=1e-12,
     )
