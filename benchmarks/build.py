@@ -233,6 +233,9 @@ def incremental(tree: Path | None, work: Path, venv_bin: Path | None) -> dict:
     command = [str(venv_bin / "python"), "setup.py", "build_ext", "--inplace"]
     result["full"] = _run(command, tree, log=work / "dev-full.log")
     for name, path in (("law_unit", LAW_UNIT), ("law_header", LAW_HEADER), ("header", HEADER)):
+        # distutils compares whole seconds (dep_util.newer_group): an edit in the same
+        # second as the last link would look older than the extension.
+        time.sleep(1.1)
         (tree / path).touch()
         log = work / f"dev-{name}.log"
         result[name] = {"touched": path, **_run(command, tree, log=log)}
@@ -289,6 +292,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"build check failed: {error}", file=sys.stderr)
         return 1
     if args.save:
+        if args.save.exists():  # what was not measured now keeps its earlier record
+            kept = json.loads(args.save.read_text())
+            for name in ("first_install", "incremental", "wheel"):
+                if name in kept and name not in results:
+                    results[name] = kept[name] | {"date": kept.get("date")}
         args.save.parent.mkdir(parents=True, exist_ok=True)
         args.save.write_text(json.dumps(results, indent=2) + "\n")
         print(f"saved -> {args.save}", file=sys.stderr)

@@ -98,7 +98,8 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="NAME=LOW:HIGH",
-        help="range of a true parameter, e.g. --range object.mass=15:25 (repeatable)",
+        help="range of a true parameter, e.g. --range object.mass=15:25 (repeatable;"
+        " default: the scenario's [parameter_box])",
     )
     bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
@@ -404,6 +405,8 @@ def _bounds(scenario, args: argparse.Namespace) -> int:
             raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH")
     if args.samples < 2:
         raise CoopCtrlError(f"--samples must be >= 2, got {args.samples}")
+    if not ranges:  # the scenario's own box, if it states one
+        ranges = scenario.parameter_box.ranges()
     result = estimate_bounds(scenario, ranges, samples=args.samples, budget=_budget(args))
     period = scenario.control_period
     for arm, bounds in result.items():

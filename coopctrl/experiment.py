@@ -22,7 +22,7 @@ from . import budget as sizes
 from .budget import Budget
 from .build import BuildCache, Run, build_run, system_from_scenario
 from .control import CONTROLLERS
-from .control.bounds import eq34_along_path, eq34_warning
+from .control.bounds import eq33_report, eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
@@ -318,6 +318,8 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
         nb = controller.system.leader.nv
         na = controller.system.task.dim
         position, force = controller.position_gains, controller.force_gains
+        robust = {"leader": controller.robust_leader, "follower": controller.robust_follower}
+        eq33 = summary["eq33"] = eq33_report(run.scenario, robust)
         regions = {}
         for arm, rows, gains, K_d, K_p in (
             ("leader", slice(0, nb), controller.robust_leader, position.K_db, position.K_pb),
@@ -327,10 +329,13 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
             inside = (np.linalg.norm(signals["X"][:, rows], axis=1) <= region.eta_x) & (
                 np.linalg.norm(signals["Y"][:, rows], axis=1) <= region.eta_y
             )
+            guaranteed = bool(eq33.get(arm, {}).get("satisfied", False))
             regions[arm] = {
                 "eta_x": region.eta_x,
                 "eta_y": region.eta_y,
                 "fraction_of_time_inside": float(inside.mean()),
+                # Eq 37 bounds the error only where the gains meet eq 33 (metrics eq33).
+                "guaranteed": guaranteed,
             }
         summary["ellipsoid_eq37"] = regions
     return summary

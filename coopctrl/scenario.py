@@ -488,6 +488,43 @@ class UncertaintyTable(Table):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ParameterBoxTable(Table):
+    DOC = (
+        "A box of true parameters the robust gains must cover (eq 33): metrics.json says"
+        " whether they do, and eq 37's region is called guaranteed only then."
+    )
+
+    parameters: tuple[str, ...] = key(
+        Names(), (), doc="parameter names: object.mass, object.Izz, ... (none: no box)"
+    )
+    low: tuple[float, ...] = key(Vector(POSITIVE), (), doc="each parameter's lowest true value")
+    high: tuple[float, ...] = key(Vector(POSITIVE), (), doc="each parameter's highest true value")
+    samples: int = key(Number(2, integer=True), 40, doc="points along the motion (coopctrl bounds)")
+
+    def check(self, where: str) -> None:
+        count = len(self.parameters)
+        for name in ("low", "high"):
+            if len(getattr(self, name)) != count:
+                raise ScenarioValueError(
+                    f"{where}{name}",
+                    list(getattr(self, name)),
+                    f"{numbers(count)} (one per parameter)",
+                )
+        for name, low, high in zip(self.parameters, self.low, self.high, strict=True):
+            if not low <= high:
+                raise ScenarioValueError(
+                    f"{where}high", list(self.high), f"for {name}, at least low ({low:g})"
+                )
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """{name: (low, high)}, as :func:`coopctrl.control.bounds.estimate_bounds` takes."""
+        return {
+            name: (low, high)
+            for name, low, high in zip(self.parameters, self.low, self.high, strict=True)
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scenario(Table):
     """A whole scenario (see the module docstring); build a run with ``build_run``."""
 
@@ -512,6 +549,7 @@ class Scenario(Table):
     extended: ExtendedTable = table(ExtendedTable)
     path_check: PathCheckTable = table(PathCheckTable)
     uncertainty: UncertaintyTable = table(UncertaintyTable)
+    parameter_box: ParameterBoxTable = table(ParameterBoxTable)
     disturbance: tuple[DisturbanceTable, ...] = tables(DisturbanceTable)
 
     def check(self, where: str) -> None:

@@ -70,3 +70,61 @@ def test_run_metrics_hold_lyapunov_and_ellipsoid(tmp_path):
         assert region["eta_x"] > 0 and 0 <= region["fraction_of_time_inside"] <= 1
     signals = np.load(tmp_path / "trajectory.npz")
     assert signals["lyapunov"].shape == signals["t"].shape
+
+
+BOX = [
+    'parameter_box.parameters=["object.mass", "object.Izz"]',
+    "parameter_box.low=[19.0, 2.8]",
+    "parameter_box.high=[21.0, 3.2]",
+    "parameter_box.samples=8",
+    "estimate.initial=[20.0, 3.0]",  # Pbar inside the box: eq 34 holds
+]
+
+
+def _gains(arm: str, bounds, factor: float) -> list[str]:
+    """``robust.ARM.b1..b3`` set to ``factor`` times what eq 33 asks (at least 1e-6)."""
+    need = (bounds[arm].b1, bounds[arm].b2, bounds[arm].b3)
+    return [f"robust.{arm}.b{k}={float(max(factor * b, 1e-6))!r}" for k, b in enumerate(need, 1)]
+
+
+def test_eq37_is_called_guaranteed_only_where_the_gains_meet_eq33_over_the_box():
+    """With the box's b1..b3 (from eq 32-33 at its corners) raised 10 %, metrics.json
+    calls eq 37's region guaranteed; with the leader's lowered 10 %, not the leader's."""
+    from coopctrl.control.bounds import box_bounds
+
+    bounds = box_bounds(load_scenario("fig2", BOX))
+    assert bounds["leader"].eq34_max < 1 and bounds["leader"].b1 > 0
+    above = _gains("leader", bounds, 1.1) + _gains("follower", bounds, 1.1)
+    met = execute(load_scenario("fig2", BOX + above), "adaptive-robust", None, figures=False,
+                  duration=0.05).metrics  # fmt: skip
+    assert met["eq33"]["leader"]["satisfied"] and met["eq33"]["follower"]["satisfied"]
+    assert met["eq33"]["box"] == {"object.mass": [19.0, 21.0], "object.Izz": [2.8, 3.2]}
+    assert all(met["ellipsoid_eq37"][arm]["guaranteed"] for arm in ("leader", "follower"))
+    below = _gains("leader", bounds, 0.9) + _gains("follower", bounds, 1.1)
+    short = execute(load_scenario("fig2", BOX + below), "adaptive-robust", None, figures=False,
+                    duration=0.05).metrics  # fmt: skip
+    assert not short["eq33"]["leader"]["satisfied"] and short["eq33"]["follower"]["satisfied"]
+    assert not short["ellipsoid_eq37"]["leader"]["guaranteed"]
+
+
+def test_without_a_box_eq37_is_not_a_guarantee_and_a_box_where_eq34_fails_says_so():
+    plain = execute(load_scenario("fig2"), "adaptive-robust", None, figures=False, duration=0.05)
+    assert (
+        plain.metrics["eq33"]["box"] is None
+        and "no [parameter_box]" in (plain.metrics["eq33"]["reason"])
+    )
+    assert not plain.metrics["ellipsoid_eq37"]["leader"]["guaranteed"]
+    wide = [*BOX[:1], "parameter_box.low=[5.0, 1.0]", "parameter_box.high=[40.0, 6.0]"]
+    failing = execute(load_scenario("fig2", wide), "robust", None, figures=False, duration=0.05)
+    leader = failing.metrics["eq33"]["leader"]
+    assert leader["eq34_max"] >= 1 and leader["required"] is None and not leader["satisfied"]
+    assert "eq 34 fails" in leader["reason"]
+
+
+def test_the_box_bounds_are_computed_once_for_truths_inside_the_box():
+    from coopctrl.control.bounds import box_bounds
+
+    first = box_bounds(load_scenario("fig2", [*BOX, "object.mass=19.5"]))
+    again = box_bounds(load_scenario("fig2", [*BOX, "object.mass=20.5", "object.Izz=3.1"]))
+    other = box_bounds(load_scenario("fig2", [*BOX, "gains.K_pb=12.0"]))
+    assert again is first and other is not first

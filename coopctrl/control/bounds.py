@@ -17,7 +17,9 @@ In space the same formulas hold with 6-D twists; a redundant follower uses J^+ f
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -31,6 +33,7 @@ from ..kinematics import joint_rates, solve_ik
 from ..model import invert_jacobian
 from ..parameters import set_parameters
 from ..scenario import Scenario
+from .gains import RobustGains
 
 if TYPE_CHECKING:
     from ..build import Run
@@ -235,6 +238,67 @@ def eq34_along_path(run: Run, samples: int = EQ34_SAMPLES) -> dict[str, Eq34Arm]
         result[arm] = Eq34Arm(worst, when, failing[0] if failing else None)
     _remember(_EQ34_CACHE, digest, result)
     return result
+
+
+_EQ33_CACHE: dict[str, dict[str, RobustBounds]] = {}
+
+
+def box_bounds(scenario: Scenario) -> dict[str, RobustBounds] | None:
+    """b1..b3 that eq 33 asks over the scenario's ``[parameter_box]`` (None: no box).
+
+    :func:`estimate_bounds` over the box's corners and ``samples`` points of the motion.
+    Cached per scenario with the box's own parameters left out of ``[object]``: the
+    truth inside the box does not change the bounds, so the runs of a sweep over the
+    object's parameters within one box pay once.
+    """
+    box = scenario.parameter_box
+    if not box.parameters:
+        return None
+    data = scenario.as_dict()
+    covered = {name.removeprefix("object.") for name in box.parameters}
+    thing = dict(data.get("object") or {})
+    if isinstance(thing.get("step"), dict):
+        thing["step"] = {k: v for k, v in thing["step"].items() if k not in covered}
+    data["object"] = {k: v for k, v in thing.items() if k not in covered}
+    for label in ("name", "description", "uncertainty", "path_check"):
+        data.pop(label, None)
+    digest = hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+    if digest not in _EQ33_CACHE:
+        found = estimate_bounds(scenario, box.ranges(), samples=box.samples)
+        _remember(_EQ33_CACHE, digest, found)
+    return _EQ33_CACHE[digest]
+
+
+def eq33_report(scenario: Scenario, robust: dict[str, RobustGains]) -> dict:
+    """Whether the robust gains in use (by arm) meet eq 33 over the scenario's box: per
+    arm the required and the used b1..b3, the largest |Omega_2| met (eq 34) and
+    ``satisfied`` (every b at least the required one and eq 34 holding). Without a box,
+    ``box`` is None and ``reason`` says so."""
+    found = box_bounds(scenario)
+    if found is None:
+        return {
+            "box": None,
+            "reason": "the scenario states no [parameter_box]: the robust gains are not"
+            " checked against eq 33, and eq 37's region is not a guarantee",
+        }
+    report: dict = {
+        "box": {name: list(span) for name, span in scenario.parameter_box.ranges().items()},
+        "samples": scenario.parameter_box.samples,
+    }
+    for arm, gains in robust.items():
+        need = found[arm]
+        used = {"b1": gains.b1, "b2": gains.b2, "b3": gains.b3}
+        holds = need.eq34_max < 1.0  # else no finite b1..b3 exist (eq 32)
+        required = {"b1": need.b1, "b2": need.b2, "b3": need.b3} if holds else None
+        report[arm] = {
+            "required": required,
+            "in_use": used,
+            "eq34_max": need.eq34_max,
+            "satisfied": bool(holds and all(used[b] >= required[b] for b in used)),
+        }
+        if not holds:
+            report[arm]["reason"] = "eq 34 fails in the box: no finite b1..b3 exist"
+    return report
 
 
 def _remember(cache: dict, key: str, value) -> None:
