@@ -30,6 +30,7 @@ from .errors import (
     StateError,
 )
 from .robots import RobotDescription, dual_arm, load_model, portable_spec, resolve
+from .runio import write_text
 from .taskspace import TaskSpace, task_space
 
 
@@ -610,7 +611,8 @@ def _restored(spec: str, text: str | None) -> str:
     folder = Path(tempfile.gettempdir()) / "coopctrl-urdf"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{hashlib.sha256(text.encode()).hexdigest()[:16]}-{Path(spec).name}"
-    path.write_text(text)
+    if not path.is_file() or path.read_text() != text:
+        write_text(path, text)  # whole: another process may restore the same file
     return str(path)
 
 

@@ -35,3 +35,28 @@ def test_panda_fingers_are_locked():
     model = load_model(resolve("panda"))
     assert model.nq == model.nv == 7
     assert model.existFrame("panda_hand_tcp")
+
+
+def _make_and_read(folder: str) -> int:
+    """Make the same box 200 times and read it back each time; the reads that were whole."""
+    from coopctrl.objects import box_urdf
+
+    whole = 0
+    for _ in range(200):
+        path = box_urdf([0.3, 0.2, 0.2], 4.0, folder=folder)
+        whole += path.read_text().rstrip().endswith("</robot>")
+    return whole
+
+
+def test_processes_making_the_same_box_never_read_half_a_file(tmp_path):
+    """Box URDFs are named by their content and written whole (renamed into place), so
+    two processes that make one box at once (pytest-xdist workers, sweep workers) each
+    read the whole file."""
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        counts = pool.map(_make_and_read, [str(tmp_path)] * 4)
+    assert counts == [200] * 4
+    assert [p.name for p in tmp_path.iterdir()] == [
+        next(tmp_path.glob("box-*.urdf")).name
+    ]  # one file, no temporary left
