@@ -128,6 +128,27 @@ def parallel_map(function: Callable[[T], R], items: Iterable[T], jobs: int) -> l
             return results
 
 
+class InterfacePlant:
+    """coopctrl's plant behind PlantInterface alone (time, measure, step), so that the core
+    drives its Python measure and step as it would a foreign plant's; with
+    ``report_truth`` it also reports the plant's true system and K_pp."""
+
+    def __init__(self, plant, *, report_truth: bool = False) -> None:
+        self.plant = plant
+        if report_truth:
+            self.system, self.stiffness = plant.system, plant.stiffness
+
+    @property
+    def time(self) -> float:
+        return self.plant.time
+
+    def measure(self):
+        return self.plant.measure()
+
+    def step(self, tau_leader, tau_follower, duration) -> None:
+        self.plant.step(tau_leader, tau_follower, duration)
+
+
 def summarize(values: Sequence[float]) -> dict[str, float | int]:
     """n, median, p95, min, max and total of ``values`` (mink's benchmark summary)."""
     ordered = sorted(values)

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import InterfacePlant
 
 from coopctrl.build import build_run
 from coopctrl.control import CooperativeController
@@ -63,23 +64,6 @@ class PythonStep(CooperativeController):
         return super().step(m)
 
 
-class MinimalPlant:
-    """PlantInterface only, wrapping coopctrl's Python plant."""
-
-    def __init__(self, inner) -> None:
-        self.inner = inner
-
-    @property
-    def time(self) -> float:
-        return self.inner.time
-
-    def measure(self):
-        return self.inner.measure()
-
-    def step(self, tau_leader, tau_follower, duration) -> None:
-        self.inner.step(tau_leader, tau_follower, duration)
-
-
 def _as(value, variant: type):
     copied = object.__new__(variant)
     copied.__dict__.update(value.__dict__)
@@ -95,7 +79,7 @@ def _case(name: str, duration: float) -> float:
     elif name == "robust_term":
         controller = _as(controller, PythonRobust)
     elif name == "foreign_plant":
-        plant = MinimalPlant(plant)
+        plant = InterfacePlant(plant)  # PlantInterface only, no truth
     elif name == "controller_step":
         controller = _as(controller, PythonStep)
     start = time.perf_counter()

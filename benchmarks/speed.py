@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from _common import InterfacePlant
 
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
@@ -278,24 +279,6 @@ class _PythonStep(CooperativeController):
         return super().step(m)
 
 
-class _PythonPlant:
-    """coopctrl's plant behind PlantInterface: the core drives its Python measure and
-    step (the truth still reported)."""
-
-    def __init__(self, plant) -> None:
-        self.plant, self.system, self.stiffness = plant, plant.system, plant.stiffness
-
-    @property
-    def time(self) -> float:
-        return self.plant.time
-
-    def measure(self):
-        return self.plant.measure()
-
-    def step(self, tau_leader, tau_follower, duration) -> None:
-        self.plant.step(tau_leader, tau_follower, duration)
-
-
 def _loop_of(run, engine: str):
     """The plant and controller to simulate: ``"compiled"`` coopctrl's own (all in the
     core); ``"python"`` both called back, every step in Python (what the Python loop,
@@ -304,7 +287,7 @@ def _loop_of(run, engine: str):
         return run.plant, run.controller
     controller = object.__new__(_PythonStep)
     controller.__dict__.update(run.controller.__dict__)
-    return _PythonPlant(run.plant), controller
+    return InterfacePlant(run.plant, report_truth=True), controller
 
 
 def _run_case(config: dict, engine: str):

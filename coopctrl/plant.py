@@ -40,7 +40,7 @@ _MEASURED = ("q_leader", "v_leader", "q_follower", "v_follower", "wrench", "wren
 
 
 class _Sensor(NamedTuple):
-    """What the plant knows of the sensor at one state (see :meth:`SimulatedPlant._sense`)."""
+    """What the plant knows of the sensor at one state: its wrench, the Jacobians' difference."""
 
     wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
     relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]

@@ -72,10 +72,18 @@ def test_quick_run_prints_the_table(quick) -> None:
     assert "compiled loop" in table and "call / floor" in table
 
 
-def test_compare_prints_the_change(quick, capsys) -> None:
+def _speed_module():
+    """benchmarks/speed.py as a module (its folder on sys.path, for _common)."""
+    if str(SCRIPT.parent) not in sys.path:
+        sys.path.insert(0, str(SCRIPT.parent))
     spec = importlib.util.spec_from_file_location("speed", SCRIPT)
     speed = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(speed)
+    return speed
+
+
+def test_compare_prints_the_change(quick, capsys) -> None:
+    speed = _speed_module()
     results, _ = quick
     speed.print_comparison(results, results)
     printed = capsys.readouterr().out
@@ -110,9 +118,7 @@ def _count_pinocchio_calls(monkeypatch, run_calls) -> dict[str, float]:
 
 def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None:
     # The floor's docstring lists them; this keeps that list true of the loop.
-    spec = importlib.util.spec_from_file_location("speed", SCRIPT)
-    speed = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(speed)
+    speed = _speed_module()
     from coopctrl.build import build_run
     from coopctrl.scenario import load_scenario
 
