@@ -154,6 +154,9 @@ namespace coopctrl
         arm.rnea(q, v, zero);
       for (long long i = 0; i < count[kAba]; ++i)
         arm.aba(q, v, zero);
+      const FrameWrench none{frame, SE3::Identity(), Vec6::Zero()};
+      for (long long i = 0; i < count[kAbaWrenches]; ++i)
+        arm.aba(q, v, zero, &none, 1);
       for (long long i = 0; i < count[kRegressor]; ++i)
         arm.regressor(q, v, zero);
       for (long long i = 0; i < count[kMinverse]; ++i)

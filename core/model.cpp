@@ -90,7 +90,8 @@ namespace coopctrl
     "computeJointTorqueRegressor",
     "computeMinverse",
     "crba",
-    "forwardKinematics"};
+    "forwardKinematics",
+    "aba+fext"};
 
   struct ArmModel::Impl
   {
@@ -98,6 +99,7 @@ namespace coopctrl
     Data data;
     std::vector<pin::FrameIndex> frames;
     MatX symmetric; // inverse_inertia / inertia output
+    PINOCCHIO_ALIGNED_STD_VECTOR(pin::Force) fext; // aba's external forces, one per joint
   };
 
   namespace
@@ -161,6 +163,7 @@ namespace coopctrl
                      pin::OP_FRAME)));
     }
     impl_->data = Data(model);
+    impl_->fext.assign(model.njoints, pin::Force::Zero());
     impl_->symmetric = MatX::Zero(model.nv, model.nv);
   }
 
@@ -245,6 +248,26 @@ namespace coopctrl
   {
     ++calls[kAba];
     return pin::aba(impl_->model, impl_->data, q, v, tau, pin::Convention::WORLD);
+  }
+
+  const VecX & ArmModel::aba(
+    const VecRef & q, const VecRef & v, const VecRef & tau, const FrameWrench * wrenches,
+    int count)
+  {
+    ++calls[kAbaWrenches];
+    Impl & impl = *impl_;
+    for (pin::Force & f : impl.fext)
+      f.setZero();
+    for (int k = 0; k < count; ++k)
+    {
+      // [f; m] at the frame's origin in world axes -> the frame's axes -> its joint's frame.
+      const Model::Frame & frame = impl.model.frames[(pin::FrameIndex)wrenches[k].frame];
+      const Mat3 & R = wrenches[k].placement.rotation();
+      const pin::Force in_frame(
+        R.transpose() * wrenches[k].wrench.head<3>(), R.transpose() * wrenches[k].wrench.tail<3>());
+      impl.fext[frame.parentJoint] += frame.placement.act(in_frame);
+    }
+    return pin::aba(impl.model, impl.data, q, v, tau, impl.fext, pin::Convention::WORLD);
   }
 
   const MatX & ArmModel::regressor(const VecRef & q, const VecRef & v, const VecRef & a)

@@ -36,6 +36,7 @@ namespace coopctrl
     kMinverse,        // computeMinverse
     kCrba,
     kForwardKinematics,
+    kAbaWrenches,     // aba under external wrenches (WORLD convention)
     kCallKinds
   };
   extern const char * const kCallNames[kCallKinds];
@@ -48,6 +49,15 @@ namespace coopctrl
     int parent;
     Vec3 axis;
     SE3 placement;
+  };
+
+  /// An external wrench on a model: [f; m] at a frame's origin, in world axes, with the
+  /// frame's placement at the joint positions of the call.
+  struct FrameWrench
+  {
+    int frame;
+    SE3 placement;
+    Vec6 wrench;
   };
 
   class ArmModel
@@ -85,6 +95,12 @@ namespace coopctrl
     void frame_jacobian_rate(int frame, Mat6X & J_dot);
     const VecX & rnea(const VecRef & q, const VecRef & v, const VecRef & a);
     const VecX & aba(const VecRef & q, const VecRef & v, const VecRef & tau);
+    /// qdd under tau and ``count`` external wrenches: H qdd + C = tau + sum J_k^T W_k, J_k the
+    /// LOCAL_WORLD_ALIGNED Jacobian of wrench k's frame, computed without any Jacobian
+    /// (Pinocchio's fext, one force per joint).
+    const VecX & aba(
+      const VecRef & q, const VecRef & v, const VecRef & tau, const FrameWrench * wrenches,
+      int count);
     /// The joint torque regressor, nv x 10 (njoints - 1).
     const MatX & regressor(const VecRef & q, const VecRef & v, const VecRef & a);
     /// H(q)^-1 (symmetric, both triangles filled).

@@ -28,6 +28,14 @@ namespace coopctrl
     out.wrench = stiffness.cwiseProduct(deflection);
   }
 
+  void Plant::stage_kinematics(const VecRef & q, Sensor & out)
+  {
+    both.forward_kinematics(q);
+    out.tool = both.frame_placement(tool_);
+    out.contact = both.frame_placement(contact_);
+    out.wrench = stiffness.cwiseProduct(task.deflection(out.tool, out.contact));
+  }
+
   VecX Plant::rate(const Sensor & s, const VecX & x) const
   {
     const VecX contact_twist = s.relative.leftCols(nb) * x.segment(n, nb); // -J_c qd_b
@@ -52,17 +60,20 @@ namespace coopctrl
 
   VecX Plant::acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s)
   {
-    const VecX held = torque - s.relative.transpose() * s.wrench;
-    return both.aba(q, v, held);
+    VecX out(n);
+    accelerate(q, v, torque, s, out);
+    return out;
   }
 
   void Plant::accelerate(
     const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s,
     Eigen::Ref<VecX> out)
   {
-    force_ = torque;
-    force_.noalias() -= s.relative.transpose() * s.wrench;
-    out = both.aba(q, v, force_);
+    // tau - (J_a - J_c)^T F_a without the Jacobians: the wrench on each frame.
+    const Vec6 wrench = task.full_wrench(s.wrench);
+    wrenches_[0] = FrameWrench{tool_, s.tool, -wrench};
+    wrenches_[1] = FrameWrench{contact_, s.contact, wrench};
+    out = both.aba(q, v, torque, wrenches_, 2);
   }
 
   void Plant::step(const VecX & tau, double duration)
@@ -91,19 +102,19 @@ namespace coopctrl
       }
       // Stage 1: the kinematics of the state are known (sensed_, or computed here).
       if (s > 0)
-        kinematics(x_.head(n), sensed_);
+        stage_kinematics(x_.head(n), sensed_);
       stages_.col(0).head(n) = x_.tail(n);
       accelerate(x_.head(n), x_.tail(n), held0_, sensed_, stages_.col(0).tail(n));
       y_ = x_ + half * stages_.col(0);
-      kinematics(y_.head(n), stage_);
+      stage_kinematics(y_.head(n), stage_);
       stages_.col(1).head(n) = y_.tail(n);
       accelerate(y_.head(n), y_.tail(n), held_mid_, stage_, stages_.col(1).tail(n));
       y_ = x_ + half * stages_.col(1);
-      kinematics(y_.head(n), stage_);
+      stage_kinematics(y_.head(n), stage_);
       stages_.col(2).head(n) = y_.tail(n);
       accelerate(y_.head(n), y_.tail(n), held_mid_, stage_, stages_.col(2).tail(n));
       y_ = x_ + h * stages_.col(2);
-      kinematics(y_.head(n), stage_);
+      stage_kinematics(y_.head(n), stage_);
       stages_.col(3).head(n) = y_.tail(n);
       accelerate(y_.head(n), y_.tail(n), held1_, stage_, stages_.col(3).tail(n));
       x_ = x_

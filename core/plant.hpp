@@ -61,10 +61,13 @@ namespace coopctrl
     /// Hold [tau_b, tau_a] for ``duration``: ``substeps`` RK4 steps, then the divergence
     /// checks (Stop{kDivergence}).
     void step(const VecX & tau, double duration);
-    /// qdd of both arms at (q, v) under ``torque`` and the sensor's -(J_a - J_c)^T F_a.
+    /// qdd of both arms at (q, v) under ``torque`` and the sensor's -(J_a - J_c)^T F_a: F_a
+    /// applied as the external wrench -F_a on the tool and F_a on the contact (eq 1, 6).
     VecX acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s);
-    /// F_a and J_a - J_c at joint positions q (one Jacobian pass).
+    /// F_a and J_a - J_c at joint positions q (one Jacobian pass): the measured state's.
     void kinematics(const VecRef & q, Sensor & out);
+    /// F_a and the placements alone (forward kinematics, no Jacobian): an RK4 stage's.
+    void stage_kinematics(const VecRef & q, Sensor & out);
     /// dF_a/dt at state x with its sensor kinematics s.
     VecX rate(const Sensor & s, const VecX & x) const;
     int tool_frame() const
@@ -78,7 +81,8 @@ namespace coopctrl
     Sensor sensed_, stage_;
     Mat6X full_, full_contact_;
     MatX stages_; // RK4 stage derivatives [v; qdd], a column each
-    VecX x_, y_, held0_, held_mid_, held1_, force_; // step's buffers, sized once
+    VecX x_, y_, held0_, held_mid_, held1_; // step's buffers, sized once
+    FrameWrench wrenches_[2];               // -F_a on the tool, F_a on the contact
     /// ``out`` = qdd, as acceleration() computes it, without allocating.
     void accelerate(
       const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s,

@@ -22,6 +22,17 @@ namespace coopctrl
     out.row(2) = full.row(5);
   }
 
+  Vec6 TaskSpace::full_wrench(const VecX & wrench) const
+  {
+    if (spatial)
+      return wrench;
+    Vec6 out = Vec6::Zero();
+    out[0] = wrench[0];
+    out[1] = wrench[1];
+    out[5] = wrench[2];
+    return out;
+  }
+
   VecX TaskSpace::pose(const SE3 & M) const
   {
     const Mat3 & R = M.rotation();

@@ -20,6 +20,8 @@ namespace coopctrl
     }
     /// The task rows of a 6 x n LOCAL_WORLD_ALIGNED matrix.
     void rows(const Mat6X & full, MatX & out) const;
+    /// A task wrench as the 6-D [f; m] whose task rows it is (rows() transposed).
+    Vec6 full_wrench(const VecX & wrench) const;
     /// Task coordinates of a placement: (x, y, phi) or (p, roll, pitch, yaw).
     VecX pose(const SE3 & placement) const;
     /// Sensor deflection e = x_a - x_c of the follower's tool from the contact (eq 16).
