@@ -23,10 +23,11 @@ namespace coopctrl
     std::vector<int> columns; // in the role's block
   };
 
-  /// W of one role at (q, v, a): the joint torque regressor times the blocks' A B.
-  MatX role_regressor(
+  /// W of one role at (q, v, a), into ``W``: the joint torque regressor times the blocks'
+  /// A B.
+  void role_regressor(
     ArmModel & arm, const std::vector<Block> & blocks, int size, const VecX & q, const VecX & v,
-    const VecX & a);
+    const VecX & a, MatX & W);
 
   struct AdaptiveLaw
   {

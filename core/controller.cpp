@@ -24,95 +24,110 @@ namespace coopctrl
                     vector_text(fields[i]->data(), (int)fields[i]->size()).c_str())};
   }
 
-  Output Controller::step(const Measurement & m, long long k, double * logged)
+  const Output & Controller::step(const Measurement & m, long long k, double * logged)
   {
+    Output & out = out_;
     if (hooks.control)
-      return hooks.control(m, logged);
+    {
+      out = hooks.control(m, logged);
+      return out;
+    }
     check(m);
     const int d = task.dim();
-    VecX q_d, qd_d, qdd_d;
     const double * p = path + 3 * d * k;
-    reference.evaluate(m.t, p, p + d, p + 2 * d, q_d, qd_d, qdd_d);
+    reference.evaluate(m.t, p, p + d, p + 2 * d, q_d_, qd_d_, qdd_d_);
     const double * f = force + 3 * d * k;
     const Eigen::Map<const VecX> F_d(f, d), Fd_d(f + d, d), Fdd_d(f + 2 * d, d);
-    const VecX E = m.q_leader - q_d, E_dot = m.v_leader - qd_d;
-    const VecX E_f = m.wrench - F_d, E_f_dot = m.wrench_rate - Fd_d;
+    E_ = m.q_leader - q_d_;
+    E_dot_ = m.v_leader - qd_d_;
+    E_f_ = m.wrench - F_d;
+    E_f_dot_ = m.wrench_rate - Fd_d;
     // 2 Y + C X; x + x is 2 x exactly.
-    const VecX mu_b = E_dot + E_dot + leader.K_db * E;
-    const VecX mu_f = E_f_dot + E_f_dot + follower.K_df * E_f;
-    VecX U_b = VecX::Zero(E.size()), U_f = VecX::Zero(d);
+    mu_b_ = E_dot_ + E_dot_ + leader.K_db * E_;
+    mu_f_ = E_f_dot_ + E_f_dot_ + follower.K_df * E_f_;
     if (robust)
     {
-      U_b = hooks.robust_term ? hooks.robust_term(0, mu_b, E, E_dot)
-                              : robust_leader.control(mu_b, E, E_dot);
-      U_f = hooks.robust_term ? hooks.robust_term(1, mu_f, E_f, E_f_dot)
-                              : robust_follower.control(mu_f, E_f, E_f_dot);
+      if (hooks.robust_term)
+      {
+        U_b_ = hooks.robust_term(0, mu_b_, E_, E_dot_);
+        U_f_ = hooks.robust_term(1, mu_f_, E_f_, E_f_dot_);
+      }
+      else
+      {
+        robust_leader.control(mu_b_, E_, E_dot_, U_b_);
+        robust_follower.control(mu_f_, E_f_, E_f_dot_, U_f_);
+      }
+    }
+    else
+    {
+      U_b_.setZero(E_.size());
+      U_f_.setZero(d);
     }
     follower.kinematics(m.q_follower, m.v_follower);
-    VecX tau_b = hooks.leader_torque
-                   ? hooks.leader_torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
-                   : leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b);
-    VecX tau_a = hooks.follower_torque
-                   ? hooks.follower_torque(
-                       m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
-                       U_f, follower.J, follower.J_inv, follower.J_dot)
-                   : follower.torque(
-                       m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
-                       U_f);
+    if (hooks.leader_torque)
+      out.tau_leader = hooks.leader_torque(m.q_leader, m.v_leader, qdd_d_, E_, E_dot_, U_b_);
+    else
+      leader.torque(m.q_leader, m.v_leader, qdd_d_, E_, E_dot_, U_b_, out.tau_leader);
+    if (hooks.follower_torque)
+      out.tau_follower = hooks.follower_torque(
+        m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f_, E_f_dot_, U_f_,
+        follower.J, follower.J_inv, follower.J_dot);
+    else
+      follower.torque(
+        m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f_, E_f_dot_, U_f_,
+        out.tau_follower);
     const VecX & current = adapting ? law.estimate : law.nominal;
     std::copy(current.data(), current.data() + current.size(), logged);
     if (adapting)
-      adapt(m, qdd_d, Fdd_d, mu_b, mu_f, tau_b, tau_a);
-    Output out;
-    out.tau_leader = tau_b;
-    out.tau_follower = tau_a;
-    out.q_desired = q_d;
+      adapt(m, Fdd_d, out.tau_leader, out.tau_follower);
+    out.q_desired = q_d_;
     out.wrench_desired = F_d;
-    out.X.resize(E.size() + d);
-    out.Y.resize(E.size() + d);
-    out.U.resize(E.size() + d);
-    out.X << E, E_f;
-    out.Y << E_dot, E_f_dot;
-    out.U << U_b, U_f;
+    const int nb = (int)E_.size();
+    out.X.resize(nb + d);
+    out.Y.resize(nb + d);
+    out.U.resize(nb + d);
+    out.X << E_, E_f_;
+    out.Y << E_dot_, E_f_dot_;
+    out.U << U_b_, U_f_;
     return out;
   }
 
-  void Controller::adapt(
-    const Measurement & m, const VecX & qdd_d, const VecX & Fdd_d, const VecX & mu_b,
-    const VecX & mu_f, VecX & tau_b, VecX & tau_a)
+  void Controller::adapt(const Measurement & m, const VecX & Fdd_d, VecX & tau_b, VecX & tau_a)
   {
-    const VecX delta = law.estimate - law.nominal;
-    VecX projected = VecX::Zero(law.estimate.size());
+    delta_ = law.estimate - law.nominal;
+    projected_.setZero(law.estimate.size());
     const int r = (int)law.leader_columns.size(), s = (int)law.follower_columns.size();
     if (r)
     {
-      const MatX W_b =
-        role_regressor(leader.arm, law.blocks_leader, r, m.q_leader, m.v_leader, qdd_d);
-      VecX delta_b(r);
+      role_regressor(leader.arm, law.blocks_leader, r, m.q_leader, m.v_leader, qdd_d_, W_b_);
+      sliced_.resize(r);
       for (int i = 0; i < r; ++i)
-        delta_b[i] = delta[law.leader_columns[i]];
-      tau_b = tau_b + W_b * delta_b;
-      const VecX part = W_b.transpose() * (leader.arm.inverse_inertia(m.q_leader) * mu_b);
+        sliced_[i] = delta_[law.leader_columns[i]];
+      tau_b.noalias() += W_b_ * sliced_;
+      inverse_mu_.noalias() = leader.arm.inverse_inertia(m.q_leader) * mu_b_;
+      part_.noalias() = W_b_.transpose() * inverse_mu_;
       for (int i = 0; i < r; ++i)
-        projected[law.leader_columns[i]] = part[i];
+        projected_[law.leader_columns[i]] = part_[i];
     }
     if (s)
     {
-      const VecX alpha = follower.joint_acceleration(Fdd_d, m.wrench_rate, m.v_follower);
-      const MatX W_f =
-        role_regressor(follower.arm, law.blocks_follower, s, m.q_follower, m.v_follower, alpha);
-      VecX delta_f(s);
+      follower.joint_acceleration(Fdd_d, m.wrench_rate, m.v_follower, alpha_);
+      role_regressor(
+        follower.arm, law.blocks_follower, s, m.q_follower, m.v_follower, alpha_, W_f_);
+      sliced_.resize(s);
       for (int i = 0; i < s; ++i)
-        delta_f[i] = delta[law.follower_columns[i]];
-      tau_a = tau_a + W_f * delta_f;
-      const VecX pushed = follower.J.transpose() * follower.stiffness.cwiseProduct(mu_f);
-      const VecX part = W_f.transpose() * (follower.arm.inverse_inertia(m.q_follower) * pushed);
+        sliced_[i] = delta_[law.follower_columns[i]];
+      tau_a.noalias() += W_f_ * sliced_;
+      part_ = follower.stiffness.cwiseProduct(mu_f_);
+      pushed_.noalias() = follower.J.transpose() * part_;
+      inverse_mu_.noalias() = follower.arm.inverse_inertia(m.q_follower) * pushed_;
+      part_.noalias() = W_f_.transpose() * inverse_mu_;
       for (int i = 0; i < s; ++i)
-        projected[law.follower_columns[i]] = part[i];
+        projected_[law.follower_columns[i]] = part_[i];
     }
     if (hooks.adaptive_update)
-      law.estimate = hooks.adaptive_update(law.estimate, projected, period);
+      law.estimate = hooks.adaptive_update(law.estimate, projected_, period);
     else
-      law.advance(projected, period);
+      law.advance(projected_, period);
   }
 } // namespace coopctrl

@@ -36,14 +36,17 @@ namespace coopctrl
     const double * force = nullptr;
 
     /// Torques for period k from a measurement (then updates Phat); ``logged`` receives
-    /// Phat before the update.
-    Output step(const Measurement & m, long long k, double * logged);
+    /// Phat before the update. The Output stays valid until the next step.
+    const Output & step(const Measurement & m, long long k, double * logged);
     /// Stop{kState} if any measured quantity is NaN or infinite.
     static void check(const Measurement & m);
 
   private:
-    void adapt(
-      const Measurement & m, const VecX & qdd_d, const VecX & Fdd_d, const VecX & mu_b,
-      const VecX & mu_f, VecX & tau_b, VecX & tau_a);
+    Output out_;
+    // One period's vectors, kept so that a period allocates nothing once they are sized.
+    VecX q_d_, qd_d_, qdd_d_, E_, E_dot_, E_f_, E_f_dot_, mu_b_, mu_f_, U_b_, U_f_;
+    VecX delta_, projected_, part_, pushed_, inverse_mu_, alpha_, sliced_;
+    MatX W_b_, W_f_;
+    void adapt(const Measurement & m, const VecX & Fdd_d, VecX & tau_b, VecX & tau_a);
   };
 } // namespace coopctrl

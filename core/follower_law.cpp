@@ -21,23 +21,33 @@ namespace coopctrl
       null = MatX::Identity(arm.nv(), arm.nv()) - J_inv * J;
   }
 
-  VecX FollowerLaw::joint_acceleration(
-    const VecX & force_acc, const VecX & wrench_rate, const VecX & v) const
+  void FollowerLaw::joint_acceleration(
+    const VecX & force_acc, const VecX & wrench_rate, const VecX & v, VecX & beta)
   {
-    const VecX rate = J_inv * compliance.cwiseProduct(wrench_rate);
+    task_ = compliance.cwiseProduct(wrench_rate);
+    rate_.noalias() = J_inv * task_;
+    task_ = compliance.cwiseProduct(force_acc);
     if (!redundant)
-      return J_inv * (compliance.cwiseProduct(force_acc) - J_dot * rate);
-    const VecX xi = -posture_K_p * (q_ - rest) - posture_K_d * v;
-    return J_inv * (compliance.cwiseProduct(force_acc) - J_dot * (rate + null * v))
-           + null * xi;
+    {
+      task_.noalias() -= J_dot * rate_;
+      beta.noalias() = J_inv * task_;
+      return;
+    }
+    xi_ = -posture_K_p * (q_ - rest) - posture_K_d * v;
+    twist_ = rate_;
+    twist_.noalias() += null * v;
+    task_.noalias() -= J_dot * twist_;
+    beta.noalias() = J_inv * task_;
+    beta.noalias() += null * xi_;
   }
 
-  VecX FollowerLaw::torque(
+  void FollowerLaw::torque(
     const VecX & q, const VecX & v, const VecX & wrench, const VecX & wrench_rate,
-    const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U) const
+    const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U, VecX & tau)
   {
-    const VecX M = force_acc_d - K_df * E_f_dot - K_pf * E_f;
-    const VecX beta = joint_acceleration(M + U, wrench_rate, v);
-    return arm.rnea(q, v, beta) + J.transpose() * wrench;
+    command_ = force_acc_d - K_df * E_f_dot - K_pf * E_f + U; // M + U_f of eq 18
+    joint_acceleration(command_, wrench_rate, v, beta_);
+    tau = arm.rnea(q, v, beta_);
+    tau.noalias() += J.transpose() * wrench;
   }
 } // namespace coopctrl

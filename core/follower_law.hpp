@@ -36,15 +36,18 @@ namespace coopctrl
     /// J_a, its inverse and Jdot_a at (q, v).
     void kinematics(const VecX & q, const VecX & v);
     /// beta for Fdd_a = ``force_acc``: J^-1 (K_pp^-1 force_acc - Jdot J^-1 K_pp^-1 Fd_a),
-    /// and for a redundant arm the terms of the header.
-    VecX joint_acceleration(const VecX & force_acc, const VecX & wrench_rate, const VecX & v) const;
-    /// tau_a of eq 18.
-    VecX torque(
+    /// and for a redundant arm the terms of the header, into ``beta``.
+    void joint_acceleration(
+      const VecX & force_acc, const VecX & wrench_rate, const VecX & v, VecX & beta);
+    /// tau_a of eq 18 into ``tau``.
+    void torque(
       const VecX & q, const VecX & v, const VecX & wrench, const VecX & wrench_rate,
-      const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U) const;
+      const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U,
+      VecX & tau);
 
   private:
     VecX q_; // of the last kinematics() call
     Mat6X full_;
+    VecX rate_, task_, twist_, xi_, command_, beta_; // scratch, sized on first use
   };
 } // namespace coopctrl

@@ -17,12 +17,15 @@ namespace coopctrl
     ArmModel & arm;
     double K_db, K_pb;
 
-    VecX torque(
+    VecX command; // the commanded acceleration, kept to spare an allocation a period
+
+    /// tau_b of eq 7 into ``tau``.
+    void torque(
       const VecX & q, const VecX & v, const VecX & qdd_d, const VecX & E, const VecX & E_dot,
-      const VecX & U) const
+      const VecX & U, VecX & tau)
     {
-      const VecX command = qdd_d - K_db * E_dot - K_pb * E + U;
-      return arm.rnea(q, v, command);
+      command = qdd_d - K_db * E_dot - K_pb * E + U;
+      tau = arm.rnea(q, v, command);
     }
   };
 } // namespace coopctrl

@@ -111,19 +111,21 @@ namespace coopctrl
     }
   } // namespace
 
-  MatX solve_small(const MatX & A, const VecX & b)
+  void solve_small(const MatX & A, const VecX & b, VecX & x)
   {
     if (A.rows() == 6 && A.cols() == 6)
     {
       const Eigen::Matrix<double, 6, 6> B = A;
-      return Eigen::Matrix<double, 6, 1>(B.partialPivLu().solve(Eigen::Matrix<double, 6, 1>(b)));
+      x = B.partialPivLu().solve(Eigen::Matrix<double, 6, 1>(b));
+      return;
     }
     if (A.rows() == 3 && A.cols() == 3)
     {
       const Eigen::Matrix3d B = A;
-      return Eigen::Vector3d(B.partialPivLu().solve(Eigen::Vector3d(b)));
+      x = B.partialPivLu().solve(Eigen::Vector3d(b));
+      return;
     }
-    return A.partialPivLu().solve(b);
+    x = A.partialPivLu().solve(b);
   }
 
   MatX invert_jacobian(const MatX & J, const What & what, double min_sigma)

@@ -31,8 +31,9 @@ namespace coopctrl
   /// invert_jacobian for a square J, pseudo_inverse for a wide one.
   MatX task_inverse(const MatX & J, const What & what, double min_sigma = 1e-6);
 
-  /// A^-1 b for a small square A (LU with partial pivoting; fixed-size for 3 and 6 rows).
-  MatX solve_small(const MatX & A, const VecX & b);
+  /// x = A^-1 b for a small square A (LU with partial pivoting; fixed-size for 3 and 6
+  /// rows).
+  void solve_small(const MatX & A, const VecX & b, VecX & x);
 
   /// The largest singular value of a square matrix (numpy.linalg.norm(M, 2)).
   double spectral_norm(const MatX & M);

@@ -60,16 +60,20 @@ namespace coopctrl
       for (; k < last; ++k)
       {
         const Clock::time_point start = Clock::now();
-        const Measurement m = driver ? driver->measure() : plant.measure();
+        if (driver)
+          measured_ = driver->measure();
+        else
+          plant.measure(measured_);
+        const Measurement & m = measured_;
         double * row = log + (long long)w * k;
-        Output out;
+        const Output * stepped = nullptr;
         try
         {
           if (uncertainty.active)
-            out = controller.step(
+            stepped = &controller.step(
               uncertainty.corrupt(m, k, controller.period), k, row + estimate_column);
           else
-            out = controller.step(m, k, row + estimate_column);
+            stepped = &controller.step(m, k, row + estimate_column);
         }
         catch (Stop & stop)
         {
@@ -89,11 +93,12 @@ namespace coopctrl
         put(m.wrench);
         put(m.wrench_rate);
         r += p; // true parameters
-        VecX tau(plant.nb + plant.na);
-        tau << out.tau_leader, out.tau_follower;
+        const Output & out = *stepped;
+        tau_.resize(plant.nb + plant.na);
+        tau_ << out.tau_leader, out.tau_follower;
         if (uncertainty.active)
-          uncertainty.limit(tau); // the log keeps the torque the plant holds
-        put(tau);
+          uncertainty.limit(tau_); // the log keeps the torque the plant holds
+        put(tau_);
         put(out.q_desired);
         put(out.wrench_desired);
         put(out.X);
@@ -103,9 +108,9 @@ namespace coopctrl
         try
         {
           if (driver)
-            driver->step(tau, controller.period);
+            driver->step(tau_, controller.period);
           else
-            plant.step(tau, controller.period);
+            plant.step(tau_, controller.period);
         }
         catch (Stop &)
         {

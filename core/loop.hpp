@@ -46,5 +46,7 @@ namespace coopctrl
 
   private:
     long long rows_ = 0;
+    VecX tau_;             // [tau_b, tau_a] of the period
+    Measurement measured_; // the period's measurement
   };
 } // namespace coopctrl

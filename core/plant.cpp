@@ -20,12 +20,12 @@ namespace coopctrl
     both.jacobians(q);
     out.tool = both.frame_placement(tool_);
     out.contact = both.frame_placement(contact_);
-    const VecX deflection = task.deflection(out.tool, out.contact);
+    task.deflection(out.tool, out.contact, deflection_);
     both.frame_jacobian(tool_, full_);
     both.frame_jacobian(contact_, full_contact_);
     full_ -= full_contact_;
     task.rows(full_, out.relative);
-    out.wrench = stiffness.cwiseProduct(deflection);
+    out.wrench = stiffness.cwiseProduct(deflection_);
   }
 
   void Plant::stage_kinematics(const VecRef & q, Sensor & out)
@@ -33,7 +33,8 @@ namespace coopctrl
     both.forward_kinematics(q);
     out.tool = both.frame_placement(tool_);
     out.contact = both.frame_placement(contact_);
-    out.wrench = stiffness.cwiseProduct(task.deflection(out.tool, out.contact));
+    task.deflection(out.tool, out.contact, deflection_);
+    out.wrench = stiffness.cwiseProduct(deflection_);
   }
 
   VecX Plant::rate(const Sensor & s, const VecX & x) const
@@ -48,6 +49,12 @@ namespace coopctrl
   Measurement Plant::measure() const
   {
     Measurement m;
+    measure(m);
+    return m;
+  }
+
+  void Plant::measure(Measurement & m) const
+  {
     m.t = time;
     m.q_leader = state.segment(0, nb);
     m.q_follower = state.segment(nb, na);
@@ -55,7 +62,6 @@ namespace coopctrl
     m.v_follower = state.segment(n + nb, na);
     m.wrench = sensed_.wrench;
     m.wrench_rate = rate(sensed_, state);
-    return m;
   }
 
   VecX Plant::acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s)

@@ -58,6 +58,8 @@ namespace coopctrl
     /// Take a new state (and time) and its sensor kinematics.
     void set_state(const VecX & x, double t);
     Measurement measure() const;
+    /// measure() into ``m``, reusing its vectors.
+    void measure(Measurement & m) const;
     /// Hold [tau_b, tau_a] for ``duration``: ``substeps`` RK4 steps, then the divergence
     /// checks (Stop{kDivergence}).
     void step(const VecX & tau, double duration);
@@ -81,7 +83,7 @@ namespace coopctrl
     Sensor sensed_, stage_;
     Mat6X full_, full_contact_;
     MatX stages_; // RK4 stage derivatives [v; qdd], a column each
-    VecX x_, y_, held0_, held_mid_, held1_; // step's buffers, sized once
+    VecX x_, y_, held0_, held_mid_, held1_, deflection_; // step's buffers, sized once
     FrameWrench wrenches_[2];               // -F_a on the tool, F_a on the contact
     /// ``out`` = qdd, as acceleration() computes it, without allocating.
     void accelerate(

@@ -49,6 +49,27 @@ namespace coopctrl
     return true;
   }
 
+  const MatX & LeaderReference::free_columns(const MatX & J)
+  {
+    const int m = (int)free.size();
+    bool all = m == (int)J.cols();
+    for (int c = 0; all && c < m; ++c)
+      all = free[c] == c;
+    if (all)
+      return J;
+    J_free_.resize(J.rows(), m);
+    for (int c = 0; c < m; ++c)
+      J_free_.col(c) = J.col(free[c]);
+    return J_free_;
+  }
+
+  void LeaderReference::scatter(const VecX & part, VecX & out) const
+  {
+    out.setZero(arm.nv());
+    for (int c = 0; c < (int)free.size(); ++c)
+      out[free[c]] = part[c];
+  }
+
   void LeaderReference::solve(
     double t, const FrameMotion & target, VecX & q, MatX & J, VecX & error)
   {
@@ -73,7 +94,7 @@ namespace coopctrl
         task.rows(full_, J);
         have_pose = true;
       }
-      error = task.ik_error(placement, target.pose, target.placement);
+      task.ik_error(placement, target.pose, target.placement, error);
       const double squared = error.dot(error);
       if (std::sqrt(squared) < tolerance)
       {
@@ -82,15 +103,14 @@ namespace coopctrl
         known_jacobian = J;
         return;
       }
-      MatX J_free(J.rows(), m);
-      for (int c = 0; c < m; ++c)
-        J_free.col(c) = J.col(free[c]);
+      const MatX & J_free = free_columns(J);
       const double damping = 1e-10 + 1e-3 * std::min(1.0, squared);
-      const MatX normal =
-        J_free.transpose() * J_free + damping * MatX::Identity(m, m);
-      const VecX step = solve_small(normal, J_free.transpose() * error);
+      normal_.noalias() = J_free.transpose() * J_free;
+      normal_.diagonal().array() += damping;
+      rhs_.noalias() = J_free.transpose() * error;
+      solve_small(normal_, rhs_, step_);
       for (int c = 0; c < m; ++c)
-        q[free[c]] -= step[c];
+        q[free[c]] -= step_[c];
       have_pose = false;
     }
     const std::string goal = task.spatial
@@ -110,40 +130,39 @@ namespace coopctrl
     double t, const double * x, const double * xd, const double * xdd, VecX & q_d, VecX & qd_d,
     VecX & qdd_d)
   {
-    const FrameMotion target = tool_motion(task, tool_in_object, x, xd, xdd);
-    VecX q = q_guess, error;
-    MatX J;
-    solve(t, target, q, J, error);
-    q_guess = q;
-    const int m = (int)free.size();
-    MatX J_free(J.rows(), m);
-    for (int c = 0; c < m; ++c)
-      J_free.col(c) = J.col(free[c]);
-    const MatX J_inv =
-      invert_jacobian(J_free, [t] { return format("leader at t = %.3f s", t); });
+    tool_motion(task, tool_in_object, x, xd, xdd, target_);
+    q_ = q_guess;
+    solve(t, target_, q_, J_, error_);
+    q_guess = q_;
+    J_inv_ = invert_jacobian(free_columns(J_), [t] { return format("leader at t = %.3f s", t); });
     // qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd) on the free joints.
-    const VecX qd_free = J_inv * target.rate;
-    VecX qd = VecX::Zero(arm.nv());
-    for (int c = 0; c < m; ++c)
-      qd[free[c]] = qd_free[c];
-    arm.jacobians_rate(q, qd);
+    free_part_.noalias() = J_inv_ * target_.rate;
+    scatter(free_part_, qd_);
+    arm.jacobians_rate(q_, qd_);
     arm.frame_jacobian_rate(tool, full_);
-    MatX J_dot;
-    task.rows(full_, J_dot);
-    const VecX qdd_free = J_inv * (target.acceleration - J_dot * qd);
-    VecX qdd = VecX::Zero(arm.nv());
-    for (int c = 0; c < m; ++c)
-      qdd[free[c]] = qdd_free[c];
-    // The next prediction starts from q refined by one Newton step of its residual.
-    VecX refined = q;
-    const VecX correction = J_inv * error;
-    for (int c = 0; c < m; ++c)
-      refined[free[c]] -= correction[c];
-    recent.push_back(Recent{t, refined, qd, qdd});
-    if (recent.size() > 4)
+    task.rows(full_, J_dot_);
+    task_ = target_.acceleration;
+    task_.noalias() -= J_dot_ * qd_;
+    free_part_.noalias() = J_inv_ * task_;
+    scatter(free_part_, qdd_);
+    // The next prediction starts from q refined by one Newton step of its residual; the
+    // oldest entry's vectors are reused.
+    Recent entry;
+    while (recent.size() >= 4)
+    {
+      entry = std::move(recent.front());
       recent.pop_front();
-    q_d = q;
-    qd_d = qd;
-    qdd_d = qdd;
+    }
+    entry.t = t;
+    entry.q = q_;
+    free_part_.noalias() = J_inv_ * error_;
+    for (int c = 0; c < (int)free.size(); ++c)
+      entry.q[free[c]] -= free_part_[c];
+    entry.qd = qd_;
+    entry.qdd = qdd_;
+    recent.push_back(std::move(entry));
+    q_d = q_;
+    qd_d = qd_;
+    qdd_d = qdd_;
   }
 } // namespace coopctrl

@@ -50,7 +50,15 @@ namespace coopctrl
 
   private:
     Mat6X full_;
+    // One call's vectors, kept so that a call allocates nothing once they are sized.
+    FrameMotion target_;
+    VecX q_, error_, qd_, qdd_, free_part_, task_, rhs_, step_;
+    MatX J_, J_free_, J_inv_, J_dot_, normal_;
     bool predict(double t, VecX & q) const;
     void solve(double t, const FrameMotion & target, VecX & q, MatX & J, VecX & error);
+    /// J's columns of the free joints: J itself when every joint is free.
+    const MatX & free_columns(const MatX & J);
+    /// out[free[c]] = part[c], the held joints' entries zero.
+    void scatter(const VecX & part, VecX & out) const;
   };
 } // namespace coopctrl

@@ -18,10 +18,10 @@ namespace coopctrl
     {
       return b1 + b2 * norm(X) + b3 * norm(Y);
     }
-    /// U of eq 31 for one arm.
-    VecX control(const VecX & mu, const VecX & X, const VecX & Y) const
+    /// U of eq 31 for one arm, into ``U``.
+    void control(const VecX & mu, const VecX & X, const VecX & Y, VecX & U) const
     {
-      return (-bound(X, Y) / std::max(norm(mu), eps)) * mu;
+      U = (-bound(X, Y) / std::max(norm(mu), eps)) * mu;
     }
   };
 } // namespace coopctrl

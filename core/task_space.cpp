@@ -43,7 +43,7 @@ namespace coopctrl
     return out;
   }
 
-  VecX TaskSpace::deflection(const SE3 & tool, const SE3 & contact) const
+  void TaskSpace::deflection(const SE3 & tool, const SE3 & contact, VecX & out) const
   {
     const Mat3 & T = tool.rotation();
     const Mat3 & C = contact.rotation();
@@ -52,13 +52,13 @@ namespace coopctrl
       // The angle of R_c^T R_t from its first column.
       const double cosine = C(0, 0) * T(0, 0) + C(1, 0) * T(1, 0) + C(2, 0) * T(2, 0);
       const double sine = C(0, 1) * T(0, 0) + C(1, 1) * T(1, 0) + C(2, 1) * T(2, 0);
-      return Vec3(
-        tool.translation()[0] - contact.translation()[0],
-        tool.translation()[1] - contact.translation()[1], std::atan2(sine, cosine));
+      out.resize(3);
+      out << tool.translation()[0] - contact.translation()[0],
+        tool.translation()[1] - contact.translation()[1], std::atan2(sine, cosine);
+      return;
     }
-    VecX out(6);
+    out.resize(6);
     out << tool.translation() - contact.translation(), pin::log3(Mat3(T * C.transpose()));
-    return out;
   }
 
   VecX TaskSpace::deflection_rate(
@@ -77,29 +77,31 @@ namespace coopctrl
     return rate;
   }
 
-  VecX TaskSpace::ik_error(const SE3 & placement, const VecX & goal, const SE3 & target) const
+  void TaskSpace::ik_error(
+    const SE3 & placement, const VecX & goal, const SE3 & target, VecX & error) const
   {
     if (!spatial)
     {
-      VecX error = pose(placement) - goal;
+      const Mat3 & R = placement.rotation();
+      error.resize(3);
+      error << placement.translation()[0] - goal[0], placement.translation()[1] - goal[1],
+        std::atan2(R(1, 0), R(0, 0)) - goal[2]; // pose(placement) - goal
       // The angle: Python's (x + pi) % 2pi - pi.
       double wrapped = std::fmod(error[2] + kPi, kTwoPi);
       if (wrapped != 0.0 && wrapped < 0.0)
         wrapped += kTwoPi;
       error[2] = wrapped - kPi;
-      return error;
+      return;
     }
-    VecX error(6);
+    error.resize(6);
     error << placement.translation() - target.translation(),
       pin::log3(Mat3(placement.rotation() * target.rotation().transpose()));
-    return error;
   }
 
-  FrameMotion tool_motion(
+  void tool_motion(
     const TaskSpace & task, const SE3 & tool_in_object, const double * x, const double * xd,
-    const double * xdd)
+    const double * xdd, FrameMotion & out)
   {
-    FrameMotion out;
     if (!task.spatial)
     {
       const Mat3 & R = tool_in_object.rotation();
@@ -112,7 +114,7 @@ namespace coopctrl
       out.rate = Vec3(xd[0] + xd[2] * -r1, xd[1] + xd[2] * r0, xd[2]);
       out.acceleration =
         Vec3(xdd[0] + xdd[2] * -r1 - spin * r0, xdd[1] + xdd[2] * r0 - spin * r1, xdd[2]);
-      return out;
+      return;
     }
     // pose_motion: omega = y' e_z + p' a_y + r' a_x, with a_y = Rz(y) e_y and
     // a_x = Rz(y) Ry(p) e_x; alpha adds the rates of a_y and a_x.
@@ -133,6 +135,5 @@ namespace coopctrl
     out.rate << Vec3(xd[0], xd[1], xd[2]) + spin, omega;
     out.acceleration << Vec3(xdd[0], xdd[1], xdd[2]) + cross(alpha, r) + cross(omega, spin),
       alpha;
-    return out;
   }
 } // namespace coopctrl

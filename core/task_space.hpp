@@ -24,18 +24,21 @@ namespace coopctrl
     Vec6 full_wrench(const VecX & wrench) const;
     /// Task coordinates of a placement: (x, y, phi) or (p, roll, pitch, yaw).
     VecX pose(const SE3 & placement) const;
-    /// Sensor deflection e = x_a - x_c of the follower's tool from the contact (eq 16).
-    VecX deflection(const SE3 & tool, const SE3 & contact) const;
+    /// Sensor deflection e = x_a - x_c of the follower's tool from the contact (eq 16),
+    /// into ``out``.
+    void deflection(const SE3 & tool, const SE3 & contact, VecX & out) const;
     /// de/dt from the relative twist J_a qd_a - J_c qd_b and the contact's twist J_c qd_b:
     /// the relative twist in the plane, in space with the exact rate of the SO(3) log,
     /// Jlog3(R_e) R_e^T (omega_a - R_e omega_c), R_e = R_a R_c^T.
     VecX deflection_rate(
       const SE3 & tool, const SE3 & contact, const VecX & relative, const VecX & contact_twist)
       const;
-    /// Inverse-kinematics error of a frame at ``placement`` from its target: planar, the
+    /// Inverse-kinematics error of a frame at ``placement`` from its target, into ``error``:
+    /// planar, the
     /// pose minus the goal with the angle wrapped to [-pi, pi); spatial, [p - p_t;
     /// log3(R R_t^T)].
-    VecX ik_error(const SE3 & placement, const VecX & goal, const SE3 & target) const;
+    void ik_error(const SE3 & placement, const VecX & goal, const SE3 & target, VecX & error)
+      const;
   };
 
   /// A frame's desired motion: placement (spatial) or task pose (planar), and the task
@@ -46,13 +49,14 @@ namespace coopctrl
     VecX pose, rate, acceleration;
   };
 
-  /// The leader's tool motion for a desired object motion (x, xd, xdd in task coordinates),
+  /// The leader's tool motion for a desired object motion (x, xd, xdd in task coordinates)
+  /// into ``out``,
   /// the tool being welded to the object at ``tool_in_object`` (reference.py:
   /// LeaderReference.object_to_tool in the plane; pose_motion and rigid_point_motion in
   /// space, with the world angular velocity and acceleration of R = Rz(y) Ry(p) Rx(r)).
-  FrameMotion tool_motion(
+  void tool_motion(
     const TaskSpace & task, const SE3 & tool_in_object, const double * x, const double * xd,
-    const double * xdd);
+    const double * xdd, FrameMotion & out);
 
   /// The closed-form 3-vector cross product (_linalg.cross).
   inline Vec3 cross(const Vec3 & a, const Vec3 & b)
