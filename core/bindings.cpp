@@ -367,6 +367,34 @@ PYBIND11_MODULE(_loop, m)
         return array_of(arm.aba(vector_of(q), vector_of(v), vector_of(tau)));
       })
     .def(
+      "aba_wrench",
+      [](ArmModel & arm, const Array & q, const Array & v, const Array & tau, int k,
+         const Array & wrench) {
+        // qdd under tau and [f; m] at frame k's origin in world axes (Plant's sensor path).
+        const VecX q_ = vector_of(q);
+        arm.forward_kinematics(q_);
+        const int frame = arm.frame_index(k);
+        const VecX w = vector_of(wrench);
+        if (w.size() != 6)
+          throw std::invalid_argument("aba_wrench: the wrench needs 6 numbers [f; m]");
+        const FrameWrench applied{frame, arm.frame_placement(frame), Vec6(w)};
+        return array_of(arm.aba(q_, vector_of(v), vector_of(tau), &applied, 1));
+      },
+      py::arg("q"), py::arg("v"), py::arg("tau"), py::arg("k"), py::arg("wrench"))
+    .def(
+      "regressor",
+      [](ArmModel & arm, const Array & q, const Array & v, const Array & a) {
+        return matrix_of(arm.regressor(vector_of(q), vector_of(v), vector_of(a)));
+      })
+    .def(
+      "body_regressors",
+      [](ArmModel & arm, const Array & q, const Array & v, const Array & a,
+         const std::vector<int> & joints) {
+        return matrix_of(arm.body_regressors(
+          vector_of(q), vector_of(v), vector_of(a), joints.data(), (int)joints.size()));
+      },
+      py::arg("q"), py::arg("v"), py::arg("a"), py::arg("joints"))
+    .def(
       "frame_poses",
       [](ArmModel & arm, int k, bool spatial, const Array & q) {
         return matrix_of(frame_poses(arm, arm.frame_index(k), TaskSpace{spatial}, rows_of(q, arm.nq(), "q")));

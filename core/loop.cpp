@@ -164,6 +164,9 @@ namespace coopctrl
         arm.aba(q, v, zero, &none, 1);
       for (long long i = 0; i < count[kRegressor]; ++i)
         arm.regressor(q, v, zero);
+      const std::vector<int> bodies = arm.last_bodies();
+      for (long long i = 0; i < count[kBodyRegressors]; ++i)
+        arm.body_regressors(q, v, zero, bodies.data(), (int)bodies.size());
       for (long long i = 0; i < count[kMinverse]; ++i)
         arm.inverse_inertia(q);
       for (long long i = 0; i < count[kCrba]; ++i)

@@ -91,7 +91,8 @@ namespace coopctrl
     "computeMinverse",
     "crba",
     "forwardKinematics",
-    "aba+fext"};
+    "aba+fext",
+    "computeJointTorqueRegressor(bodies)"};
 
   struct ArmModel::Impl
   {
@@ -274,6 +275,37 @@ namespace coopctrl
   {
     ++calls[kRegressor];
     return pin::computeJointTorqueRegressor(impl_->model, impl_->data, q, v, a);
+  }
+
+  const MatX & ArmModel::body_regressors(
+    const VecRef & q, const VecRef & v, const VecRef & a, const int * joints, int count)
+  {
+    ++calls[kBodyRegressors];
+    const Model & model = impl_->model;
+    Data & data = impl_->data;
+    // computeJointTorqueRegressor (regressor.hxx) with its backward loop over these bodies.
+    data.v[0].setZero();
+    data.a_gf[0] = -model.gravity;
+    data.jointTorqueRegressor.setZero();
+    typedef pin::JointTorqueRegressorForwardStep<
+      double, 0, pin::JointCollectionArmTpl, VecRef, VecRef, VecRef>
+      Pass1;
+    typename Pass1::ArgsType forward(model, data, q, v, a);
+    for (pin::JointIndex i = 1; i < (pin::JointIndex)model.njoints; ++i)
+      Pass1::run(model.joints[i], data.joints[i], forward);
+    typedef pin::JointTorqueRegressorBackwardStep<double, 0, pin::JointCollectionArmTpl> Pass2;
+    last_bodies_.assign(joints, joints + count);
+    for (int k = 0; k < count; ++k)
+    {
+      const pin::JointIndex body = (pin::JointIndex)joints[k];
+      if (body < 1 || body >= (pin::JointIndex)model.njoints)
+        throw std::invalid_argument(format("body_regressors: no joint %d", joints[k]));
+      pin::jointBodyRegressor(model, data, body);
+      typename Pass2::ArgsType backward(model, data, body);
+      for (pin::JointIndex j = body; j > 0; j = model.parents[j])
+        Pass2::run(model.joints[j], data.joints[j], backward);
+    }
+    return data.jointTorqueRegressor;
   }
 
   const MatX & ArmModel::inverse_inertia(const VecRef & q)

@@ -37,6 +37,7 @@ namespace coopctrl
     kCrba,
     kForwardKinematics,
     kAbaWrenches,     // aba under external wrenches (WORLD convention)
+    kBodyRegressors,  // computeJointTorqueRegressor's columns of some bodies only
     kCallKinds
   };
   extern const char * const kCallNames[kCallKinds];
@@ -103,6 +104,16 @@ namespace coopctrl
       int count);
     /// The joint torque regressor, nv x 10 (njoints - 1).
     const MatX & regressor(const VecRef & q, const VecRef & v, const VecRef & a);
+    /// The same matrix with only the column blocks of bodies ``joints[0 .. count)`` filled
+    /// (the rest zero): Pinocchio's own passes, the backward one for those bodies alone,
+    /// so those blocks equal regressor()'s.
+    const MatX & body_regressors(
+      const VecRef & q, const VecRef & v, const VecRef & a, const int * joints, int count);
+    /// The bodies of the last body_regressors call (for the floor's replay).
+    const std::vector<int> & last_bodies() const
+    {
+      return last_bodies_;
+    }
     /// H(q)^-1 (symmetric, both triangles filled).
     const MatX & inverse_inertia(const VecRef & q);
     /// H(q) (symmetric, both triangles filled).
@@ -113,5 +124,6 @@ namespace coopctrl
   private:
     struct Impl;
     std::unique_ptr<Impl> impl_;
+    std::vector<int> last_bodies_;
   };
 } // namespace coopctrl

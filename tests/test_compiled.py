@@ -45,10 +45,23 @@ def _assert_twin(model: pin.Model, frames: list[int]) -> None:
     twin = compiled.arm_model(model, frames)
     data = model.createData()
     assert twin.nv == model.nv and twin.njoints == model.njoints
+    rng = np.random.default_rng(1)
     for q, v, a in _random_states(model, 20):
         np.testing.assert_allclose(twin.rnea(q, v, a), pin.rnea(model, data, q, v, a), atol=1e-11)
         np.testing.assert_allclose(twin.aba(q, v, a), pin.aba(model, data, q, v, a), atol=1e-10)
+        _assert_regressors(twin, model, q, v, a)
         for k, frame in enumerate(frames):
+            # The plant's sensor path: a wrench [f; m] at the frame, in world axes, as
+            # Pinocchio's external force, against tau + J^T W with its LWA Jacobian.
+            wrench = rng.normal(size=6)
+            pin.computeJointJacobians(model, data, q)
+            jacobian = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
+            np.testing.assert_allclose(
+                twin.aba_wrench(q, v, a, k, wrench),
+                pin.aba(model, data, q, v, a + jacobian.T @ wrench),
+                rtol=1e-10,
+                atol=1e-10,
+            )
             placement, jacobian = twin.frame_kinematics(k, q)
             pin.computeJointJacobians(model, data, q)
             expected = pin.updateFramePlacement(model, data, frame)
@@ -58,6 +71,22 @@ def _assert_twin(model: pin.Model, frames: list[int]) -> None:
                 pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED),
                 atol=1e-13,
             )
+
+
+def _assert_regressors(twin, model: pin.Model, q, v, a) -> None:
+    """The core's joint torque regressor is Pinocchio's, and its columns of a few bodies
+    alone (what the adaptive law asks for) are exactly those blocks, the rest zero."""
+    data = model.createData()
+    expected = pin.computeJointTorqueRegressor(model, data, q, v, a)
+    np.testing.assert_allclose(twin.regressor(q, v, a), expected, atol=1e-10)
+    full = twin.regressor(q, v, a)
+    for bodies in ([model.njoints - 1], [1], sorted({1, model.njoints - 1})):
+        some = twin.body_regressors(q, v, a, bodies)
+        columns = np.zeros(full.shape[1], dtype=bool)
+        for body in bodies:
+            columns[10 * (body - 1) : 10 * body] = True
+        np.testing.assert_array_equal(some[:, columns], full[:, columns])
+        assert not some[:, ~columns].any()
 
 
 def test_twins_of_the_paper_models_match_pinocchio():
