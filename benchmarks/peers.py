@@ -492,7 +492,7 @@ def model_difference(run: Run, peer) -> float:
     """Largest difference of the peer's M and bias forces from Pinocchio's at the start,
     relative to Pinocchio's largest entry."""
     both = run.plant.system.combined()
-    q, v = _start(run)
+    q, v = start_state(run)
     data = both.model.createData()
     M = pin.crba(both.model, data, q)
     M = np.triu(M) + np.triu(M, 1).T
@@ -505,7 +505,8 @@ def model_difference(run: Run, peer) -> float:
     )
 
 
-def _start(run: Run) -> tuple[np.ndarray, np.ndarray]:
+def start_state(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's start (q, v) of both arms, leader first: every peer starts there."""
     plant = run.plant
     return (
         np.concatenate([plant.q_leader, plant.q_follower]),
@@ -586,7 +587,7 @@ def measure_case(case: str, peers_wanted: list[str], repeats: int, quick: bool) 
     peers, skipped = make_peers(run, peers_wanted)
     reference = reference_of(build_run(config, CONTROLLER), steps)
     law = ComputedTorque(run, reference)
-    start = _start(run)
+    start = start_state(run)
     checks = {}
     for name, peer in peers.items():
         checks[name] = model_difference(run, peer)

@@ -58,6 +58,10 @@ except ImportError as error:  # pragma: no cover - an install that failed to bui
     )
 else:
     _IMPORT_ERROR = ""
+
+#: The vectors the loop logs each period besides t, in row order: the core's one layout
+#: (``LogColumn`` in core/loop.hpp), empty when the core is not built.
+LOGGED: tuple[str, ...] = tuple(_loop.LOG_COLUMNS) if _loop is not None else ()
 #: Joints the compiled models take (Pinocchio's short names).
 JOINT_TYPES = frozenset(
     {
@@ -509,8 +513,6 @@ def prepare(
     reason = refusal(plant, controller)
     if reason:
         raise CoopCtrlError(f"the loop cannot run this case: {reason}")
-    from .simulate import LOGGED
-
     loop, combined, leader, follower = _build_loop(plant, controller)
     nominal = controller.system
     if uncertainty is not None and uncertainty.active:
@@ -532,10 +534,8 @@ def prepare(
     at, mid = _disturbances(plant, starts, h / 2) if own else (np.zeros(0), np.zeros(0))
     loop.set_inputs(np.ascontiguousarray(path), np.ascontiguousarray(force), at, mid)
 
-    # The log's layout is the core's (Loop::columns); LOGGED names it for Python readers.
+    # The log's layout is the core's (Loop::columns, in the order of LOGGED).
     columns = loop.columns()
-    if tuple(name for name, _ in columns) != LOGGED:  # pragma: no cover - LOGGED changed
-        raise RuntimeError("simulate.LOGGED no longer matches the core's log rows")
     packed = log.pack({name: np.zeros(size) for name, size in columns})
     log.columns["t"][:steps] = times
     spatial = bool(nominal.task.nonlinear_rate)

@@ -159,24 +159,9 @@ class TruthMonitor:
         return values
 
 
-#: The vectors the loop logs each period besides t, in this order (see :func:`simulate`).
-LOGGED = (
-    "q_leader",
-    "v_leader",
-    "q_follower",
-    "v_follower",
-    "wrench",
-    "wrench_rate",
-    "true_parameters",
-    "tau_leader",
-    "tau_follower",
-    "q_desired",
-    "wrench_desired",
-    "X",
-    "Y",
-    "U",
-    "estimate",
-)
+#: The vectors the loop logs each period besides t, in this order (see :func:`simulate`):
+#: the core's layout (:data:`coopctrl.compiled.LOGGED`, ``LogColumn`` in core/loop.hpp).
+LOGGED = compiled.LOGGED
 
 
 def simulate(

@@ -341,6 +341,12 @@ PYBIND11_MODULE(_loop, m)
 {
   using namespace coopctrl;
   m.doc() = "coopctrl's compiled closed loop (see coopctrl/compiled.py).";
+  {
+    py::tuple names((py::ssize_t)kLogColumns);
+    for (int c = 0; c < kLogColumns; ++c)
+      names[c] = kLogColumnNames[c];
+    m.attr("LOG_COLUMNS") = names; // the log's row layout (core/loop.hpp, LogColumn)
+  }
   py::class_<ArmModel>(m, "ArmModel")
     .def(
       py::init(&make_arm), py::arg("types"), py::arg("parents"), py::arg("axes"),

@@ -14,23 +14,95 @@ namespace coopctrl
       throw std::invalid_argument("the plant's model must hold both arms' joints");
   }
 
-  std::vector<std::pair<std::string, int>> Loop::columns() const
+  const char * const kLogColumnNames[kLogColumns] = {
+    "q_leader", "v_leader", "q_follower",     "v_follower", "wrench", "wrench_rate",
+    "true_parameters", "tau_leader", "tau_follower", "q_desired", "wrench_desired",
+    "X",        "Y",        "U",              "estimate"};
+
+  int Loop::column_size(LogColumn column) const
   {
     const int nb = plant.nb, na = plant.na, d = plant.task.dim();
-    const int p = (int)controller.law.nominal.size();
-    return {{"q_leader", nb},       {"v_leader", nb},     {"q_follower", na},
-            {"v_follower", na},     {"wrench", d},        {"wrench_rate", d},
-            {"true_parameters", p}, {"tau_leader", nb},   {"tau_follower", na},
-            {"q_desired", nb},      {"wrench_desired", d}, {"X", nb + d},
-            {"Y", nb + d},          {"U", nb + d},        {"estimate", p}};
+    switch (column)
+    {
+    case kQLeader:
+    case kVLeader:
+    case kTauLeader:
+    case kQDesired:
+      return nb;
+    case kQFollower:
+    case kVFollower:
+    case kTauFollower:
+      return na;
+    case kWrench:
+    case kWrenchRate:
+    case kWrenchDesired:
+      return d;
+    case kX:
+    case kY:
+    case kU:
+      return nb + d;
+    case kTrueParameters:
+    case kEstimate:
+      return (int)controller.law.nominal.size();
+    default:
+      throw std::invalid_argument("no such log column");
+    }
+  }
+
+  std::vector<std::pair<std::string, int>> Loop::columns() const
+  {
+    std::vector<std::pair<std::string, int>> out;
+    for (int c = 0; c < kLogColumns; ++c)
+      out.emplace_back(kLogColumnNames[c], column_size((LogColumn)c));
+    return out;
+  }
+
+  int Loop::column_offset(LogColumn column) const
+  {
+    int offset = 0;
+    for (int c = 0; c < column; ++c)
+      offset += column_size((LogColumn)c);
+    return offset;
   }
 
   int Loop::width() const
   {
-    int total = 0;
-    for (const auto & column : columns())
-      total += column.second;
-    return total;
+    return column_offset(kLogColumns);
+  }
+
+  const VecX * Loop::logged(int c, const Measurement & m, const Output & out) const
+  {
+    switch (c)
+    {
+    case kQLeader:
+      return &m.q_leader;
+    case kVLeader:
+      return &m.v_leader;
+    case kQFollower:
+      return &m.q_follower;
+    case kVFollower:
+      return &m.v_follower;
+    case kWrench:
+      return &m.wrench;
+    case kWrenchRate:
+      return &m.wrench_rate;
+    case kTauLeader:
+      return &held_leader_;
+    case kTauFollower:
+      return &held_follower_;
+    case kQDesired:
+      return &out.q_desired;
+    case kWrenchDesired:
+      return &out.wrench_desired;
+    case kX:
+      return &out.X;
+    case kY:
+      return &out.Y;
+    case kU:
+      return &out.U;
+    default:
+      return nullptr; // true parameters, estimate
+    }
   }
 
   void Loop::set_inputs(
@@ -51,8 +123,7 @@ namespace coopctrl
     if (first < 0 || last > rows_ || first > last)
       throw std::invalid_argument("periods outside the inputs");
     const int w = width();
-    const int p = (int)controller.law.nominal.size();
-    const int estimate_column = w - p;
+    const int estimate_column = column_offset(kEstimate);
     plant.substep_index = first * plant.substeps;
     long long k = first;
     try
@@ -81,29 +152,20 @@ namespace coopctrl
             stop.message = format("t = %.4f s: ", m.t) + stop.message;
           throw;
         }
-        double * r = row;
-        auto put = [&r](const VecX & x) {
-          std::copy(x.data(), x.data() + x.size(), r);
-          r += x.size();
-        };
-        put(m.q_leader);
-        put(m.v_leader);
-        put(m.q_follower);
-        put(m.v_follower);
-        put(m.wrench);
-        put(m.wrench_rate);
-        r += p; // true parameters
         const Output & out = *stepped;
         tau_.resize(plant.nb + plant.na);
         tau_ << out.tau_leader, out.tau_follower;
         if (uncertainty.active)
-          uncertainty.limit(tau_); // the log keeps the torque the plant holds
-        put(tau_);
-        put(out.q_desired);
-        put(out.wrench_desired);
-        put(out.X);
-        put(out.Y);
-        put(out.U);
+          uncertainty.limit(tau_); // the log keeps the torques the plant holds
+        held_leader_ = tau_.head(plant.nb);
+        held_follower_ = tau_.tail(plant.na);
+        double * r = row;
+        for (int c = 0; c < kLogColumns; ++c)
+        {
+          if (const VecX * value = logged(c, m, out))
+            std::copy(value->data(), value->data() + value->size(), r);
+          r += column_size((LogColumn)c);
+        }
         const Clock::time_point controlled = Clock::now();
         try
         {

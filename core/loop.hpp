@@ -10,6 +10,29 @@
 
 namespace coopctrl
 {
+  /// The vectors the loop logs each period, in row order: the log's one layout (Python
+  /// reads the names as _loop.LOG_COLUMNS, simulate.LOGGED). Sizes: Loop::column_size.
+  enum LogColumn
+  {
+    kQLeader,
+    kVLeader,
+    kQFollower,
+    kVFollower,
+    kWrench,
+    kWrenchRate,
+    kTrueParameters, // written by the caller (Python knows the plant's truth)
+    kTauLeader,
+    kTauFollower,
+    kQDesired,
+    kWrenchDesired,
+    kX,
+    kY,
+    kU,
+    kEstimate, // written by Controller::step (Phat before the period's update)
+    kLogColumns
+  };
+  extern const char * const kLogColumnNames[kLogColumns];
+
   class Loop
   {
   public:
@@ -24,8 +47,11 @@ namespace coopctrl
     /// A foreign plant that replaces ``plant`` in run(), or null.
     PlantDriver * driver = nullptr;
 
-    /// The logged vectors and their sizes, in row order.
+    /// The logged vectors and their sizes, in row order (LogColumn).
     std::vector<std::pair<std::string, int>> columns() const;
+    int column_size(LogColumn column) const;
+    /// Where a column starts in a row.
+    int column_offset(LogColumn column) const;
     int width() const;
     /// Inputs on the grid: per period the object's path (rows x 3 dim) and F_da (rows x 3
     /// dim); per substep the disturbance at its start (rows S + 1 rows of n) and middle
@@ -46,7 +72,11 @@ namespace coopctrl
 
   private:
     long long rows_ = 0;
+    /// Column ``c``'s values this period, or null for the ones written elsewhere (the
+    /// torques as held: after the torque limits).
+    const VecX * logged(int c, const Measurement & m, const Output & out) const;
     VecX tau_;             // [tau_b, tau_a] of the period
+    VecX held_leader_, held_follower_; // tau_ per arm, as the plant holds it
     Measurement measured_; // the period's measurement
   };
 } // namespace coopctrl

@@ -8,6 +8,7 @@ from one loop to the other.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -283,14 +284,14 @@ def test_an_error_between_stretches_leaves_the_run_where_it_stopped(engine):
     # A parameter change is checked when it applies; the compiled loop applies it between
     # two stretches, and must still hand the state back as the Python loop leaves it.
     run = build_run(load_scenario("fig2"), "inverse-dynamics")
-    run.plant._pending.append(ParameterChange(0.05, {"object.mass": -1.0}))
+    plant = dataclasses.replace(run.plant, changes=[ParameterChange(0.05, {"object.mass": -1.0})])
     with pytest.raises(CoopCtrlError, match="mass"):
-        run_loop(engine, run.plant, run.controller, 0.2)
-    assert run.plant.time == pytest.approx(0.05, abs=1e-12)
+        run_loop(engine, plant, run.controller, 0.2)
+    assert plant.time == pytest.approx(0.05, abs=1e-12)
     # The Python loop's state there, for both engines.
     again = build_run(load_scenario("fig2"), "inverse-dynamics")
     run_loop("python", again.plant, again.controller, 0.05)
-    np.testing.assert_allclose(run.plant.state, again.plant.state, rtol=0, atol=TOLERANCE)
+    np.testing.assert_allclose(plant.state, again.plant.state, rtol=0, atol=TOLERANCE)
 
 
 def _subclass(value):

@@ -49,7 +49,7 @@ def test_peer_has_coopctrl_model_and_runs(peers, fig2, name, module) -> None:
     peer = found[name]
     assert peers.model_difference(run, peer) < SAME_MODEL
     law = peers.ComputedTorque(run, peers.reference_of(fresh, PERIODS))
-    start = peers._start(run)
+    start = peers.start_state(run)
     timed = peers.time_peer(peer, law, start, PERIODS)
     assert 0 < timed["law_s"] < timed["wall_s"]
     q, v = peer.state()
