@@ -193,12 +193,16 @@ namespace coopctrl
 
   double spectral_norm(const MatX & M)
   {
+    return SpectralNorm()(M);
+  }
+
+  double SpectralNorm::operator()(const MatX & M)
+  {
     // The largest singular value as the root of M^T M's largest eigenvalue: a symmetric
     // eigenvalue problem of the small size here is several times cheaper than a Jacobi SVD,
     // and the largest value keeps full relative accuracy (its error is eps |M|^2).
-    const MatX gram = M.transpose() * M;
-    const double largest =
-      Eigen::SelfAdjointEigenSolver<MatX>(gram, Eigen::EigenvaluesOnly).eigenvalues().maxCoeff();
-    return std::sqrt(std::max(largest, 0.0));
+    gram_.noalias() = M.transpose() * M;
+    solver_.compute(gram_, Eigen::EigenvaluesOnly);
+    return std::sqrt(std::max(solver_.eigenvalues().maxCoeff(), 0.0));
   }
 } // namespace coopctrl

@@ -3,6 +3,8 @@
 
 #include "common.hpp"
 
+#include <Eigen/Eigenvalues>
+
 #include <functional>
 
 namespace coopctrl
@@ -37,4 +39,15 @@ namespace coopctrl
 
   /// The largest singular value of a square matrix (numpy.linalg.norm(M, 2)).
   double spectral_norm(const MatX & M);
+
+  /// spectral_norm on buffers kept between calls (many matrices of one size: eq 34's rows).
+  class SpectralNorm
+  {
+  public:
+    double operator()(const MatX & M);
+
+  private:
+    MatX gram_;
+    Eigen::SelfAdjointEigenSolver<MatX> solver_;
+  };
 } // namespace coopctrl
