@@ -24,6 +24,7 @@ from _common import machine, save_json
 
 from coopctrl import compiled
 from coopctrl.build import build_run
+from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
@@ -31,7 +32,7 @@ CASES = ("fig2", "fig3", "ur5_box", "panda_box")
 TARGET = 0.05
 
 
-def time_case(case: str, repeats: int) -> dict:
+def time_case(case: str, repeats: int, bar: Progress | None = None) -> dict:
     """simulate's wall time, compiled.run's inside it, and the share outside, per run."""
     inner: list[float] = []
     run_compiled = compiled.run
@@ -53,6 +54,8 @@ def time_case(case: str, repeats: int) -> dict:
             totals.append(time.perf_counter() - start)
             if log.diverged:
                 raise SystemExit(f"{case} diverged: {log.message}")
+            if bar is not None:
+                bar.update()
     finally:
         compiled.run = run_compiled
     shares = [(total - loop) / total for total, loop in zip(totals, inner, strict=True)]
@@ -72,8 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore", UserWarning)
     results = {"machine": machine(), "target_share": TARGET, "cases": {}}
-    for case in args.cases or CASES:
-        row = time_case(case, args.repeats)
+    cases = args.cases or CASES
+    with Progress(len(cases) * args.repeats, "after_run") as bar:
+        rows = {case: time_case(case, args.repeats, bar) for case in cases}
+    for case, row in rows.items():
         results["cases"][case] = row
         low, high = (100 * share for share in row["outside_share_range"])
         print(

@@ -33,6 +33,7 @@ from _common import command_line, load_json, machine, save_json
 from coopctrl.build import build_run
 from coopctrl.errors import CoopCtrlError
 from coopctrl.experiment import execute
+from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario
 
 #: The acceptance cases: scenario (below coopctrl/scenarios/) by label.
@@ -115,7 +116,11 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown(data) if args.markdown else data)
         return 0
     duration = QUICK_DURATION if args.quick else None
-    rows = {label: run_case(name, duration) for label, name in CASES.items()}
+    rows = {}
+    with Progress(len(CASES), "arms", unit="case") as bar:
+        for label, name in CASES.items():
+            rows[label] = run_case(name, duration)
+            bar.update()
     for label, row in rows.items():
         if "mass_relative_error_final" in row:
             print(

@@ -37,6 +37,7 @@ from coopctrl.build import build_run
 from coopctrl.control import CooperativeController
 from coopctrl.control.adaptive import AdaptiveLaw
 from coopctrl.control.robust import robust_bound, robust_control
+from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
@@ -95,9 +96,11 @@ CASES = ("compiled", "adaptive_update", "robust_term", "foreign_plant", "control
 
 def measure(repeats: int, duration: float) -> dict:
     walls: dict[str, list[float]] = {name: [] for name in CASES}
-    for _ in range(repeats):
-        for name in CASES:  # interleaved: each repeat runs every case once
-            walls[name].append(_case(name, duration))
+    with Progress(repeats * len(CASES), "hooks") as bar:
+        for _ in range(repeats):
+            for name in CASES:  # interleaved: each repeat runs every case once
+                walls[name].append(_case(name, duration))
+                bar.update()
     base = float(np.median(walls["compiled"]))
     results = {}
     for name, samples in walls.items():

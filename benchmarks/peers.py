@@ -78,6 +78,7 @@ from _common import machine, print_changes, save_json
 from coopctrl import compiled
 from coopctrl.build import Run, build_run
 from coopctrl.errors import CoopCtrlError
+from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
 
@@ -601,12 +602,15 @@ def measure_case(case: str, peers_wanted: list[str], repeats: int, quick: bool) 
         time_peer(peer, law, start, min(steps, 200))
     walls: dict[str, list[float]] = {"coopctrl": [], **{name: [] for name in peers}}
     laws: dict[str, list[float]] = {name: [] for name in peers}
-    for _ in range(repeats):
-        walls["coopctrl"].append(time_coopctrl(config, duration))
-        for name, peer in peers.items():
-            timed = time_peer(peer, law, start, steps)
-            walls[name].append(timed["wall_s"])
-            laws[name].append(timed["law_s"])
+    with Progress(repeats * (1 + len(peers)), f"peers {case}") as bar:
+        for _ in range(repeats):
+            walls["coopctrl"].append(time_coopctrl(config, duration))
+            bar.update()
+            for name, peer in peers.items():
+                timed = time_peer(peer, law, start, steps)
+                walls[name].append(timed["wall_s"])
+                laws[name].append(timed["law_s"])
+                bar.update()
     ours = np.array(walls["coopctrl"])
     result = {
         "sim_time_s": duration,

@@ -49,6 +49,7 @@ import coopctrl.simulate as simulate_module
 from coopctrl import compiled
 from coopctrl.build import build_run
 from coopctrl.control import CooperativeController
+from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario, shipped_scenarios
 
 CASE = "fig2"
@@ -342,19 +343,32 @@ def peak_memory(config: dict, engine: str = "python") -> dict[str, float]:
     return {"tracemalloc_peak_mib": peak / 2**20, "maxrss_mib": maxrss_kib / 2**10}
 
 
-def measure_all(quick: bool, case_name: str = CASE, repeats: int = 5) -> dict:
-    """Every measurement of one case, as a JSON-ready dict."""
+#: The measurements of one case, each a step of the progress bar.
+STAGES = 6
+
+
+def measure_all(
+    quick: bool, case_name: str = CASE, repeats: int = 5, bar: Progress | None = None
+) -> dict:
+    """Every measurement of one case, as a JSON-ready dict (``bar`` advances by STAGES)."""
     config = _config(case_name, quick)
     warmup, iterations = (20, 100) if quick else (300, 3000)
+    advance = bar.update if bar is not None else (lambda: None)
     loop = time_loop(config, warmup, iterations)
+    advance()
     fast = time_compiled(config, warmup, iterations)
     floor_counts = fast.pop("floor_calls")
+    advance()
     logging = time_logging(config, 50 if quick else 2000)
+    advance()
     cases = time_cases(config, 1 if quick else repeats)
     case = cases["python"]
+    advance()
     # Compiled first: the process's peak RSS only grows.
     fast_memory = peak_memory(config, "compiled")
+    advance()
     memory = peak_memory(config)
+    advance()
     full = loop["full_step"]["median_ns"]
     fast_full = fast["full_step"]["median_ns"]
     return {
@@ -525,9 +539,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--update-readme needs a full run, not --quick")
     old = json.loads(args.compare.read_text()) if args.compare else None
     results = {}
-    for case in args.cases or ([CASE] if args.quick else shipped_scenarios()):
-        results[case] = measure_all(args.quick, case, args.repeats)
-        print_table(results[case])
+    cases = args.cases or ([CASE] if args.quick else shipped_scenarios())
+    with Progress(STAGES * len(cases), "speed", unit="measurement") as bar:
+        for case in cases:
+            results[case] = measure_all(args.quick, case, args.repeats, bar)
+            print_table(results[case])
         before = (old or {}).get("cases", {}).get(case)
         if before is None and old is not None and old.get("meta", {}).get("case") == case:
             before = old  # a file of one case, as this script wrote before --case

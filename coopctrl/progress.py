@@ -14,12 +14,21 @@ EVERY_S = 10.0  # [s] between plain progress lines
 
 
 class Progress:
-    """``with Progress(total, label) as bar: bar.update(1)``; says done, failed, ETA."""
+    """``with Progress(total, label) as bar: bar.update(1)``; says done, failed, ETA.
+
+    ``unit`` names what is counted ("run" by default; a benchmark may count timed cases).
+    """
 
     def __init__(
-        self, total: int, label: str, *, enabled: bool = True, stream: TextIO | None = None
+        self,
+        total: int,
+        label: str,
+        *,
+        enabled: bool = True,
+        stream: TextIO | None = None,
+        unit: str = "run",
     ) -> None:
-        self.total, self.label, self.enabled = total, label, enabled
+        self.total, self.label, self.enabled, self.unit = total, label, enabled, unit
         self.stream = stream or sys.stderr
         self.done = self.failed = self.skipped = 0
         self._start = self._last = time.perf_counter()
@@ -29,7 +38,7 @@ class Progress:
         if self.enabled and self.stream.isatty():
             from tqdm import tqdm
 
-            self._bar = tqdm(total=self.total, desc=self.label, unit="run", file=self.stream)
+            self._bar = tqdm(total=self.total, desc=self.label, unit=self.unit, file=self.stream)
         return self
 
     def update(self, count: int = 1, *, failed: bool = False, skipped: bool = False) -> None:
@@ -63,7 +72,7 @@ class Progress:
         self._last = time.perf_counter()
         eta = self.eta()
         self.stream.write(
-            f"{self.label}: {self.done}/{self.total} runs ({self.failed} not ok,"
+            f"{self.label}: {self.done}/{self.total} {self.unit}s ({self.failed} not ok,"
             f" {self.skipped} done before), {self._last - self._start:.0f} s elapsed"
             f"{'' if eta is None else f', ETA {eta:.0f} s'}\n"
         )

@@ -53,7 +53,8 @@ def test_quick_run_saves_every_measurement(quick) -> None:
         assert set(stats) >= STATS and stats["n"] > 0, name
     # The floor makes the calls a period made: some of every kind the loop needs.
     calls = fast["floor_calls"]["calls"]
-    assert calls["both"]["aba"] == 4 and calls["leader"]["rnea"] == 1
+    # RK4: four ABA under the sensor wrench (external forces) a period.
+    assert calls["both"]["aba+fext"] == 4 and calls["leader"]["rnea"] == 1
     assert expected_case <= set(fast["case"])
     assert fast["case"]["sim_time_s"] == pytest.approx(0.2)
     assert {
