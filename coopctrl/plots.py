@@ -16,12 +16,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -40,6 +38,14 @@ _ACTUAL = {"lw": 1.0, "color": "k", "ls": "-."}
 _MM = 1e3  # [mm/m]
 _MRAD = 1e3  # [mrad/rad]
 _DPI = 110
+#: A run's page of stacked panels is laid out by hand [in], in the bands that constrained
+#: layout gave the shipped cases (which measured every panel twice before each draw):
+#: the title's band, the gap between panels, the right margin (room for a time tick at
+#: the axis's end), the time axis's band below the panels and the legend's below it. The
+#: left margin is the y axis that reaches furthest left plus _PAD.
+_TITLE_BAND, _TITLE_Y = 0.29, 0.04
+_GAP, _RIGHT, _PAD = 0.13, 0.15, 0.04
+_TIME_BAND, _LEGEND_BAND = 0.47, 0.29
 
 
 def _wrench_unit(label: str) -> str:
@@ -133,17 +139,37 @@ def _draw_panel(axis: Axes, t: np.ndarray, panel, info: Info) -> None:
     _mark_events(axis, info, t[-1])
 
 
+def _figure(width: float, height: float, **options: Any) -> Figure:
+    """A figure [in] drawn by the Agg canvas (no pyplot: nothing global to close)."""
+    figure = Figure(figsize=(width, height), dpi=_DPI, **options)
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def _stacked(count: int, height: float) -> tuple[Figure, np.ndarray]:
+    """A page 7 in wide of ``count`` panels one above the other, sharing the time axis."""
+    figure = _figure(7, height)
+    return figure, figure.subplots(count, 1, sharex=True, squeeze=False)[:, 0]
+
+
+def _lay_out(figure: Figure, axes: np.ndarray, legend: bool) -> None:
+    """Place the stacked panels with the fixed bands above; the left margin fits the
+    y axis (ticks, tick labels and label) that reaches furthest left, measured once the
+    panels have their heights (which choose the ticks)."""
+    width, height = figure.get_size_inches()
+    bottom = _TIME_BAND + (_LEGEND_BAND if legend else 0.0)
+    panel = (height - _TITLE_BAND - bottom - (len(axes) - 1) * _GAP) / len(axes)
+    figure.subplots_adjust(
+        bottom=bottom / height, top=1 - _TITLE_BAND / height, hspace=_GAP / panel
+    )
+    renderer = figure.canvas.get_renderer()
+    reach = max(axis.bbox.x0 - axis.yaxis.get_tightbbox(renderer).x0 for axis in axes)
+    figure.subplots_adjust(left=(reach / figure.dpi + _PAD) / width, right=1 - _RIGHT / width)
+
+
 def _page(path: Path, t: np.ndarray, panels: list, info: Info, title: str) -> Path:
     """One figure of stacked panels sharing the time axis, with its legend, saved to ``path``."""
-    figure, axes = plt.subplots(
-        len(panels),
-        1,
-        figsize=(7, 1.9 * len(panels) + 1.2),
-        sharex=True,
-        squeeze=False,
-        layout="constrained",
-    )
-    axes = axes[:, 0]
+    figure, axes = _stacked(len(panels), 1.9 * len(panels) + 1.2)
     for axis, panel in zip(axes, panels, strict=True):
         _draw_panel(axis, t, panel, info)
     handles = _event_handles(info, t[-1])
@@ -153,14 +179,14 @@ def _page(path: Path, t: np.ndarray, panels: list, info: Info, title: str) -> Pa
 
 
 def _finish(figure, axes, path: Path, title: str, handles: list, t: np.ndarray) -> Path:
-    """Title, a legend below the panels (clear of the data), the time axis; save and close."""
-    figure.suptitle(title)
+    """Title, a legend below the panels (clear of the data), the time axis; save."""
+    figure.suptitle(title, y=1 - _TITLE_Y / figure.get_size_inches()[1])
     if handles:
-        figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8)
+        figure.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
     axes[-1].set_xlabel("t [s]")
     axes[-1].set_xlim(t[0], t[-1])
+    _lay_out(figure, axes, bool(handles))
     figure.savefig(path, dpi=_DPI)
-    plt.close(figure)
     return path
 
 
@@ -209,10 +235,7 @@ def _estimate_handles() -> list[Any]:
 
 def _estimates_page(path: Path, signals: Signals, info: Info, title: str) -> Path:
     count = len(info["parameter_names"])
-    figure, axes = plt.subplots(
-        count, 1, figsize=(7, 2.2 * count + 1.0), sharex=True, layout="constrained"
-    )
-    axes = np.atleast_1d(axes)
+    figure, axes = _stacked(count, 2.2 * count + 1.0)
     _draw_estimates(axes, signals, info)
     handles = _estimate_handles() + _event_handles(info, signals["t"][-1])
     return _finish(figure, axes, path, title, handles, signals["t"])
@@ -259,7 +282,7 @@ def plot_paper_figure(
     runs = {"(a) inverse dynamics": baseline, "(b) adaptive-robust": adaptive}
     panels = {name: _run_panels(signals, info) for name, (signals, info) in runs.items()}
     rows = len(next(iter(panels.values())))
-    figure = plt.figure(figsize=(15, 1.75 * rows + 1.6), layout="constrained")
+    figure = _figure(15, 1.75 * rows + 1.6, layout="constrained")
     columns = figure.subfigures(1, 3, wspace=0.02)
     axes = {}
     for column, (name, (signals, info)) in zip(columns, runs.items(), strict=False):
@@ -283,5 +306,4 @@ def plot_paper_figure(
     figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
     figure.suptitle(title, fontsize=12)
     figure.savefig(path, dpi=_DPI)
-    plt.close(figure)
     return path
