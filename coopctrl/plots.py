@@ -53,9 +53,9 @@ def _wrench_unit(label: str) -> str:
 
 
 def _parameter_label(name: str) -> str:
-    """``object.mass`` -> ``object.mass [kg]``; inertia kinds in kg m^2."""
+    """``object.mass`` -> ``object.mass [kg]``; inertia kinds in kg m²."""
     kind = name.rsplit(".", 1)[-1]
-    return f"{name} [{_PARAMETER_UNITS.get(kind, 'kg m$^2$')}]"
+    return f"{name} [{_PARAMETER_UNITS.get(kind, 'kg m²')}]"
 
 
 def _mark_events(axis: Axes, info: Info, end_time: float = np.inf) -> None:

@@ -82,7 +82,7 @@ def test_paper_figure_puts_a_b_c_side_by_side_on_shared_limits(runs, saved, tmp_
                 values = line.get_ydata()
                 if isinstance(values, np.ndarray):  # not a step line (axes coordinates)
                     assert low <= values.min() and values.max() <= high
-    assert [axis.get_ylabel() for axis in c.axes] == ["object.mass [kg]", "object.Izz [kg m$^2$]"]
+    assert [axis.get_ylabel() for axis in c.axes] == ["object.mass [kg]", "object.Izz [kg m²]"]
     texts = legend_texts(figure)
     assert {"measured", "desired", "estimate", "actual", event} <= set(texts)
     height, width, _ = matplotlib.image.imread(tmp_path / f"{case}.png").shape
@@ -113,7 +113,7 @@ def test_planar_run_page_has_units_mm_and_the_events_in_its_legend(runs, saved, 
     estimates = saved["estimates.png"]
     assert [axis.get_ylabel() for axis in estimates.axes] == [
         "object.mass [kg]",
-        "object.Izz [kg m$^2$]",
+        "object.Izz [kg m²]",
     ]
     assert {"estimate", "actual", "disturbance"} <= set(legend_texts(estimates))
 
