@@ -45,6 +45,9 @@ VERSION = 1
 _HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:40] or "host"
 _LEFTOVER = re.compile(r"^(partial|old)\.([A-Za-z0-9-]+)\.(\d+)\.[0-9a-f]+$")
 _SWAP_ATTEMPTS = 5  # a concurrent writer of the same target may move in between
+#: Deflate level of trajectory.npz: the logged floats hardly compress further at
+#: savez_compressed's level 6 (3.96 MB against 3.97 MB for fig2), which took 30 % longer.
+NPZ_LEVEL = 1
 
 
 def run_folder(out: str | Path, name: str, controller: str) -> Path:
@@ -300,12 +303,20 @@ class RunWriter:
         _write_synced(path, _json_text(data, path).encode())
 
     def write_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:
-        """An ``.npz`` of numeric arrays; a non-finite value is refused (it never is written)."""
+        """An ``.npz`` of numeric arrays; a non-finite value is refused (it never is written).
+
+        The file is what :func:`numpy.savez_compressed` writes (``np.load`` reads it), at
+        deflate level :data:`NPZ_LEVEL`; it is written whole, as the rest of the run, inside
+        the temporary folder that :meth:`commit` moves into place.
+        """
         for key, array in arrays.items():
             if array.dtype.kind in "fc" and not np.all(np.isfinite(array)):
                 raise OutputError(f"signal '{key}' holds non-finite values; not written", value=key)
         path = self.path(name)
-        np.savez_compressed(path, **arrays)
+        with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=NPZ_LEVEL) as archive:
+            for key, array in arrays.items():
+                with archive.open(f"{key}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
         with path.open("rb+") as stream:
             os.fsync(stream.fileno())
 
