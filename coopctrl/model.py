@@ -508,6 +508,15 @@ def manipulability(J: np.ndarray) -> float:
     return float(np.prod(np.linalg.svd(J, compute_uv=False)))
 
 
+def manipulabilities(J: np.ndarray) -> np.ndarray:
+    """:func:`manipulability` of each of a stack of task Jacobians (shape (n, rows, nv)).
+
+    One batched SVD: numpy's LAPACK call runs on each matrix as on a single one, so the
+    numbers are those of :func:`manipulability`, bit for bit.
+    """
+    return np.prod(np.linalg.svd(J, compute_uv=False), axis=-1)
+
+
 #: How far R^T R of a placement's rotation may be from I: rpy angles written out to 16
 #: digits give rotations within about 1e-15 of orthonormal.
 RIGID_TOLERANCE = 1e-9

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,7 @@ import pinocchio as pin
 
 from .errors import GainError, JointLimitError, ReachabilityError, SingularityError
 from .kinematics import solve_ik, solve_within_limits
-from .model import Arm, TwoArmSystem, manipulability
+from .model import Arm, TwoArmSystem, manipulabilities
 from .reference import TaskReference
 
 #: Default minimum manipulability [m^k rad^l, by task]; scenarios set ``path_check``.
@@ -74,41 +74,101 @@ def check_path(
     ``leader_reference(t)`` gives q_db(t) (a fresh reference, so that the run's own
     warm start is untouched); ``q_follower`` is the follower's start posture, the seed of
     its first IK. ``system`` is only used for kinematics.
+
+    The postures are solved one sample after the other (each IK starts from the last);
+    their joint limits and manipulability are then checked a chunk of samples at a time,
+    in the same order, so that the first problem raised is the one met first in time.
     """
     if not spacing > 0:
         raise GainError(f"path_check.spacing must be > 0 s, got {spacing!r}")
     if not min_manipulability >= 0:
         raise GainError(f"path_check.min_manipulability must be >= 0, got {min_manipulability!r}")
-    task = system.task
     count = max(1, math.ceil(duration / spacing - 1e-9))
-    times = np.linspace(0.0, duration, count + 1)
-    lowest = {"leader": math.inf, "follower": math.inf}
-    lowest_time = {"leader": 0.0, "follower": 0.0}
-    margin = {"leader": math.inf, "follower": math.inf}
+    times = np.linspace(0.0, duration, count + 1).tolist()
+    report = _Lowest()
     q_a = np.array(q_follower, dtype=float)
-    leader, follower = system.leader, system.follower
-    for t in times.tolist():
-        try:
-            q_b = leader_reference(t)
-        except ReachabilityError as error:  # the leader's reference names arm and time
-            raise type(error)(f"{error} (path check)") from None
-        contact, _, _ = system.contact_kinematics(q_b, np.zeros(leader.nv))
-        target = task.displaced(contact, force_reference.evaluate(t)[0] / stiffness)
-        q_a = _follower_pose(system, target, q_a, f"follower at t = {t:.3f} s (path check)")
-        for role, arm, q in (("leader", leader, q_b), ("follower", follower, q_a)):
-            where = f"{role} at t = {t:.3f} s (path check)"
-            margin[role] = min(margin[role], check_joint_limits(arm, q, where))
-            pin.computeJointJacobians(arm.model, arm.data, q)
-            w = manipulability(task.jacobian(arm.model, arm.data, arm.tool_frame_id))
-            if w < lowest[role]:
-                lowest[role], lowest_time[role] = w, t
-            if w < min_manipulability:
-                raise SingularityError(
-                    f"{where}: manipulability {w:.3g} is below the minimum"
-                    f" {min_manipulability:.3g}; the desired motion passes near a singular pose"
-                    " (change the path, or set path_check.min_manipulability)"
-                )
-    return PathReport(len(times), float(spacing), lowest, lowest_time, margin)
+    for first in range(0, len(times), _CHUNK):
+        chunk = times[first : first + _CHUNK]
+        postures, failure = _solve_postures(
+            system, leader_reference, force_reference, stiffness, q_a, chunk
+        )
+        _check_postures(system, chunk, postures, min_manipulability, report)
+        if failure is not None:
+            raise failure
+        q_a = postures["follower"][0][-1]
+    return PathReport(len(times), float(spacing), report.value, report.time, report.margin)
+
+
+#: Samples whose postures are held at once before they are checked (bounds the memory).
+_CHUNK = 64
+_ROLES = ("leader", "follower")
+
+
+@dataclass
+class _Lowest:
+    """The path report's minima so far: manipulability (and when), joint-limit margin."""
+
+    value: dict[str, float] = field(default_factory=lambda: dict.fromkeys(_ROLES, math.inf))
+    time: dict[str, float] = field(default_factory=lambda: dict.fromkeys(_ROLES, 0.0))
+    margin: dict[str, float] = field(default_factory=lambda: dict.fromkeys(_ROLES, math.inf))
+
+
+def _solve_postures(system, leader_reference, force_reference, stiffness, q_a, times):
+    """Both arms' postures and task Jacobians at ``times``, in order, from the follower's
+    posture ``q_a`` before them: ({role: ([q], [J])}, the error that stopped it or None)."""
+    task, leader = system.task, system.leader
+    postures: dict[str, tuple[list, list]] = {role: ([], []) for role in _ROLES}
+    try:
+        for t in times:
+            try:
+                q_b = leader_reference(t)
+            except ReachabilityError as error:  # the leader's reference names arm and time
+                raise type(error)(f"{error} (path check)") from None
+            contact, _, _ = system.contact_kinematics(q_b, np.zeros(leader.nv))
+            target = task.displaced(contact, force_reference.evaluate(t)[0] / stiffness)
+            q_a = _follower_pose(system, target, q_a, f"follower at t = {t:.3f} s (path check)")
+            for role, q in (("leader", q_b), ("follower", q_a)):
+                arm = system.arm(role)
+                pin.computeJointJacobians(arm.model, arm.data, q)
+                postures[role][0].append(q.copy())
+                postures[role][1].append(task.jacobian(arm.model, arm.data, arm.tool_frame_id))
+    except Exception as error:  # raised once the samples before it are checked
+        return postures, error
+    return postures, None
+
+
+def _check_postures(system, times, postures, min_manipulability: float, report: _Lowest):
+    """Joint limits and manipulability at the postures solved (the first ones of
+    ``times``); raise at the first problem in time (per sample: the leader's limits, its
+    manipulability, the follower's limits, its manipulability); else update ``report``."""
+    checks, values = [], {}
+    for role in _ROLES:
+        arm, (qs, jacobians) = system.arm(role), postures[role]
+        if not qs:
+            return
+        q = np.array(qs)
+        margins = np.minimum(q - arm.model.lowerPositionLimit, arm.model.upperPositionLimit - q)
+        margin = margins.min(axis=1)
+        values[role] = manipulabilities(np.array(jacobians))
+        checks += [margin < 0, values[role] < min_manipulability]
+        report.margin[role] = min(report.margin[role], float(margin.min()))
+        lowest = int(np.argmin(values[role]))
+        if values[role][lowest] < report.value[role]:
+            report.value[role] = float(values[role][lowest])
+            report.time[role] = times[lowest]
+    bad = np.array(checks).T  # one row per sample, the checks in the order above
+    if bad.any():
+        sample, check = divmod(int(np.argmax(bad)), len(checks))
+        role, t = _ROLES[check // 2], times[sample]
+        where = f"{role} at t = {t:.3f} s (path check)"
+        if check % 2 == 0:
+            check_joint_limits(system.arm(role), postures[role][0][sample], where)
+        w = float(values[role][sample])
+        raise SingularityError(
+            f"{where}: manipulability {w:.3g} is below the minimum"
+            f" {min_manipulability:.3g}; the desired motion passes near a singular pose"
+            " (change the path, or set path_check.min_manipulability)"
+        )
 
 
 def _follower_pose(system: TwoArmSystem, target, q_previous: np.ndarray, what: str) -> np.ndarray:

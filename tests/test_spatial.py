@@ -29,6 +29,8 @@ from coopctrl.model import (
     Arm,
     TwoArmSystem,
     build_system,
+    manipulabilities,
+    manipulability,
     pseudo_inverse,
 )
 from coopctrl.objects import box_urdf
@@ -823,6 +825,23 @@ def test_manipulability_minimum_names_the_arm_and_the_time() -> None:
     assert where.group(1) == arm
     assert float(where.group(2)) == pytest.approx(report.min_manipulability_time_s[arm], abs=1e-9)
     assert f"manipulability {lowest:.3g} is below the minimum" in message
+
+
+def test_path_check_raises_the_problem_met_first_in_time() -> None:
+    # Heading out of reach, the leader's IK fails at 0.13 s (see the unreachable test); a
+    # minimum of 0.01 fails the follower at 0.08 s first, in the same chunk of samples.
+    path = ["reference.end=[2.0, 0.2, 0.5, 0.0, 0.0, 0.0]"]
+    with pytest.raises(ReachabilityError, match=r"^leader at t = 0\.130 s"):
+        build_run(_short_config("ur5_box", path, 0.0))
+    with pytest.raises(SingularityError) as error:
+        build_run(_short_config("ur5_box", path, 0.01))
+    assert _first_line_only(error).startswith("follower at t = 0.080 s (path check)")
+
+
+def test_batched_manipulabilities_equal_one_at_a_time() -> None:
+    jacobians = np.random.default_rng(7).normal(size=(50, 6, 7))
+    expected = [manipulability(J) for J in jacobians]
+    assert manipulabilities(jacobians).tolist() == expected  # bit for bit
 
 
 # --- 9. Closed loop ---------------------------------------------------------------------------
