@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.metadata
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -131,16 +132,23 @@ def execute(
 
 def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figures: bool) -> Path:
     """The run folder, whole: trajectory, run.json, metrics.json, figures (a diverged
-    run's up to the divergence, which they mark)."""
-    with writer:
-        if trajectory:
-            writer.write_arrays(TRAJECTORY, signals)
+    run's up to the divergence, which they mark).
+
+    The trajectory is written by a second thread while the figures are drawn: zlib
+    compresses without holding the GIL. Leaving the block waits for that thread first.
+    """
+    with writer, ThreadPoolExecutor(max_workers=1) as background:
+        written = (
+            background.submit(writer.write_arrays, TRAJECTORY, signals) if trajectory else None
+        )
         writer.write_json(RUN_INFO, info)
         writer.write_json(METRICS, metrics)
         if figures and len(signals.get("t", ())):
             from .plots import plot_run
 
             plot_run(writer.folder, signals, info)
+        if written is not None:
+            written.result()  # its error, if any, is raised here
         return writer.commit()
 
 
