@@ -291,8 +291,10 @@ def acceptance(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 f" noiseless {100 * p['relative_error_final']:.4f} %",
                 ratio,
                 2.0,
-                ratio <= 2.0 or worst <= 0.001,
+                ratio <= 2.0,
             )
+            # Not the target, beside it: the noisy error itself, in percent.
+            check(f"{case} noise: {name} final error [%]", 100 * worst, 0.1, worst <= 0.001)
     return rows
 
 
