@@ -128,6 +128,10 @@ class SampleTable:
         self._last: float | None = None
         self._source: object = None
 
+    def held_times(self) -> list[float]:
+        """The times whose rows the table holds now, in order."""
+        return sorted(self._index)
+
     def get(self, t: float, source: object = None):
         """The row at ``t`` if the table holds it or ``t`` continues the grid, else None.
 
@@ -265,6 +269,10 @@ class LeaderReference:
         Only the path is batched; the inverse kinematics stay one call at a time.
         """
         self._motions.period = period
+
+    def sampled_times(self) -> list[float]:
+        """The times whose tool motion :meth:`sample_every` has computed ahead (held now)."""
+        return self._motions.held_times()
 
     def object_to_tool(
         self, x: np.ndarray, xd: np.ndarray, xdd: np.ndarray

@@ -19,7 +19,7 @@ from coopctrl import _linalg
 from coopctrl.build import build_run
 from coopctrl.model import invert_jacobian
 from coopctrl.plant import SimulatedPlant
-from coopctrl.reference import CompositeSinusoid, LeaderReference, TaskReference
+from coopctrl.reference import CompositeSinusoid, LeaderReference, SampleTable, TaskReference
 from coopctrl.scenario import load_scenario
 
 ZERO = np.zeros(3)
@@ -286,9 +286,9 @@ def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
             np.testing.assert_allclose(rows[index], value, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)
         for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
             np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
-    assert len(sampled._motions._index) == sampled._motions.size  # the grid was used
+    assert len(sampled.sampled_times()) == SampleTable(None).size  # the grid: one batch held
     # A new path replaces the batch computed from the old one (ask for times it holds).
-    held = sorted(sampled._motions._index)[5:8]
+    held = sampled.sampled_times()[5:8]
     moved = TaskReference(
         tuple(
             CompositeSinusoid(c.start, c.end + 0.01, c.duration, c.terms) for c in path.coordinates
