@@ -8,17 +8,17 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from ctrl_c import cli_command
 
 from coopctrl.cli import main
 from coopctrl.runio import load_run
 
 pytestmark = pytest.mark.slow
-COMMAND = [sys.executable, "-m", "coopctrl.cli", "run", "fig2", "--no-figures"]
+COMMAND = cli_command("run", "fig2", "--no-figures")
 PROGRESS_AT = "t =   1.00 s"  # the progress line once a second of the run is simulated
 TIMEOUT = 120.0  # [s]
 

@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
+from ctrl_c import cli_command
 
 pd = pytest.importorskip("pandas")
 pytest.importorskip("distributed")
@@ -178,7 +179,7 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_rest(tmp_path):
         '[grid]\n"object.mass" = [12.0, 16.0, 20.0, 24.0]\n',
     )
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "coopctrl", "sweep", str(spec), "--out", str(out)]
+    command = cli_command("sweep", str(spec), "--out", str(out))
     sweep = subprocess.Popen([*command, "--jobs", "1"], env=ENV, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
