@@ -11,7 +11,13 @@ e.g. a build of an older commit:
 Each repeat runs the case once in each installation, in a fresh process, and times
 build_run and simulate there (imports and Python start-up are not counted); the two
 alternate, so both see the same machine state. Prints the median wall time of each
-(and the range) and their ratio, per case.
+(and the range) and their ratio, per case, and which checkout each side imported.
+
+The processes start in a temporary folder: ``python -c`` puts the working folder first
+on sys.path, so started from this checkout's root the other interpreter imported *this*
+checkout's coopctrl and compared it with itself (as every comparison made with this script
+before this was fixed did). Each side reports the coopctrl it imported; two sides that
+import the same one are refused.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import json
 import statistics
 import subprocess
 import sys
+import tempfile
 
 from _common import machine, save_json
 
@@ -40,15 +47,17 @@ run = build_run(scenario, "adaptive-robust")
 t1 = time.perf_counter()
 log = simulate(run.plant, run.controller, run.duration)
 t2 = time.perf_counter()
+import coopctrl
 print(json.dumps({"build_s": t1 - t0, "simulate_s": t2 - t1, "engine": log.engine,
-                  "diverged": bool(log.diverged)}))
+                  "diverged": bool(log.diverged), "coopctrl": coopctrl.__file__}))
 """
 
 
-def time_once(python: str, case: str) -> dict:
-    """One run of ``case`` in the installation of ``python``."""
+def time_once(python: str, case: str, where: str) -> dict:
+    """One run of ``case`` in the installation of ``python``, started in folder ``where``
+    (not a checkout: see the module's docstring)."""
     done = subprocess.run(
-        [python, "-c", SNIPPET, case], capture_output=True, text=True, check=False
+        [python, "-c", SNIPPET, case], capture_output=True, text=True, check=False, cwd=where
     )
     if done.returncode != 0:
         raise SystemExit(f"{python} failed on {case}: {done.stderr.strip().splitlines()[-1]}")
@@ -63,26 +72,41 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--save", help="write the times and ratios as JSON to this file")
     args = parser.parse_args(argv)
     saved: dict = {"other": args.other, "repeats": args.repeats, "machine": machine()}
-    for case in args.cases or ["fig2", "fig3"]:
-        times: dict[str, list[float]] = {"this": [], "other": []}
-        engines = {}
-        for _ in range(args.repeats):
-            for name, python in (("this", sys.executable), ("other", args.other)):
-                result = time_once(python, case)
-                times[name].append(result["simulate_s"])
-                engines[name] = result["engine"]
-        medians = {name: statistics.median(values) for name, values in times.items()}
-        for name, values in times.items():
-            print(
-                f"{case} {name:5s} ({engines[name]} loop): simulate {medians[name]:.3f} s"
-                f" (range {min(values):.3f}-{max(values):.3f}, {len(values)} runs)"
-            )
-        ratio = medians["this"] / medians["other"]
-        print(f"{case}: this / other = {ratio:.3f}")
-        saved[case] = {"simulate_s": times, "median_s": medians, "this_over_other": ratio}
+    with tempfile.TemporaryDirectory() as where:
+        for case in args.cases or ["fig2", "fig3"]:
+            saved[case] = compare(case, args.other, args.repeats, where)
     if args.save:
         save_json(args.save, saved)
     return 0
+
+
+def compare(case: str, other: str, repeats: int, where: str) -> dict:
+    """``repeats`` interleaved runs of ``case`` here and in ``other``; prints and returns
+    the medians and their ratio."""
+    times: dict[str, list[float]] = {"this": [], "other": []}
+    engines, imported = {}, {}
+    for _ in range(repeats):
+        for name, python in (("this", sys.executable), ("other", other)):
+            result = time_once(python, case, where)
+            times[name].append(result["simulate_s"])
+            engines[name], imported[name] = result["engine"], result["coopctrl"]
+    if imported["this"] == imported["other"]:
+        raise SystemExit(f"both interpreters import the same coopctrl ({imported['this']})")
+    medians = {name: statistics.median(values) for name, values in times.items()}
+    for name, values in times.items():
+        print(
+            f"{case} {name:5s} ({engines[name]} loop, {imported[name]}): simulate"
+            f" {medians[name]:.3f} s (range {min(values):.3f}-{max(values):.3f},"
+            f" {len(values)} runs)"
+        )
+    ratio = medians["this"] / medians["other"]
+    print(f"{case}: this / other = {ratio:.3f}")
+    return {
+        "simulate_s": times,
+        "median_s": medians,
+        "this_over_other": ratio,
+        "coopctrl": imported,
+    }
 
 
 if __name__ == "__main__":
