@@ -35,10 +35,10 @@ namespace coopctrl
     check(m);
     const int d = task.dim();
     const double * p = path + 3 * d * k;
-    reference.evaluate(m.t, p, p + d, p + 2 * d, q_d_, qd_d_, qdd_d_);
+    reference.evaluate(m.t, p, p + d, p + 2 * d, out.q_desired, qd_d_, qdd_d_);
     const double * f = force + 3 * d * k;
     const Eigen::Map<const VecX> F_d(f, d), Fd_d(f + d, d), Fdd_d(f + 2 * d, d);
-    E_ = m.q_leader - q_d_;
+    E_ = m.q_leader - out.q_desired;
     E_dot_ = m.v_leader - qd_d_;
     E_f_ = m.wrench - F_d;
     E_f_dot_ = m.wrench_rate - Fd_d;
@@ -80,7 +80,6 @@ namespace coopctrl
     std::copy(current.data(), current.data() + current.size(), logged);
     if (adapting)
       adapt(m, Fdd_d, out.tau_leader, out.tau_follower);
-    out.q_desired = q_d_;
     out.wrench_desired = F_d;
     const int nb = (int)E_.size();
     out.X.resize(nb + d);

@@ -44,7 +44,7 @@ namespace coopctrl
   private:
     Output out_;
     // One period's vectors, kept so that a period allocates nothing once they are sized.
-    VecX q_d_, qd_d_, qdd_d_, E_, E_dot_, E_f_, E_f_dot_, mu_b_, mu_f_, U_b_, U_f_;
+    VecX qd_d_, qdd_d_, E_, E_dot_, E_f_, E_f_dot_, mu_b_, mu_f_, U_b_, U_f_;
     VecX delta_, projected_, part_, pushed_, inverse_mu_, alpha_, sliced_;
     MatX W_b_, W_f_;
     void adapt(const Measurement & m, const VecX & Fdd_d, VecX & tau_b, VecX & tau_a);

@@ -70,36 +70,36 @@ namespace coopctrl
     return column_offset(kLogColumns);
   }
 
-  const VecX * Loop::logged(int c, const Measurement & m, const Output & out) const
+  const double * Loop::logged(int c, const Measurement & m, const Output & out) const
   {
     switch (c)
     {
     case kQLeader:
-      return &m.q_leader;
+      return m.q_leader.data();
     case kVLeader:
-      return &m.v_leader;
+      return m.v_leader.data();
     case kQFollower:
-      return &m.q_follower;
+      return m.q_follower.data();
     case kVFollower:
-      return &m.v_follower;
+      return m.v_follower.data();
     case kWrench:
-      return &m.wrench;
+      return m.wrench.data();
     case kWrenchRate:
-      return &m.wrench_rate;
+      return m.wrench_rate.data();
     case kTauLeader:
-      return &held_leader_;
+      return tau_.data();
     case kTauFollower:
-      return &held_follower_;
+      return tau_.data() + plant.nb;
     case kQDesired:
-      return &out.q_desired;
+      return out.q_desired.data();
     case kWrenchDesired:
-      return &out.wrench_desired;
+      return out.wrench_desired.data();
     case kX:
-      return &out.X;
+      return out.X.data();
     case kY:
-      return &out.Y;
+      return out.Y.data();
     case kU:
-      return &out.U;
+      return out.U.data();
     default:
       return nullptr; // true parameters, estimate
     }
@@ -157,14 +157,13 @@ namespace coopctrl
         tau_ << out.tau_leader, out.tau_follower;
         if (uncertainty.active)
           uncertainty.limit(tau_); // the log keeps the torques the plant holds
-        held_leader_ = tau_.head(plant.nb);
-        held_follower_ = tau_.tail(plant.na);
         double * r = row;
         for (int c = 0; c < kLogColumns; ++c)
         {
-          if (const VecX * value = logged(c, m, out))
-            std::copy(value->data(), value->data() + value->size(), r);
-          r += column_size((LogColumn)c);
+          const int size = column_size((LogColumn)c);
+          if (const double * value = logged(c, m, out))
+            std::copy(value, value + size, r);
+          r += size;
         }
         const Clock::time_point controlled = Clock::now();
         try

@@ -72,11 +72,10 @@ namespace coopctrl
 
   private:
     long long rows_ = 0;
-    /// Column ``c``'s values this period, or null for the ones written elsewhere (the
-    /// torques as held: after the torque limits).
-    const VecX * logged(int c, const Measurement & m, const Output & out) const;
+    /// Where column ``c``'s values (column_size of them) are this period, or null for the
+    /// ones written elsewhere; the torques as held (tau_, after the torque limits).
+    const double * logged(int c, const Measurement & m, const Output & out) const;
     VecX tau_;             // [tau_b, tau_a] of the period
-    VecX held_leader_, held_follower_; // tau_ per arm, as the plant holds it
     Measurement measured_; // the period's measurement
   };
 } // namespace coopctrl

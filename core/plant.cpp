@@ -18,19 +18,21 @@ namespace coopctrl
   void Plant::kinematics(const VecRef & q, Sensor & out)
   {
     both.jacobians(q);
-    out.tool = both.frame_placement(tool_);
-    out.contact = both.frame_placement(contact_);
-    task.deflection(out.tool, out.contact, deflection_);
+    sense(out);
     both.frame_jacobian(tool_, full_);
     both.frame_jacobian(contact_, full_contact_);
     full_ -= full_contact_;
     task.rows(full_, out.relative);
-    out.wrench = stiffness.cwiseProduct(deflection_);
   }
 
   void Plant::stage_kinematics(const VecRef & q, Sensor & out)
   {
     both.forward_kinematics(q);
+    sense(out);
+  }
+
+  void Plant::sense(Sensor & out)
+  {
     out.tool = both.frame_placement(tool_);
     out.contact = both.frame_placement(contact_);
     task.deflection(out.tool, out.contact, deflection_);
@@ -62,13 +64,6 @@ namespace coopctrl
     m.v_follower = state.segment(n + nb, na);
     m.wrench = sensed_.wrench;
     m.wrench_rate = rate(sensed_, state);
-  }
-
-  VecX Plant::acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s)
-  {
-    VecX out(n);
-    accelerate(q, v, torque, s, out);
-    return out;
   }
 
   void Plant::accelerate(

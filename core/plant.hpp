@@ -63,9 +63,6 @@ namespace coopctrl
     /// Hold [tau_b, tau_a] for ``duration``: ``substeps`` RK4 steps, then the divergence
     /// checks (Stop{kDivergence}).
     void step(const VecX & tau, double duration);
-    /// qdd of both arms at (q, v) under ``torque`` and the sensor's -(J_a - J_c)^T F_a: F_a
-    /// applied as the external wrench -F_a on the tool and F_a on the contact (eq 1, 6).
-    VecX acceleration(const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s);
     /// F_a and J_a - J_c at joint positions q (one Jacobian pass): the measured state's.
     void kinematics(const VecRef & q, Sensor & out);
     /// F_a and the placements alone (forward kinematics, no Jacobian): an RK4 stage's.
@@ -85,10 +82,14 @@ namespace coopctrl
     MatX stages_; // RK4 stage derivatives [v; qdd], a column each
     VecX x_, y_, held0_, held_mid_, held1_, deflection_; // step's buffers, sized once
     FrameWrench wrenches_[2];               // -F_a on the tool, F_a on the contact
-    /// ``out`` = qdd, as acceleration() computes it, without allocating.
+    /// ``out`` = qdd of both arms at (q, v) under ``torque`` and the sensor's
+    /// -(J_a - J_c)^T F_a: F_a applied as the external wrench -F_a on the tool and F_a on
+    /// the contact (eq 1, 6).
     void accelerate(
       const VecRef & q, const VecRef & v, const VecX & torque, const Sensor & s,
       Eigen::Ref<VecX> out);
     void checked(const VecX & x, double t);
+    /// The placements and F_a from the joint placements of the last kinematics pass.
+    void sense(Sensor & out);
   };
 } // namespace coopctrl
