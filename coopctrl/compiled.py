@@ -12,8 +12,10 @@ The core calls back into Python for what it cannot run itself:
 
 - a method a Python subclass overrides (:data:`OVERRIDABLE`, core/hooks.hpp);
 - the whole controller, when the core cannot mirror it (a subclass overriding its
-  ``step``, as ``extended`` does, or a reference, path or parameter set of another
-  class): :func:`controller_in_python` says why;
+  ``step``, or a reference, path or parameter set of another class):
+  :func:`controller_in_python` says why;
+- ``extended``'s projection onto the consistent estimates (core/extended.hpp tests each
+  estimate, Python projects the rare one that left the set).
 - the whole plant, when it is not coopctrl's own (any PlantInterface) or overrides more
   than its disturbance: :func:`plant_in_python` says why.
 
@@ -32,7 +34,9 @@ import numpy as np
 import pinocchio as pin
 
 from .control.adaptive import AdaptiveLaw
+from .control.consistency import ConsistentSet
 from .control.cooperative import CooperativeController
+from .control.extended import ExtendedController, MomentumPrediction, ProjectedCompositeLaw
 from .control.follower import FollowerForceControl
 from .control.leader import LeaderPositionControl
 from .errors import (
@@ -127,7 +131,12 @@ def plant_in_python(plant: object) -> str | None:
 def controller_in_python(controller: object) -> str | None:
     """Why the core calls ``controller.step`` in Python each period instead of running
     the controller itself (with hooks for the overridable methods), or None."""
-    reason = _subclass(controller, CooperativeController, "the controller")
+    if isinstance(controller, ExtendedController):
+        reason = _extended_in_python(controller)
+    else:
+        reason = _subclass(controller, CooperativeController, "the controller") or _parts(
+            controller
+        )
     if reason:
         return reason
     reference = controller.leader_reference
@@ -144,6 +153,14 @@ def controller_in_python(controller: object) -> str | None:
         reason = _foreign(value, kind, what)
         if reason:
             return reason
+    if reference.system is not controller.system:
+        return "the leader reference solves its IK on another model than the controller's"
+    return None
+
+
+def _parts(controller: CooperativeController) -> str | None:
+    """Why the core cannot mirror the laws of a paper's controller (a subclass overriding
+    more than :data:`OVERRIDABLE` allows), or None."""
     parts = [
         (controller.leader, LeaderPositionControl, "the leader's control"),
         (controller.follower, FollowerForceControl, "the follower's control"),
@@ -154,8 +171,27 @@ def controller_in_python(controller: object) -> str | None:
         reason = _subclass(value, kind, what)
         if reason:
             return reason
-    if reference.system is not controller.system:
-        return "the leader reference solves its IK on another model than the controller's"
+    return None
+
+
+def _extended_in_python(controller: ExtendedController) -> str | None:
+    """Why the core cannot mirror an ``extended`` controller, or None: it mirrors
+    coopctrl's own classes exactly (no override of any of its parts)."""
+    parts = [
+        (controller, ExtendedController, "the controller is"),
+        (controller.leader, LeaderPositionControl, "the leader's control is"),
+        (controller.follower, FollowerForceControl, "the follower's control is"),
+        *((p, MomentumPrediction, "a prediction is") for p in controller.predictions.values()),
+    ]
+    law = controller.law
+    if law is not None:
+        parts.append((law, ProjectedCompositeLaw, "the adaptive law is"))
+        if law.consistent is not None:
+            parts.append((law.consistent, ConsistentSet, "the consistent set is"))
+    for value, kind, what in parts:
+        reason = _foreign(value, kind, what)
+        if reason:
+            return reason
     return None
 
 
@@ -227,6 +263,8 @@ def hooks(controller: CooperativeController) -> dict[str, Callable]:
 
         return {"control": control}
     out: dict[str, Callable] = {}
+    if isinstance(controller, ExtendedController):
+        return out  # all of it in the core (the projection's hook: _set_extended)
     law = controller.law
     if law is not None and "advance" in overridden(law, AdaptiveLaw):
 
@@ -465,6 +503,9 @@ def _callbacks(plant, controller: CooperativeController) -> list[str]:
         out.append(f"the controller's step ({reason})")
     else:
         out += [f"the {name} hook" for name in hooks(controller)]
+        law = controller.law if isinstance(controller, ExtendedController) else None
+        if law is not None and law.consistent is not None:
+            out.append("the consistency projection (in the periods an estimate leaves the set)")
     return out
 
 
@@ -477,7 +518,8 @@ def _build_loop(plant, controller: CooperativeController):
     both = plant.combined_model() if own else nominal.combined()
     combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
     leader = arm_model(
-        nominal.leader.model, [nominal.leader.tool_frame_id, nominal.object_frame_id]
+        nominal.leader.model,
+        [nominal.leader.tool_frame_id, nominal.object_frame_id, nominal.contact_frame_id],
     )
     follower = arm_model(nominal.follower.model, [nominal.follower.tool_frame_id])
     loop = _loop.Loop(
@@ -497,7 +539,70 @@ def _build_loop(plant, controller: CooperativeController):
         loop.set_state(np.ascontiguousarray(plant.state), plant.time)
     if controller_in_python(controller) is None:
         _reference_state(loop, controller.leader_reference)
+        if isinstance(controller, ExtendedController):
+            _set_extended(loop, controller)
     return loop, combined, leader, follower
+
+
+def _set_extended(loop, controller: ExtendedController) -> None:
+    """Make the core's controller ``extended`` (core/extended.hpp), continuing from the
+    Python controller's state (its predictions' filters, the torques it last held)."""
+    gains, law = controller.gains, controller.law
+    predictions = [
+        {
+            "role": 0 if role == "leader" else 1,
+            "nominal": prediction.nominal,
+            "Phi": prediction.Phi,
+            "offset": prediction.offset,
+            "previous": prediction.previous,
+        }
+        for role, prediction in controller.predictions.items()
+    ]
+    coefficients = {p.coefficient for p in controller.predictions.values()}
+    settings = {
+        "coupling": float(gains.coupling),
+        "contact": float(gains.contact_feedforward),
+        "composite": float(gains.composite),
+        "coefficient": coefficients.pop() if coefficients else 0.0,
+        "regularization": float(gains.regularization),
+        "gate": float(gains.gate),
+        "gate_adaptive": bool(gains.gate_adaptive),
+        "contact_frame": 2,  # the leader twin's frames: tool, object, contact
+        "predictions": predictions,
+        "held": controller.held_torques,
+    }
+    consistent = law.consistent if law is not None else None
+    project = None
+    if consistent is not None:
+        metric = 1.0 / law.rates
+
+        def project(target, previous):
+            return consistent.project(target, previous, metric)
+
+    bodies = consistent.inequalities() if consistent is not None else []
+    loop.set_extended(settings, bodies, project)
+
+
+def passes_consistency_test(consistent: ConsistentSet, estimate: np.ndarray) -> bool:
+    """Whether the core's test (core/extended.hpp) finds ``estimate`` in ``consistent``:
+    the periods it fails are the ones the core calls :meth:`ConsistentSet.project` in."""
+    return bool(_loop.consistent(consistent.inequalities(), np.asarray(estimate, dtype=float)))
+
+
+def _extended_back(loop, controller: ExtendedController) -> None:
+    """Leave ``extended``'s Python state where the core's run ended."""
+    state = loop.extended_state()
+    if controller.law is not None:
+        controller.law.projections += int(state["projections"])
+    controller.held_torques = state["held"]
+    for (role, prediction), ended in zip(
+        controller.predictions.items(), state["predictions"], strict=True
+    ):
+        prediction.Phi[:] = ended["Phi"]
+        prediction.offset[:] = ended["offset"]
+        prediction.previous = ended["previous"]
+        if state["held"] is not None:
+            controller.gate_weights[role] = state["weights"][0 if role == "leader" else 1]
 
 
 def prepare(
@@ -703,6 +808,8 @@ def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> 
         return
     if controller.law is not None:
         controller.law.estimate = loop.estimate()
+    if isinstance(controller, ExtendedController):
+        _extended_back(loop, controller)
     q, known, pose, jacobian, history = loop.reference_state()
     n = len(q)
     recent = [

@@ -180,8 +180,8 @@ def simulate(
 
     The loop is the core's (``core/loop.cpp``, through :mod:`coopctrl.compiled`). What a
     Python subclass overrides is called back (``compiled.OVERRIDABLE``); a controller the
-    core cannot mirror (one that overrides its ``step``, as ``extended`` does) runs whole
-    in Python, and so does a plant that is not coopctrl's own: ``plant`` is a
+    core cannot mirror (one that overrides its ``step``) runs whole in Python, and so
+    does a plant that is not coopctrl's own: ``plant`` is a
     :class:`~coopctrl.plant.SimulatedPlant` or any plant implementing
     :class:`~coopctrl.plant.PlantInterface` (time, measure, step).
     :attr:`Trajectory.python` lists what ran in Python.

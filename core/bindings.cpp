@@ -112,6 +112,67 @@ namespace coopctrl
       return RobustGains{g[0], g[1], g[2], g[3]};
     }
 
+    MatX matrix_from(const py::handle & value, const char * what)
+    {
+      const Array a = value.cast<Array>();
+      if (a.ndim() != 2)
+        throw std::invalid_argument(format("%s: expected a matrix", what));
+      return rows_of(a, (int)a.shape(1), what);
+    }
+
+    /// A prediction continued from the Python one's state (its filter and last sample).
+    void resume_prediction(MomentumPrediction & p, const py::dict & d)
+    {
+      const MatX Phi = matrix_from(d["Phi"], "Phi");
+      if (Phi.rows() != p.Phi.rows() || Phi.cols() != p.Phi.cols())
+        throw std::invalid_argument("Phi: one row per joint, one column per parameter");
+      p.Phi = Phi;
+      p.offset = vector_of(d["offset"].cast<Array>());
+      if (d["previous"].is_none())
+        return;
+      const py::tuple v = d["previous"].cast<py::tuple>();
+      MomentumSample & s = p.previous;
+      s.p = vector_of(v[0].cast<Array>());
+      s.beta = vector_of(v[1].cast<Array>());
+      s.Y_p = matrix_from(v[2], "Y_p");
+      s.Y_b = matrix_from(v[3], "Y_b");
+      s.f = vector_of(v[4].cast<Array>());
+      p.has_previous = true;
+    }
+
+    /// One body of the consistent set: indices, and (a, b) if linear, else its LMIs.
+    ConsistentBody consistent_body(const py::dict & d)
+    {
+      ConsistentBody body;
+      body.indices = d["indices"].cast<std::vector<int>>();
+      const int k = (int)body.indices.size();
+      body.linear = !d["linear"].is_none();
+      if (body.linear)
+      {
+        const py::tuple ab = d["linear"].cast<py::tuple>();
+        body.a = rows_of(ab[0].cast<Array>(), k, "a");
+        body.b = vector_of(ab[1].cast<Array>());
+        return body;
+      }
+      for (const py::handle item : d["blocks"].cast<py::list>())
+      {
+        const py::tuple block = item.cast<py::tuple>();
+        const MatX A0 = matrix_from(block[0], "A0");
+        const Array A = block[1].cast<Array>();
+        const py::ssize_t n = A0.rows();
+        if (A.ndim() != 3 || A.shape(0) != k || A.shape(1) != n || A.shape(2) != n)
+          throw std::invalid_argument("A: one square matrix per adapted parameter");
+        std::vector<MatX> slices;
+        for (int i = 0; i < k; ++i)
+          slices.push_back(
+            Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+              A.data() + i * n * n, n, n));
+        body.A0.push_back(A0);
+        body.A.push_back(slices);
+      }
+      return body;
+    }
+
     /// Everything a run's loop keeps besides the models, from the dict that
     /// coopctrl.compiled._settings makes.
     void configure(Loop & loop, const py::dict & s)
@@ -276,6 +337,83 @@ namespace coopctrl
           throw std::invalid_argument(format("noise: expected rows of %d numbers", d));
       }
 
+      /// Make the controller ``extended`` (core/extended.hpp) from coopctrl.compiled's
+      /// settings: gains, the leader's contact frame, the predictions (role, Pbar and the
+      /// state they continue from), the consistent set's bodies and the projection.
+      void set_extended(const py::dict & s, const py::list & bodies, const py::object & project)
+      {
+        Controller & c = loop.controller;
+        auto x = std::unique_ptr<Extended>(new Extended);
+        ExtendedGains & g = x->gains;
+        g.coupling = s["coupling"].cast<double>();
+        g.contact = s["contact"].cast<double>();
+        g.composite = s["composite"].cast<double>();
+        g.coefficient = s["coefficient"].cast<double>();
+        g.regularization = s["regularization"].cast<double>();
+        g.gate = s["gate"].cast<double>();
+        g.gate_adaptive = s["gate_adaptive"].cast<bool>();
+        c.leader_contact = c.leader.arm.frame_index(s["contact_frame"].cast<int>());
+        const py::list predictions = s["predictions"].cast<py::list>();
+        x->predictions.reserve(predictions.size());
+        for (const py::handle item : predictions)
+        {
+          const py::dict p = item.cast<py::dict>();
+          const int role = p["role"].cast<int>();
+          const bool leader = role == 0;
+          x->predictions.emplace_back(
+            leader ? c.leader.arm : c.follower.arm,
+            leader ? c.law.blocks_leader : c.law.blocks_follower,
+            leader ? c.law.leader_columns : c.law.follower_columns, c.period, g.coefficient,
+            vector_of(p["nominal"].cast<Array>()));
+          x->roles.push_back(role);
+          resume_prediction(x->predictions.back(), p);
+        }
+        if (!s["held"].is_none())
+        {
+          const py::tuple held = s["held"].cast<py::tuple>();
+          x->held_leader = vector_of(held[0].cast<Array>());
+          x->held_follower = vector_of(held[1].cast<Array>());
+          x->held = true;
+        }
+        x->projection = !project.is_none();
+        for (const py::handle item : bodies)
+          x->bodies.push_back(consistent_body(item.cast<py::dict>()));
+        if (x->projection)
+          x->project = projection_hook(project.cast<py::function>(), sizes());
+        c.extended = std::move(x);
+      }
+
+      /// Where ``extended``'s state ended: projections, the gate's weights, the held
+      /// torques and each prediction's filter and last sample.
+      py::dict extended_state() const
+      {
+        py::dict out;
+        const Extended * x = loop.controller.extended.get();
+        if (x == nullptr)
+          return out;
+        out["projections"] = x->projections;
+        out["weights"] = py::make_tuple(x->weights[0], x->weights[1]);
+        out["held"] = x->held ? py::object(py::make_tuple(
+                                  array_of(x->held_leader), array_of(x->held_follower)))
+                              : py::object(py::none());
+        py::list predictions;
+        for (const MomentumPrediction & p : x->predictions)
+        {
+          py::dict d;
+          d["Phi"] = matrix_of(p.Phi);
+          d["offset"] = array_of(p.offset);
+          const MomentumSample & v = p.previous;
+          d["previous"] = p.has_previous
+                            ? py::object(py::make_tuple(
+                                array_of(v.p), array_of(v.beta), matrix_of(v.Y_p),
+                                matrix_of(v.Y_b), array_of(v.f)))
+                            : py::object(py::none());
+          predictions.append(d);
+        }
+        out["predictions"] = predictions;
+        return out;
+      }
+
       void set_reference_history(const Array & q, const Array & history)
       {
         LeaderReference & r = loop.controller.reference;
@@ -427,6 +565,16 @@ PYBIND11_MODULE(_loop, m)
         rows_of(q_b, nominal_leader.nq(), "q_b"), rows_of(q_a, nominal_follower.nq(), "q_a")));
     },
     "eq 34 (leader, follower) at each row of q_b, q_a, from the true and nominal models");
+  m.def(
+    "consistent",
+    [](const py::list & bodies, const Array & estimate) {
+      std::vector<ConsistentBody> described;
+      for (const py::handle item : bodies)
+        described.push_back(consistent_body(item.cast<py::dict>()));
+      return consistent(described, vector_of(estimate));
+    },
+    py::arg("bodies"), py::arg("estimate"),
+    "Whether an estimate passes term 3's test (ConsistentSet.inequalities' bodies)");
   py::class_<PyLoop>(m, "Loop")
     .def(
       py::init<
@@ -452,6 +600,10 @@ PYBIND11_MODULE(_loop, m)
       "set_hooks", &PyLoop::set_hooks, py::arg("callables"), py::arg("stopping") = py::tuple())
     .def("set_plant", &PyLoop::set_plant, py::arg("plant"), py::arg("divergence"))
     .def("set_uncertainty", &PyLoop::set_uncertainty, py::arg("settings"))
+    .def(
+      "set_extended", &PyLoop::set_extended, py::arg("settings"), py::arg("bodies"),
+      py::arg("project"))
+    .def("extended_state", &PyLoop::extended_state)
     .def(
       "run", &PyLoop::run, py::arg("first"), py::arg("last"), py::arg("log").noconvert(),
       py::arg("timing") = py::none())

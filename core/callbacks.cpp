@@ -190,6 +190,16 @@ namespace coopctrl
     }
   }
 
+  std::function<VecX(const VecX & target, const VecX & previous)> projection_hook(
+    const py::function & f, const Sizes & s)
+  {
+    return [f, s](const VecX & target, const VecX & previous) {
+      py::gil_scoped_acquire gil;
+      return from_python(
+        f(to_python(target), to_python(previous)), s.parameters, "the consistency projection");
+    };
+  }
+
   std::unique_ptr<PlantDriver> foreign_plant(
     const py::object & plant, const py::object & divergence, const Sizes & sizes)
   {

@@ -27,6 +27,11 @@ namespace coopctrl
   /// ``sizes.stopping`` must outlive the hooks.
   void install_hooks(Hooks & hooks, const pybind11::dict & callables, const Sizes & sizes);
 
+  /// ``extended``'s projection hook (extended.hpp): ``f(target, previous)``, the nearest
+  /// consistent estimate, from Python (the rare period in which the test fails).
+  std::function<VecX(const VecX & target, const VecX & previous)> projection_hook(
+    const pybind11::function & f, const Sizes & sizes);
+
   /// A PlantDriver that calls ``plant.measure()`` and ``plant.step(tau_b, tau_a, duration)``;
   /// an exception of type ``divergence`` from step is the plant's divergence.
   std::unique_ptr<PlantDriver> foreign_plant(

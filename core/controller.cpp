@@ -64,10 +64,18 @@ namespace coopctrl
       U_f_.setZero(d);
     }
     follower.kinematics(m.q_follower, m.v_follower);
+    if (extended)
+      contact_terms(m);
     if (hooks.leader_torque)
       out.tau_leader = hooks.leader_torque(m.q_leader, m.v_leader, qdd_d_, E_, E_dot_, U_b_);
     else
       leader.torque(m.q_leader, m.v_leader, qdd_d_, E_, E_dot_, U_b_, out.tau_leader);
+    if (extended && extended->gains.coupling != 0.0)
+    {
+      // Term 1: -w1 J_c^T F_a.
+      pushed_back_.noalias() = extended->J_c.transpose() * m.wrench;
+      out.tau_leader += -extended->gains.coupling * pushed_back_;
+    }
     if (hooks.follower_torque)
       out.tau_follower = hooks.follower_torque(
         m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f_, E_f_dot_, U_f_,
@@ -75,11 +83,17 @@ namespace coopctrl
     else
       follower.torque(
         m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f_, E_f_dot_, U_f_,
-        out.tau_follower);
+        out.tau_follower, extended && extended->contact.size() ? &extended->contact : nullptr);
     const VecX & current = adapting ? law.estimate : law.nominal;
     std::copy(current.data(), current.data() + current.size(), logged);
     if (adapting)
       adapt(m, Fdd_d, out.tau_leader, out.tau_follower);
+    if (extended)
+    {
+      extended->held_leader = out.tau_leader;
+      extended->held_follower = out.tau_follower;
+      extended->held = true;
+    }
     out.wrench_desired = F_d;
     const int nb = (int)E_.size();
     out.X.resize(nb + d);
@@ -111,6 +125,8 @@ namespace coopctrl
     if (s)
     {
       follower.joint_acceleration(Fdd_d, m.wrench_rate, m.v_follower, alpha_);
+      if (extended && extended->contact.size())
+        alpha_ += extended->contact; // W_f at the acceleration eq 18 now commands
       role_regressor(
         follower.arm, law.blocks_follower, s, m.q_follower, m.v_follower, alpha_, W_f_);
       sliced_.resize(s);
@@ -124,9 +140,43 @@ namespace coopctrl
       for (int i = 0; i < s; ++i)
         projected_[law.follower_columns[i]] = part_[i];
     }
-    if (hooks.adaptive_update)
+    if (extended)
+    {
+      extended->compose(
+        m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench, follower.J, law,
+        projected_);
+      before_ = law.estimate;
+      law.advance(projected_, period);
+      extended->keep_consistent(law, before_);
+    }
+    else if (hooks.adaptive_update)
       law.estimate = hooks.adaptive_update(law.estimate, projected_, period);
     else
       law.advance(projected_, period);
+  }
+
+  void Controller::contact_terms(const Measurement & m)
+  {
+    Extended & x = *extended;
+    ArmModel & arm = leader.arm;
+    x.full_.resize(6, arm.nv());
+    arm.jacobians_rate(m.q_leader, m.v_leader);
+    arm.frame_jacobian(leader_contact, x.full_);
+    task.rows(x.full_, x.J_c);
+    arm.frame_jacobian_rate(leader_contact, x.full_);
+    task.rows(x.full_, x.J_c_dot);
+    if (x.gains.contact == 0.0)
+    {
+      x.contact.resize(0);
+      return;
+    }
+    // Term 2: w2 J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), xdd_c from the desired qdd_db.
+    const VecX xd_c = x.J_c * m.v_leader;
+    VecX xdd_c = x.J_c * qdd_d_;
+    xdd_c.noalias() += x.J_c_dot * m.v_leader;
+    const VecX inner = follower.J_inv * xd_c;
+    xdd_c.noalias() -= follower.J_dot * inner;
+    x.contact.noalias() = follower.J_inv * xdd_c;
+    x.contact *= x.gains.contact;
   }
 } // namespace coopctrl

@@ -1,16 +1,20 @@
 // The paper's four controllers from one composition of eq 7, 18, 29 and 31
 // (control/cooperative.py, CooperativeController): inverse-dynamics (eq 7 + eq 18),
 // adaptive (+ U_b1, U_f1 and eq 29), robust (+ U_b2, U_f2 of eq 31-33), adaptive-robust.
-// It sees the Measurement only, and its own nominal models.
+// It sees the Measurement only, and its own nominal models. With ``extended`` set it is the
+// fifth controller, adaptive-robust plus the four terms of extended.hpp.
 #pragma once
 
 #include "adaptive.hpp"
+#include "extended.hpp"
 #include "follower_law.hpp"
 #include "hooks.hpp"
 #include "leader_law.hpp"
 #include "plant.hpp"
 #include "reference.hpp"
 #include "robust.hpp"
+
+#include <memory>
 
 namespace coopctrl
 {
@@ -30,6 +34,9 @@ namespace coopctrl
     RobustGains robust_leader, robust_follower;
     double period = 1e-3;
     Hooks hooks; // Python overrides of single steps (hooks.hpp)
+    /// The terms of ``extended`` (extended.hpp), or null for the paper's controllers.
+    std::unique_ptr<Extended> extended;
+    int leader_contact = -1; // the contact frame on the leader's model (for ``extended``)
     // Inputs of this run, one row per period: the object's path (x, xd, xdd) and F_da
     // (F, Fd, Fdd), dim numbers each.
     const double * path = nullptr;
@@ -46,7 +53,10 @@ namespace coopctrl
     // One period's vectors, kept so that a period allocates nothing once they are sized.
     VecX qd_d_, qdd_d_, E_, E_dot_, E_f_, E_f_dot_, mu_b_, mu_f_, U_b_, U_f_;
     VecX delta_, projected_, part_, pushed_, inverse_mu_, alpha_, sliced_;
+    VecX before_, pushed_back_;
     MatX W_b_, W_f_;
     void adapt(const Measurement & m, const VecX & Fdd_d, VecX & tau_b, VecX & tau_a);
+    /// ``extended``'s J_c, Jdot_c and term 2's acceleration at the measurement.
+    void contact_terms(const Measurement & m);
   };
 } // namespace coopctrl

@@ -43,10 +43,13 @@ namespace coopctrl
 
   void FollowerLaw::torque(
     const VecX & q, const VecX & v, const VecX & wrench, const VecX & wrench_rate,
-    const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U, VecX & tau)
+    const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U, VecX & tau,
+    const VecX * extra)
   {
     command_ = force_acc_d - K_df * E_f_dot - K_pf * E_f + U; // M + U_f of eq 18
     joint_acceleration(command_, wrench_rate, v, beta_);
+    if (extra != nullptr)
+      beta_ += *extra;
     tau = arm.rnea(q, v, beta_);
     tau.noalias() += J.transpose() * wrench;
   }

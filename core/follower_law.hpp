@@ -39,11 +39,12 @@ namespace coopctrl
     /// and for a redundant arm the terms of the header, into ``beta``.
     void joint_acceleration(
       const VecX & force_acc, const VecX & wrench_rate, const VecX & v, VecX & beta);
-    /// tau_a of eq 18 into ``tau``.
+    /// tau_a of eq 18 into ``tau``; ``extra`` (if not null) is added to beta before the
+    /// RNEA (``extended``'s term 2).
     void torque(
       const VecX & q, const VecX & v, const VecX & wrench, const VecX & wrench_rate,
       const VecX & force_acc_d, const VecX & E_f, const VecX & E_f_dot, const VecX & U,
-      VecX & tau);
+      VecX & tau, const VecX * extra = nullptr);
 
   private:
     VecX q_; // of the last kinematics() call

@@ -228,6 +228,14 @@ namespace coopctrl
       const std::vector<int> bodies = arm.last_bodies();
       for (long long i = 0; i < count[kBodyRegressors]; ++i)
         arm.body_regressors(q, v, zero, bodies.data(), (int)bodies.size());
+      for (long long i = 0; i < count[kGravity]; ++i)
+        arm.gravity(q);
+      for (long long i = 0; i < count[kCoriolis]; ++i)
+        arm.coriolis(q, v);
+      Eigen::Matrix<double, 6, 10> momentum;
+      Mat6X J_dot(6, arm.nv());
+      for (long long i = 0; i < count[kBodyMomentum]; ++i)
+        arm.body_momentum(arm.njoints() - 1, momentum, J, J_dot);
       for (long long i = 0; i < count[kMinverse]; ++i)
         arm.inverse_inertia(q);
       for (long long i = 0; i < count[kCrba]; ++i)

@@ -92,7 +92,10 @@ namespace coopctrl
     "crba",
     "forwardKinematics",
     "aba+fext",
-    "computeJointTorqueRegressor(bodies)"};
+    "computeJointTorqueRegressor(bodies)",
+    "computeGeneralizedGravity",
+    "computeCoriolisMatrix",
+    "bodyMomentum"};
 
   struct ArmModel::Impl
   {
@@ -306,6 +309,36 @@ namespace coopctrl
         Pass2::run(model.joints[j], data.joints[j], backward);
     }
     return data.jointTorqueRegressor;
+  }
+
+  const VecX & ArmModel::gravity(const VecRef & q)
+  {
+    ++calls[kGravity];
+    return pin::computeGeneralizedGravity(impl_->model, impl_->data, q);
+  }
+
+  const MatX & ArmModel::coriolis(const VecRef & q, const VecRef & v)
+  {
+    ++calls[kCoriolis];
+    return pin::computeCoriolisMatrix(impl_->model, impl_->data, q, v);
+  }
+
+  void ArmModel::body_momentum(
+    int joint, Eigen::Matrix<double, 6, 10> & Y, Mat6X & J, Mat6X & J_dot)
+  {
+    ++calls[kBodyMomentum];
+    const Model & model = impl_->model;
+    Data & data = impl_->data;
+    if (joint < 1 || joint >= (int)model.njoints)
+      throw std::invalid_argument(format("body_momentum: no joint %d", joint));
+    const pin::JointIndex j = (pin::JointIndex)joint;
+    // bodyRegressor(0, v_j) pi = I v_j, the momentum in the joint's frame; to world axes.
+    Y.noalias() = data.oMi[j].toDualActionMatrix()
+                  * pin::bodyRegressor(pin::Motion::Zero(), data.v[j]);
+    J.setZero();
+    J_dot.setZero();
+    pin::getJointJacobian(model, data, j, pin::WORLD, J);
+    pin::getJointJacobianTimeVariation(model, data, j, pin::WORLD, J_dot);
   }
 
   const MatX & ArmModel::inverse_inertia(const VecRef & q)

@@ -38,6 +38,9 @@ namespace coopctrl
     kForwardKinematics,
     kAbaWrenches,     // aba under external wrenches (WORLD convention)
     kBodyRegressors,  // computeJointTorqueRegressor's columns of some bodies only
+    kGravity,         // computeGeneralizedGravity
+    kCoriolis,        // computeCoriolisMatrix
+    kBodyMomentum,    // a body's momentum regressor and its joint's WORLD Jacobian and rate
     kCallKinds
   };
   extern const char * const kCallNames[kCallKinds];
@@ -114,6 +117,14 @@ namespace coopctrl
     {
       return last_bodies_;
     }
+    /// g(q), the generalised gravity.
+    const VecX & gravity(const VecRef & q);
+    /// C(q, qd), Pinocchio's Coriolis matrix (Hdot = C + C^T).
+    const MatX & coriolis(const VecRef & q, const VecRef & v);
+    /// For the body of ``joint``: ``Y`` (6 x 10) with its spatial momentum in world axes
+    /// h = Y pi (pi its dynamic parameters in the joint's frame), and the joint's WORLD
+    /// Jacobian ``J`` and its rate ``J_dot`` (6 x nv). Needs jacobians_rate at (q, qd).
+    void body_momentum(int joint, Eigen::Matrix<double, 6, 10> & Y, Mat6X & J, Mat6X & J_dot);
     /// H(q)^-1 (symmetric, both triangles filled).
     const MatX & inverse_inertia(const VecRef & q);
     /// H(q) (symmetric, both triangles filled).

@@ -8,8 +8,8 @@
   farther from any consistent truth in Gamma's metric (what eq 27 needs);
 - term 4's regressors are exact, and its prediction error vanishes (to the integration
   error) at the true parameters with no disturbance;
-- with its added gains zero, ``extended`` is ``adaptive-robust``; it never runs in the
-  compiled loop.
+- with its added gains zero, ``extended`` is ``adaptive-robust``;
+- the core's ``extended`` (core/extended.hpp) is this Python statement, term by term.
 """
 
 from __future__ import annotations
@@ -307,18 +307,87 @@ def test_extended_with_its_terms_holds_the_squeeze_better():
     assert error_b < 0.2 * error_a
 
 
-def test_extended_runs_its_step_in_python_through_the_core_loop():
-    # Its terms are not in the core yet: the core calls its whole step back, and the run
-    # is the oracle's.
-    run = build_run(load_scenario("fig2").override(["duration=0.05"]), "extended")
-    assert isinstance(run.controller, ExtendedController)
-    assert "overrides" in compiled.controller_in_python(run.controller)
-    log = simulate(run.plant, run.controller, 0.05)
-    assert any("controller's step" in part for part in log.python)
-    again = build_run(load_scenario("fig2").override(["duration=0.05"]), "extended")
-    oracle = run_loop("python", again.plant, again.controller, 0.05).arrays()
-    for name in ("tau_leader", "tau_follower", "estimate", "wrench"):
-        np.testing.assert_allclose(log.arrays()[name], oracle[name], rtol=1e-9, atol=1e-9)
+# The core's ``extended`` (core/extended.hpp) against the Python statement of each term
+# (control/extended.py), run by the oracle loop; each case names the term that differs.
+ONLY = {
+    "term 1 (coupling)": ["extended.contact_feedforward=0.0", "extended.composite=0.0"],
+    "term 2 (contact feed-forward)": ["extended.coupling=0.0", "extended.composite=0.0"],
+    "term 4 (composite, gated)": ["extended.coupling=0.0", "extended.contact_feedforward=0.0"],
+    "term 4 (gate on eq 29 too)": ["extended.gate_adaptive=true"],
+    "term 3 (projection, from the first periods)": [
+        "object.mass=1.5",
+        "object.Izz=0.225",
+        "extended.floor=0.9",
+    ],
+    "all four": [],
+}
+ORACLE_COLUMNS = ("tau_leader", "tau_follower", "estimate", "q_leader", "wrench", "U")
+#: Within 80 periods a one-ulp change of the start keeps every column of every case here
+#: within 1e-9 of the unchanged run (term 2 alone on fig2, without term 1's coupling
+#: compensation, is the most sensitive: its robust term U departs after 91 periods; the
+#: core departs from the oracle later and by less). Measured as tests/data/measure_horizon.py
+#: does for the paper's controllers.
+EXTENDED_HORIZON = 0.08
+
+
+def _core_and_oracle(case: str, overrides: list[str], duration: float):
+    config = load_scenario(case).override(overrides)
+    core, oracle = build_run(config, "extended"), build_run(config, "extended")
+    assert compiled.controller_in_python(core.controller) is None
+    log = simulate(core.plant, core.controller, duration)
+    expected = run_loop("python", oracle.plant, oracle.controller, duration)
+    return log, expected, core.controller, oracle.controller
+
+
+@pytest.mark.parametrize("case", ["fig2", "ur5_box", "panda_box"])
+@pytest.mark.parametrize("term", ONLY)
+def test_the_cores_extended_terms_are_the_python_statement(case, term):
+    if term.startswith("term 3") and case != "fig2":
+        pytest.skip("the light planar object is the case whose estimate leaves the set at once")
+    log, expected, core, oracle = _core_and_oracle(case, ONLY[term], EXTENDED_HORIZON)
+    assert not any("controller's step" in part for part in log.python), log.python
+    for name in ORACLE_COLUMNS:
+        np.testing.assert_allclose(
+            log.arrays()[name],
+            expected.arrays()[name],
+            rtol=1e-9,
+            atol=1e-9,
+            err_msg=f"{term} on {case}: {name}",
+        )
+    assert core.law.projections == oracle.law.projections, term
+    if term.startswith("term 3"):
+        assert core.law.projections > 50  # the projection acted in most periods
+    assert core.gate_weights == pytest.approx(oracle.gate_weights, rel=1e-9), term
+
+
+def test_extended_continues_where_the_core_left_it():
+    # Two runs in the core, then periods in Python, equal one run of the oracle: the
+    # predictions' filters, their last sample and the held torques are handed back and on.
+    config = load_scenario("fig2")
+    run, oracle = build_run(config, "extended"), build_run(config, "extended")
+    first = simulate(run.plant, run.controller, 0.1).arrays()
+    second = simulate(run.plant, run.controller, 0.1).arrays()
+    third = run_loop("python", run.plant, run.controller, 0.1).arrays()
+    expected = run_loop("python", oracle.plant, oracle.controller, 0.3).arrays()
+    for name in ("tau_follower", "estimate", "wrench"):
+        joined = np.concatenate([first[name], second[name], third[name]])
+        np.testing.assert_allclose(joined, expected[name], rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize(("case", "names"), CASES)
+def test_the_cores_consistency_test_is_the_python_one(case, names):
+    # Term 3's test in the core (the projection is called only when it fails) agrees with
+    # ConsistentSet.project's own test on estimates in and out of the set.
+    _, _, values, consistent = _consistent_set(case, names)
+    rng = np.random.default_rng(5)
+    scale = np.abs(values) + 0.02 * np.abs(values).max()
+    seen = set()
+    for _ in range(200):
+        estimate = values + 1.5 * scale * rng.normal(size=len(values))
+        inside = consistent.project(estimate, values, np.ones(len(values))) is estimate
+        assert compiled.passes_consistency_test(consistent, estimate) == inside, estimate
+        seen.add(inside)
+    assert seen == {True, False}
 
 
 # ------------------------------------------------------------------------------ scenario
@@ -351,11 +420,12 @@ def test_bad_extended_gains_are_refused(override, error):
         build_run(load_scenario("fig2").override([override]), "extended")
 
 
-def test_the_command_line_runs_extended_with_its_step_called_back(tmp_path):
+def test_the_command_line_runs_extended_in_the_core(tmp_path):
     from coopctrl.cli import main
 
     argv = ["run", "fig2", "--controller", "extended", "--until", "0.05"]
     assert main([*argv, "--out", str(tmp_path), "--quiet"]) == 0
     metrics = json.loads((tmp_path / "fig2" / "extended" / "metrics.json").read_text())
     assert metrics["consistency_violations"] == 0
-    assert any("ExtendedController" in part for part in metrics["python_callbacks"])
+    assert not any("controller's step" in part for part in metrics["python_callbacks"])
+    assert any("projection" in part for part in metrics["python_callbacks"])

@@ -229,6 +229,20 @@ class ConsistentSet:
 
     # -- queries -------------------------------------------------------------------------
 
+    def inequalities(self) -> list[dict]:
+        """Each body's test as data (what the core checks before it calls :meth:`project`):
+        ``indices`` of its adapted parameters, ``linear`` = (a, b) with a theta + b >= 0
+        when all its inequalities are linear (else None), and ``blocks``, the LMIs
+        (A_0, A) with A_0 + sum_i theta_i A[i] > 0."""
+        return [
+            {
+                "indices": [int(i) for i in body.indices],
+                "linear": linear,
+                "blocks": [(block.A0, block.A) for block in body.blocks],
+            }
+            for body, linear in zip(self.bodies, self._linear, strict=True)
+        ]
+
     def contains(self, estimate: np.ndarray, strict: bool = True) -> bool:
         """Whether ``estimate`` satisfies every inequality (with the margins)."""
         for body in self.bodies:

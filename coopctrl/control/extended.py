@@ -25,7 +25,10 @@ still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention
    parameter error can produce (an unknown disturbance).
 
 With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
-``adaptive-robust`` computes.
+``adaptive-robust`` computes. A run goes through the core's twin of these terms
+(``core/extended.hpp``, which calls :meth:`ConsistentSet.project` back only when an
+estimate leaves the set); :meth:`ExtendedController.step` is their Python statement,
+the oracle tests/test_extended.py holds the core to.
 """
 
 from __future__ import annotations
@@ -177,13 +180,14 @@ class MomentumPrediction:
         size, nv = parameters.size(role), arm.nv
         self.Phi = np.zeros((nv, size))  # Phi_k, the filtered regressor
         self.offset = np.zeros(nv)  # c_f
-        self._previous: tuple[np.ndarray, ...] | None = None
+        #: The last sample (p, beta, Y_p, Y_beta, f), None before the first update.
+        self.previous: tuple[np.ndarray, ...] | None = None
 
     def reset(self) -> None:
         """Forget the filter states (a new run)."""
         self.Phi[:] = 0.0
         self.offset[:] = 0.0
-        self._previous = None
+        self.previous = None
 
     def _sample(self, q: np.ndarray, v: np.ndarray, external: np.ndarray):
         """p, beta of the nominal model and Y_p, Y_beta at one measurement."""
@@ -206,7 +210,7 @@ class MomentumPrediction:
     ) -> None:
         """Take the measurement at t_k (and the torque held since t_{k-1}); filter."""
         sample = self._sample(q, v, external)
-        previous, self._previous = self._previous, sample
+        previous, self.previous = self.previous, sample
         if previous is None or torque_previous is None:
             return
         p, beta, Y_p, Y_b, f = sample
@@ -336,13 +340,14 @@ class ExtendedController(CooperativeController):
         }
         #: Term 4's gate weight w per arm at the last period (1: learning, 0: gated).
         self.gate_weights: dict[str, float] = {}
-        self._torques: tuple[np.ndarray, np.ndarray] | None = None
+        #: (tau_b, tau_a) of the last period: term 4's tau_{k-1}, None before the first.
+        self.held_torques: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         super().reset()
         for prediction in self.predictions.values():
             prediction.reset()
-        self._torques = None
+        self.held_torques = None
 
     def step(self, m: Measurement) -> ControlOutput:
         """Torques for one control period from a measurement (then updates Phat)."""
@@ -381,7 +386,7 @@ class ExtendedController(CooperativeController):
             tau_b, tau_a = self._adapt_extended(
                 m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
             )
-        self._torques = (tau_b, tau_a)
+        self.held_torques = (tau_b, tau_a)
         return ControlOutput(
             tau_b,
             tau_a,
@@ -402,7 +407,7 @@ class ExtendedController(CooperativeController):
             m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a, contact
         )
         if self.predictions:
-            previous = self._torques
+            previous = self.held_torques
             external = {"leader": J_c.T.dot(m.wrench), "follower": -J.T.dot(m.wrench)}
             states = {"leader": (m.q_leader, m.v_leader), "follower": (m.q_follower, m.v_follower)}
             for role, prediction in self.predictions.items():
