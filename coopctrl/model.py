@@ -124,7 +124,7 @@ def frame_id(model: pin.Model, name: str, model_name: str) -> int:
     return model.getFrameId(name)
 
 
-def _bodies(model: pin.Model) -> dict[str, Body]:
+def model_bodies(model: pin.Model) -> dict[str, Body]:
     """Split the joint inertias of a freshly parsed model back into its URDF links."""
     bodies: dict[str, Body] = {}
     fixed_on_joint: dict[int, list[Body]] = {}
@@ -776,7 +776,7 @@ def build_system(
     frames = (grasp_frame, contact_frame, object_frame)
     carried = _carried(arms["leader"], tool_ids["leader"], descriptions["object"], frames)
     gravity_motion = pin.Motion(gravity_vector, np.zeros(3))
-    leader_bodies = _bodies(arms["leader"])
+    leader_bodies = model_bodies(arms["leader"])
     for name in (object_frame,):
         index = carried.getFrameId(name)
         frame = carried.frames[index]
@@ -784,7 +784,7 @@ def build_system(
     for body in leader_bodies.values():
         body.frame_id = carried.getFrameId(body.name)
     models = {"leader": carried, "follower": arms["follower"]}
-    bodies = {"leader": leader_bodies, "follower": _bodies(arms["follower"])}
+    bodies = {"leader": leader_bodies, "follower": model_bodies(arms["follower"])}
     built = {}
     for role, model in models.items():
         model.gravity = gravity_motion

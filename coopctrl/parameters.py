@@ -181,7 +181,7 @@ class ParameterSet:
                 placement = arm.model.frames[arm.bodies[body].frame_id].placement
                 regressor_columns = slice(10 * (joint - 1), 10 * joint)
                 blocks.append(
-                    (regressor_columns, _placement_map(placement).dot(B), np.array(columns))
+                    (regressor_columns, placement_map(placement).dot(B), np.array(columns))
                 )
                 self.bodies.append(
                     BodyBlock(
@@ -294,7 +294,7 @@ class ParameterSet:
         return Y_p, Y_c
 
 
-def _placement_map(placement: pin.SE3) -> np.ndarray:
+def placement_map(placement: pin.SE3) -> np.ndarray:
     """A: the dynamic parameters that a body at ``placement`` in its joint's frame adds to
     the joint's, from the body's own (in its frame), as ``A @ pi_body``.
 

@@ -139,8 +139,8 @@ def test_regressor_of_a_role_without_parameters_is_empty() -> None:
 def test_joint_regressor_with_the_placement_map_is_the_body_regressor(robot: str) -> None:
     # W = Y_joint A B (coopctrl.parameters) against J_body^T Y_body B, body by body, on the
     # paper's arm and on spatial 6- and 7-joint arms (B = identity: all ten parameters).
-    from coopctrl.model import _bodies
-    from coopctrl.parameters import _placement_map
+    from coopctrl.model import model_bodies
+    from coopctrl.parameters import placement_map
     from coopctrl.robots import load_model, resolve
 
     model = load_model(resolve(robot))
@@ -152,10 +152,10 @@ def test_joint_regressor_with_the_placement_map_is_the_body_regressor(robot: str
         Y = pin.computeJointTorqueRegressor(model, data, q, v, a)
         pin.rnea(model, other, q, v, a)
         pin.computeJointJacobians(model, other, q)
-        for body in _bodies(model).values():
+        for body in model_bodies(model).values():
             joint, placement = body.joint_id, model.frames[body.frame_id].placement
             expected = pin.getFrameJacobian(
                 model, other, body.frame_id, pin.ReferenceFrame.LOCAL
             ).T.dot(pin.frameBodyRegressor(model, other, body.frame_id))
-            got = Y[:, 10 * (joint - 1) : 10 * joint].dot(_placement_map(placement))
+            got = Y[:, 10 * (joint - 1) : 10 * joint].dot(placement_map(placement))
             np.testing.assert_allclose(got, expected, rtol=0, atol=REGRESSOR_TOL, err_msg=body.name)
