@@ -22,8 +22,8 @@ Sections (``--section NAME``, repeatable; default all but ``grid``):
 
 Every run counts the logged estimates that are not physically consistent
 (:func:`coopctrl.control.consistency.consistency_violations`) and the periods in which
-the projection acted. ``extended`` runs in the core's loop with its ``step`` called back
-in Python (coopctrl.compiled.controller_in_python).
+the projection acted. ``extended`` runs in the core (core/extended.hpp), which calls
+the projection back in Python in the periods an estimate leaves the consistent set.
 
 ``--figure DIR`` also runs fig2 and fig3 with both controllers once more and writes
 ``DIR/extended_vs_adaptive_robust.png``: force errors, position errors and estimates of
@@ -379,7 +379,9 @@ def plot_comparison(runs: list[dict[str, Any]], path) -> None:
                 for axis in axes[:, column]:
                     axis.axvspan(start, end, color="tab:red", alpha=0.06, lw=0)
         axes[4, column].set_ylabel("estimate / truth")
-        axes[4, column].set_ylim(0.5, 1.5)
+        # Every estimate in view (adaptive-robust's swings too), within 0..3 times the truth.
+        low, high = axes[4, column].get_ylim()
+        axes[4, column].set_ylim(max(low, 0.0), min(high, 3.0))
         axes[4, column].set_xlabel("t [s]")
         axes[0, column].set_title(f"{case}: adaptive-robust against extended")
         for axis in axes[:, column]:

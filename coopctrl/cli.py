@@ -33,7 +33,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with its usage errors on one ``coopctrl: error:`` line (status 2)."""
 
     def error(self, message: str) -> None:
-        self.exit(2, f"coopctrl: error: {self.prog}: {message}\n")
+        command = self.prog.partition(" ")[2]  # "coopctrl run" -> "run"
+        self.exit(2, f"coopctrl: error: {command + ': ' if command else ''}{message}\n")
 
 
 def _size(text: str) -> float:
@@ -212,21 +213,21 @@ def _budget(args: argparse.Namespace) -> Budget:
 
 def _run_one(scenario, controller: str, out: Path, args, **options):
     from .experiment import execute
-    from .simulate import print_progress
+    from .progress import TimeProgress
 
-    label = f"{scenario.name}/{controller}"
-    progress = None if args.quiet else print_progress(label)
-    result = execute(
-        scenario,
-        controller,
-        out,
-        progress=progress,
-        budget=_budget(args),
-        **options,
-    )
-    if not args.quiet:
-        sys.stderr.write("\n")
-    return result
+    progress = None if args.quiet else TimeProgress(f"{scenario.name}/{controller}")
+    try:
+        return execute(
+            scenario,
+            controller,
+            out,
+            progress=progress,
+            budget=_budget(args),
+            **options,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
 
 
 def _summary_line(metrics: dict) -> str:

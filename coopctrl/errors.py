@@ -157,6 +157,14 @@ class SweepSpecError(CoopCtrlError):
         self.expected = expected
 
 
+class SweepSpecFileError(SweepSpecError):
+    """A sweep spec file that cannot be read, or is not TOML."""
+
+    def __init__(self, path: str, problem: str) -> None:
+        CoopCtrlError.__init__(self, f"sweep spec {path}: {problem}", key="spec", value=path)
+        self.expected = "a readable TOML file"
+
+
 class ReachabilityError(CoopCtrlError):
     """A desired motion cannot be reached by an arm (inverse kinematics failed).
 
@@ -189,6 +197,10 @@ class PlantError(CoopCtrlError):
 
 class ViewerError(CoopCtrlError):
     """The meshcat viewer could not be started."""
+
+
+class DependencyError(CoopCtrlError):
+    """An optional dependency a command needs (an extra of coopctrl) is not installed."""
 
 
 def require_positive(name: str, value: float, *, owner: str = "") -> float:

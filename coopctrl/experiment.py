@@ -243,6 +243,10 @@ def _metrics(run: Run, log: Trajectory, signals, diverged: bool, message: str) -
         metrics["consistency_violations"] = consistency_violations(
             run.controller.parameters, run.controller.system, signals["estimate"]
         )
+    projections = getattr(run.controller.law, "projections", None)
+    if projections is not None:
+        # extended's term 3: the periods in which the projection moved the estimate.
+        metrics["projections"] = int(projections)
     metrics.update(_lyapunov_summary(run, signals))
     if log.eq34_warning:
         metrics["eq34_warning"] = log.eq34_warning

@@ -77,3 +77,35 @@ class Progress:
             f"{'' if eta is None else f', ETA {eta:.0f} s'}\n"
         )
         self.stream.flush()
+
+
+class TimeProgress:
+    """A simulation's progress, ``report(t)`` with its simulated time ``t``: one line
+    rewritten in place on a terminal, plain lines at most every :data:`EVERY_S` seconds
+    otherwise (a log file gets no carriage returns). :meth:`close` ends the line."""
+
+    def __init__(self, label: str, stream: TextIO | None = None) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.terminal = self.stream.isatty()
+        self._start = time.perf_counter()
+        self._last: float | None = None
+        self._written = False
+
+    def __call__(self, t: float) -> None:
+        now = time.perf_counter()
+        text = f"{self.label}: t = {t:6.2f} s ({now - self._start:5.1f} s wall)"
+        if self.terminal:
+            self.stream.write(f"\r{text}")
+        elif self._last is None or now - self._last >= EVERY_S:
+            self.stream.write(f"{text}\n")
+        else:
+            return
+        self._last, self._written = now, True
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the rewritten line (on a terminal, if anything was written)."""
+        if self.terminal and self._written:
+            self.stream.write("\n")
+            self.stream.flush()

@@ -8,8 +8,6 @@ true system beside the loop to log what only a simulation can know: the true par
 from __future__ import annotations
 
 import math
-import sys
-import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -318,15 +316,3 @@ def _after_run(log: Trajectory, monitor: TruthMonitor, object_poses, eq34=None) 
             " no longer exists"
         )
         warnings.warn(log.eq34_warning, RuntimeWarning, stacklevel=3)
-
-
-def print_progress(label: str) -> Callable[[float], None]:
-    """A progress callback that rewrites one line on stderr."""
-    start = time.perf_counter()
-
-    def report(t: float) -> None:
-        elapsed = time.perf_counter() - start
-        sys.stderr.write(f"\r{label}: t = {t:6.2f} s ({elapsed:5.1f} s wall)")
-        sys.stderr.flush()
-
-    return report

@@ -17,6 +17,7 @@ one folder (the second finds the first complete) and the table one row.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import socket
@@ -28,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from .build import BuildCache
-from .errors import CoopCtrlError, OutputError, RunFolderError
+from .errors import CoopCtrlError, DependencyError, OutputError, RunFolderError
 from .progress import Progress
 from .runio import (
     METRICS,
@@ -73,6 +74,7 @@ def run_sweep(
     ``LocalCluster`` on 127.0.0.1, ``scheduler`` (``tcp://HOST:PORT``) on an existing
     cluster. ``trajectories`` keeps each run's ``trajectory.npz``, ``figures`` its PNGs.
     """
+    require_sweep_extra(dask or scheduler is not None)
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
     jobs = _jobs(jobs)
     plan = spec.plan()  # every run checked before any starts
@@ -88,6 +90,18 @@ def run_sweep(
             write_json(out / ROWS / f"{row['id']}.json", row)
             bar.update(1, failed=row["status"] != "ok")
     return write_table(out, [_recorded(out, task) or _lost(task) for task in tasks])
+
+
+def require_sweep_extra(dask: bool = False) -> None:
+    """Raise :class:`DependencyError` before any run starts if the table's (and with
+    ``dask`` the cluster's) libraries, coopctrl's ``sweep`` extra, are not installed."""
+    needed = ["pandas", "pyarrow", *(["distributed"] if dask else [])]
+    missing = [name for name in needed if importlib.util.find_spec(name) is None]
+    if missing:
+        raise DependencyError(
+            f"a sweep needs {', '.join(missing)} (coopctrl's sweep extra), which"
+            " this environment lacks: pip install -e '.[sweep]' in the checkout"
+        )
 
 
 def _jobs(jobs: int | None) -> int:

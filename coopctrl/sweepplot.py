@@ -8,6 +8,7 @@ per controller and parameter) and box plots of chosen metrics per controller.
 from __future__ import annotations
 
 import io
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,12 @@ def plot_sweep(folder: str | Path, metrics: list[str] | None = None) -> list[Pat
     axes = list(spec.get("grid", {}))
     if len(axes) >= 2:
         written.append(_save(heat_map(table, axes[0], axes[1]), out / "estimate_error_grid.png"))
+    else:
+        warnings.warn(
+            f"no estimate_error_grid.png: the heat map needs a grid of two axes, the spec has"
+            f" {len(axes)} ({', '.join(axes) or 'none'})",
+            stacklevel=2,
+        )
     written.append(_save(box_plots(table, _metric_columns(table, metrics)), out / "metrics.png"))
     return written
 

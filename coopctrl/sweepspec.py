@@ -29,7 +29,7 @@ else:  # pragma: no cover
 import numpy as np
 
 from .control import CONTROLLERS
-from .errors import ScenarioError, SweepSpecError
+from .errors import ScenarioError, SweepSpecError, SweepSpecFileError
 from .keys import Number
 from .scenario import Scenario, load_scenario
 
@@ -324,11 +324,13 @@ def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
     try:
         raw = tomllib.loads(path.read_text())
     except OSError as error:
-        raise SweepSpecError(
-            str(path), "(file)", str(path), f"a readable TOML file ({error.strerror})"
+        shipped = ", ".join(sorted(p.stem for p in SWEEP_DIR.glob("*.toml")))
+        raise SweepSpecFileError(
+            str(path),
+            f"cannot be read ({error.strerror}); give a TOML file or a shipped spec ({shipped})",
         ) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
-        raise SweepSpecError(str(path), "(file)", str(path), f"valid TOML ({error})") from None
+        raise SweepSpecFileError(str(path), f"is not valid TOML ({error})") from None
     raw.setdefault("name", path.stem)
     return parse_spec(raw, path.resolve().parent, str(path))
 

@@ -74,6 +74,15 @@ def test_run_writes_the_folder(tmp_path, capsys):
     assert "RMS position error" in out and "(compiled loop)" in out
 
 
+def test_progress_to_a_log_is_plain_lines(tmp_path, capsys):
+    # Not a terminal (a log file, CI): whole lines, no carriage return rewriting one.
+    argv = ["run", "fig2", "--set", "duration=1.2", "--no-figures", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "fig2/adaptive-robust: t =" in err
+    assert "\r" not in err and err.endswith("\n")
+
+
 def test_diverged_run_exits_3_and_says_so(tmp_path, capsys):
     argv = [
         "run",

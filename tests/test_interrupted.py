@@ -18,8 +18,10 @@ from coopctrl.cli import main
 from coopctrl.runio import load_run
 
 pytestmark = pytest.mark.slow
-COMMAND = cli_command("run", "fig2", "--no-figures")
-PROGRESS_AT = "t =   1.00 s"  # the progress line once a second of the run is simulated
+#: fig2 with 20 RK4 steps a period: a few seconds of wall time, long enough to be
+#: interrupted after the first progress line.
+COMMAND = cli_command("run", "fig2", "--no-figures", "--set", "plant_substeps=20")
+PROGRESS_AT = "fig2/adaptive-robust: t ="  # the first progress line (after 0.5 s simulated)
 TIMEOUT = 120.0  # [s]
 
 
@@ -32,10 +34,9 @@ def _baseline(out: Path) -> Path:
 
 
 def _interrupt_while_simulating(out: Path, signum: int) -> subprocess.CompletedProcess:
-    """Run fig2 into ``out``, send ``signum`` once it has simulated a second (with
-    ``extended``, whose step runs in Python, so that the run lasts long enough)."""
+    """Run fig2 into ``out``; send ``signum`` once its first progress line is out."""
     process = subprocess.Popen(
-        [*COMMAND, "--controller", "extended", "--out", str(out)],
+        [*COMMAND, "--out", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )

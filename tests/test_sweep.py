@@ -77,6 +77,23 @@ def test_a_typo_in_the_spec_is_refused_before_any_run(tmp_path, capsys):
     assert not (tmp_path / "bad").exists()
 
 
+def test_a_sweep_without_its_extra_is_refused_before_any_run(tmp_path, capsys, monkeypatch):
+    # An install without coopctrl[sweep]: one line naming the missing libraries and the
+    # install command, exit 2, and no folder, instead of a traceback after the runs.
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pandas" else real(name, *a)
+    )
+    spec = _write(tmp_path / "ok.toml", f'scenario = "fig2"\n[set]\nduration = {SHORT}\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec), "--out", str(out), "--jobs", "1"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "pandas" in error and "[sweep]" in error
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("change", "key"),
     [
