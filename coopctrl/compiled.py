@@ -167,11 +167,7 @@ def _parts(controller: CooperativeController) -> str | None:
     ]
     if controller.law is not None:
         parts.append((controller.law, AdaptiveLaw, "the adaptive law"))
-    for value, kind, what in parts:
-        reason = _subclass(value, kind, what)
-        if reason:
-            return reason
-    return None
+    return _first_reason(parts, _subclass)
 
 
 def _extended_in_python(controller: ExtendedController) -> str | None:
@@ -188,11 +184,12 @@ def _extended_in_python(controller: ExtendedController) -> str | None:
         parts.append((law, ProjectedCompositeLaw, "the adaptive law is"))
         if law.consistent is not None:
             parts.append((law.consistent, ConsistentSet, "the consistent set is"))
-    for value, kind, what in parts:
-        reason = _foreign(value, kind, what)
-        if reason:
-            return reason
-    return None
+    return _first_reason(parts, _foreign)
+
+
+def _first_reason(parts: list, check: Callable[[object, type, str], str | None]) -> str | None:
+    """The first reason ``check`` gives for (value, kind, subject) in ``parts``, or None."""
+    return next((reason for part in parts if (reason := check(*part))), None)
 
 
 def overridden(value: object, kind: type) -> list[str]:
