@@ -456,6 +456,33 @@ namespace coopctrl
       }
     };
 
+    /// The plant's step (Plant::step) with this step's disturbances: ``at`` at each
+    /// substep's start and the step's end (substeps + 1 rows of n), ``mid`` at each
+    /// substep's middle, both empty for none. Returns "" or the divergence's message (the
+    /// plant then holds the state it stopped at).
+    std::string step_plant(
+      Plant & plant, const Array & tau, double duration, const Array & at, const Array & mid)
+    {
+      const int n = plant.nb + plant.na;
+      if (at.size() != 0 && (at.size() != n * (plant.substeps + 1) || mid.size() != n * plant.substeps))
+        throw std::invalid_argument("disturbance rows do not match the substeps");
+      data_of(tau, n, "tau");
+      plant.disturbance_at = at.size() ? at.data() : nullptr;
+      plant.disturbance_mid = at.size() ? mid.data() : nullptr;
+      plant.substep_index = 0;
+      std::string message;
+      try
+      {
+        plant.step(vector_of(tau), duration);
+      }
+      catch (const Stop & stop)
+      {
+        message = stop.message;
+      }
+      plant.disturbance_at = plant.disturbance_mid = nullptr;
+      return message;
+    }
+
     py::dict counts_of(const ArmModel & arm)
     {
       py::dict out;
@@ -575,6 +602,67 @@ PYBIND11_MODULE(_loop, m)
     },
     py::arg("bodies"), py::arg("estimate"),
     "Whether an estimate passes term 3's test (ConsistentSet.inequalities' bodies)");
+  py::class_<Plant>(m, "Plant")
+    .def(
+      py::init([](ArmModel & both, int leader_nv, int tool_k, int contact_k, bool spatial) {
+        return new Plant(
+          both, leader_nv, both.frame_index(tool_k), both.frame_index(contact_k),
+          TaskSpace{spatial});
+      }),
+      py::arg("both"), py::arg("leader_nv"), py::arg("tool"), py::arg("contact"),
+      py::arg("spatial"), py::keep_alive<1, 2>(),
+      "The plant (core/plant.hpp) on the twin of both arms; tool and contact are the "
+      "twin's frames by their order (frame_index)")
+    .def_property(
+      "stiffness", [](const Plant & p) { return array_of(p.stiffness); },
+      [](Plant & p, const Array & k) {
+        p.stiffness = Eigen::Map<const VecX>(data_of(k, p.task.dim(), "stiffness"), p.task.dim());
+      })
+    .def_property(
+      "substeps", [](const Plant & p) { return p.substeps; },
+      [](Plant & p, int substeps) {
+        if (substeps < 1)
+          throw std::invalid_argument("substeps must be >= 1");
+        p.substeps = substeps;
+      })
+    .def_readwrite("max_speed", &Plant::max_speed)
+    .def_readwrite("max_deflection", &Plant::max_deflection)
+    .def_readwrite("time", &Plant::time)
+    .def(
+      "set_state",
+      [](Plant & p, const Array & state, double t) { p.set_state(vector_of(state), t); },
+      py::arg("state"), py::arg("t"))
+    .def("state", [](const Plant & p) { return array_of(p.state); })
+    .def(
+      "measure",
+      [](const Plant & p) {
+        Measurement m;
+        p.measure(m);
+        return py::make_tuple(array_of(m.wrench), array_of(m.wrench_rate));
+      },
+      "F_a and dF_a/dt at the state (eq 16)")
+    .def(
+      "sensor",
+      [](Plant & p, const Array & state) {
+        const VecX x = vector_of(state);
+        if (x.size() != 2 * (p.nb + p.na))
+          throw std::invalid_argument("sensor: expected [q_b, q_a, v_b, v_a]");
+        Sensor s;
+        p.kinematics(x.head(p.nb + p.na), s);
+        return py::make_tuple(array_of(s.wrench), array_of(p.rate(s, x)), matrix_of(s.relative));
+      },
+      py::arg("state"), "F_a, dF_a/dt and J_a - J_c (task rows, columns [q_b, q_a]) at a state")
+    .def(
+      "derivative",
+      [](Plant & p, const Array & state, const Array & torque) {
+        VecX out(state.size());
+        p.derivative(vector_of(state), vector_of(torque), out);
+        return array_of(out);
+      },
+      py::arg("state"), py::arg("torque"), "[v; qdd] under the joint torques (eq 1, 6, 16)")
+    .def(
+      "step", &step_plant, py::arg("tau"), py::arg("duration"), py::arg("at"), py::arg("mid"))
+    .def("calls", [](const Plant & p) { return counts_of(p.both); });
   py::class_<PyLoop>(m, "Loop")
     .def(
       py::init<

@@ -77,6 +77,15 @@ namespace coopctrl
     out = both.aba(q, v, torque, wrenches_, 2);
   }
 
+  void Plant::derivative(const VecX & x, const VecX & torque, Eigen::Ref<VecX> out)
+  {
+    if (x.size() != 2 * n || torque.size() != n || out.size() != 2 * n)
+      throw std::invalid_argument(format("derivative: expected %d states, %d torques", 2 * n, n));
+    stage_kinematics(x.head(n), stage_);
+    out.head(n) = x.tail(n);
+    accelerate(x.head(n), x.tail(n), torque, stage_, out.tail(n));
+  }
+
   void Plant::step(const VecX & tau, double duration)
   {
     if (!std::isfinite(tau.dot(tau)) && !tau.allFinite())

@@ -69,6 +69,9 @@ namespace coopctrl
     void stage_kinematics(const VecRef & q, Sensor & out);
     /// dF_a/dt at state x with its sensor kinematics s.
     VecX rate(const Sensor & s, const VecX & x) const;
+    /// ``out`` = d(state)/dt = [v; qdd] at state x under the joint torques ``torque``
+    /// (held torques plus disturbance; eq 1, 6 and 16), as an RK4 stage computes it.
+    void derivative(const VecX & x, const VecX & torque, Eigen::Ref<VecX> out);
     int tool_frame() const
     {
       return tool_;
