@@ -3,10 +3,11 @@
 :func:`coopctrl.simulate.simulate` runs every case here: planar or spatial task, square or
 redundant arms. ``core/*.cpp`` holds one unit per concept (plant, task space, reference,
 leader law, follower law, adaptive law, robust term, uncertainty, loop); the Python
-modules that state the same equations (:mod:`coopctrl.plant`, :mod:`coopctrl.reference`,
-:mod:`coopctrl.control`) are checked against it to 1e-9 by the oracle loop of
-``tests/oracle.py``. Pinocchio supplies every model quantity: the models are rebuilt in
-C++ from the Python models' joints, placements and inertias (:func:`arm_model`).
+statements of the same equations (``tests/oracle_plant.py`` for the plant,
+:mod:`coopctrl.reference`, :mod:`coopctrl.control`) are checked against it to 1e-9 by the
+oracle loop of ``tests/oracle.py``. Pinocchio supplies every model quantity: the models
+are rebuilt in C++ from the Python models' joints, placements and inertias
+(:func:`~coopctrl.twins.arm_model`).
 
 The core calls back into Python for what it cannot run itself:
 
@@ -20,18 +21,18 @@ The core calls back into Python for what it cannot run itself:
   than its disturbance: :func:`plant_in_python` says why.
 
 What is computed ahead, on the plant's own clock, in Python: the object's desired path and
-F_da (batched) and the disturbance at the start and the middle of each RK4 step. A
+F_da (batched) and the disturbance at the start and the middle of each RK4 step
+(:meth:`SimulatedPlant.disturbances`). A
 parameter change ends a stretch of the loop; the truth is changed in Python and the new
 inertias are handed to the core's plant.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from .control.adaptive import AdaptiveLaw
 from .control.consistency import ConsistentSet
@@ -41,7 +42,6 @@ from .control.follower import FollowerForceControl
 from .control.leader import LeaderPositionControl
 from .errors import (
     CoopCtrlError,
-    DimensionError,
     DivergenceError,
     ReachabilityError,
     SingularityError,
@@ -49,37 +49,15 @@ from .errors import (
 )
 from .kinematics import FrameState
 from .parameters import ParameterSet
-from .plant import Measurement, SimulatedPlant
+from .plant import Measurement, SimulatedPlant, clock
 from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
-
-try:
-    from . import _loop
-except ImportError as error:  # pragma: no cover - an install that failed to build it
-    _loop = None
-    _IMPORT_ERROR = (
-        f"coopctrl's core (coopctrl._loop) is not built ({error}); install coopctrl's"
-        " binary wheel, or build it with a C++17 compiler (pip install -e .)"
-    )
-else:
-    _IMPORT_ERROR = ""
+from .twins import IMPORT_ERROR as _IMPORT_ERROR
+from .twins import arm_model, joint_inertias, model_unsupported
+from .twins import core as _loop
 
 #: The vectors the loop logs each period besides t, in row order: the core's one layout
 #: (``LogColumn`` in core/loop.hpp), empty when the core is not built.
 LOGGED: tuple[str, ...] = tuple(_loop.LOG_COLUMNS) if _loop is not None else ()
-#: Joints the compiled models take (Pinocchio's short names).
-JOINT_TYPES = frozenset(
-    {
-        "JointModelRX",
-        "JointModelRY",
-        "JointModelRZ",
-        "JointModelRevoluteUnaligned",
-        "JointModelPX",
-        "JointModelPY",
-        "JointModelPZ",
-        "JointModelPrismaticUnaligned",
-    }
-)
-_UNALIGNED = ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned")
 #: Failure codes of ``_loop.Loop.run`` (see ``Failure`` in core/common.hpp).
 _DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = 1, 2, 3, 4
 #: The leader references the compiled loop mirrors, by task space.
@@ -114,7 +92,7 @@ def refusal(plant: object, controller: object) -> str | None:
             return "the plant's task space differs from the controller's"
     for system, whose in systems:
         for arm in (system.leader, system.follower):
-            reason = _model_unsupported(arm.model)
+            reason = model_unsupported(arm.model)
             if reason:
                 return f"the {whose}'s {arm.name}: {reason}"
     return None
@@ -285,66 +263,6 @@ def hooks(controller: CooperativeController) -> dict[str, Callable]:
     return out
 
 
-def _model_unsupported(model: pin.Model) -> str | None:
-    for index in range(1, model.njoints):
-        name = model.joints[index].shortname()
-        if name not in JOINT_TYPES:
-            return (
-                f"joint '{model.names[index]}' is a {name}; the compiled loop takes revolute"
-                " and prismatic joints"
-            )
-    if model.nq != model.nv:  # pragma: no cover - one-DOF joints have nq = nv
-        return f"nq = {model.nq} differs from nv = {model.nv}"
-    return None
-
-
-def joint_inertias(model: pin.Model) -> np.ndarray:
-    """Each joint's inertia as mass, lever (3), inertia about the COM (xx, xy, yy, xz, yz, zz)."""
-    rows = np.empty((model.njoints - 1, 10))
-    for index in range(1, model.njoints):
-        inertia = model.inertias[index]
-        rotational = inertia.inertia
-        rows[index - 1, 0] = inertia.mass
-        rows[index - 1, 1:4] = inertia.lever
-        rows[index - 1, 4:] = rotational[(0, 0, 1, 0, 1, 2), (0, 1, 1, 2, 2, 2)]
-    return rows
-
-
-def arm_model(model: pin.Model, frames: Sequence[int]):
-    """The compiled twin of ``model`` (``_loop.ArmModel``), with ``frames`` in that order.
-
-    Joints, their placements, inertias and armature and the gravity are copied; of the
-    frames only those named (their parent joint and placement). ``frame_index(k)`` of the
-    result is the twin's index of ``frames[k]``.
-    """
-    if _loop is None:
-        raise CoopCtrlError(_IMPORT_ERROR)
-    reason = _model_unsupported(model)
-    if reason:
-        raise CoopCtrlError(f"model '{model.name or 'unnamed'}': {reason}")
-    types, parents, axes, placements = [], [], [], []
-    for index in range(1, model.njoints):
-        joint = model.joints[index]
-        name = joint.shortname()
-        types.append(name)
-        parents.append(int(model.parents[index]))
-        axes.append(np.asarray(joint.extract().axis) if name in _UNALIGNED else np.zeros(3))
-        placements.append(model.jointPlacements[index].homogeneous)
-    described = [
-        (int(model.frames[f].parentJoint), model.frames[f].placement.homogeneous) for f in frames
-    ]
-    return _loop.ArmModel(
-        types,
-        parents,
-        np.array(axes).reshape(-1, 3),
-        np.array(placements).reshape(-1, 4, 4),
-        joint_inertias(model),
-        np.asarray(model.armature, dtype=float),
-        np.asarray(model.gravity.linear, dtype=float),
-        described,
-    )
-
-
 def _blocks(controller: CooperativeController, role: str) -> list:
     """The ParameterSet's regressor blocks of ``role``: (joint, A B, columns)."""
     return [
@@ -402,44 +320,6 @@ def _free_joints(reference) -> list[int]:
         return [int(i) for i in reference.free]
     system = getattr(reference, "system", None)
     return list(range(system.leader.nv)) if system is not None else []
-
-
-def _clock(start: float, step: float, count: int) -> np.ndarray:
-    """start, start + step, (start + step) + step, ...: the plant's clock, ``count`` times
-    (numpy's cumsum adds in order, so each time has the bits of ``t += step``)."""
-    increments = np.full(max(count, 1), float(step))
-    increments[0] = start
-    return np.cumsum(increments)
-
-
-def _disturbances(plant: SimulatedPlant, starts: np.ndarray, half: float):
-    """[D_b, D_a] at each RK4 step's start (and the last end) and middle, or empty arrays.
-
-    A plant class that overrides :meth:`~SimulatedPlant.external_torque` is asked at each
-    time; else the disturbance's ``many`` (if it has one) gives them all at once.
-    """
-    custom = "external_torque" in overridden(plant, SimulatedPlant)
-    if plant.disturbance is None and not custom:
-        return np.zeros(0), np.zeros(0)
-    width = plant.system.leader.nv + plant.system.follower.nv
-
-    def rows(times: np.ndarray) -> np.ndarray:
-        many = None if custom else getattr(plant.disturbance, "many", None)
-        if many is None:
-            values = [plant.external_torque(t) for t in times.tolist()]
-            values = [np.zeros(width) if value is None else value for value in values]
-            values = np.array(values, dtype=float).reshape(len(times), -1)
-        else:
-            values = np.ascontiguousarray(many(times), dtype=float)
-        if values.shape != (len(times), width):
-            raise DimensionError(
-                f"the disturbance must give one row of {width} torques [D_b, D_a]"
-                f" per time, got shape {values.shape} for {len(times)} times"
-            )
-        return values
-
-    mids = np.array([t + half for t in starts[:-1].tolist()])
-    return rows(starts), rows(mids)
 
 
 def _reference_state(loop, reference) -> None:
@@ -629,14 +509,14 @@ def prepare(
     mirrored = controller_in_python(controller) is None
     substeps, period = (plant.substeps if own else 1), controller.period
     h = period / substeps
-    starts = _clock(float(plant.time), h, steps * substeps + 1)
+    starts = clock(float(plant.time), h, steps * substeps + 1)
     times, ends = starts[:-1:substeps], starts[substeps::substeps]
     if mirrored:
         path = np.hstack(controller.leader_reference.object_path.evaluate_many(times))
         force = np.hstack(controller.force_reference.evaluate_many(times))
     else:  # the controller computes its own references
         path = force = np.zeros((steps, 3 * nominal.task.dim))
-    at, mid = _disturbances(plant, starts, h / 2) if own else (np.zeros(0), np.zeros(0))
+    at, mid = plant.disturbances(starts, h / 2) if own else (np.zeros(0), np.zeros(0))
     loop.set_inputs(np.ascontiguousarray(path), np.ascontiguousarray(force), at, mid)
 
     # The log's layout is the core's (Loop::columns, in the order of LOGGED).

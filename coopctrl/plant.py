@@ -23,28 +23,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
 
+from . import twins
 from .errors import DimensionError, DivergenceError, GainError, StateError
 from .model import CombinedArms, TwoArmSystem
 from .parameters import set_parameters
 from .taskspace import TaskSpace
+from .twins import arm_model, joint_inertias
 from .uncertainty import Uncertainty
 
 Disturbance = Callable[[float], tuple[np.ndarray, np.ndarray]]
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _MEASURED = ("q_leader", "v_leader", "q_follower", "v_follower", "wrench", "wrench_rate")
-
-
-class _Sensor(NamedTuple):
-    """What the plant knows of the sensor at one state: its wrench, the Jacobians' difference."""
-
-    wrench: np.ndarray  # F_a = K_pp (x_a - x_c)
-    relative: np.ndarray  # J_a - J_c, task rows, columns [q_b, q_a]
-    placements: tuple[pin.SE3, pin.SE3] | None = None  # tool, contact (if the rate needs them)
 
 
 @dataclass(frozen=True)
@@ -103,18 +96,20 @@ def sensor_stiffness(
 
 @dataclass
 class SimulatedPlant:
-    """The true two-arm system integrated with fixed-step RK4.
+    """The true two-arm system integrated with fixed-step RK4, in the core.
 
     ``system`` carries the true parameters (the plant owns it; controllers never get it).
     Each :meth:`step` holds the torques and takes ``substeps`` RK4 steps. ``changes`` are
     applied when the time reaches them, so align them with the control grid.
 
     Both arms are integrated as one Pinocchio model (:meth:`TwoArmSystem.combined`, kept
-    in step with ``system`` through :attr:`TwoArmSystem.revision`), so an RK4 evaluation
-    is one Jacobian pass, two frame placements and Jacobians, and one ABA. The sensor
-    kinematics of the current state are kept: they serve :meth:`measure` and the next
-    step's first RK4 stage. ``disturbance`` must be a function of time alone, since its
-    values are reused.
+    in step with ``system`` through :attr:`TwoArmSystem.revision`), whose twin in the core
+    (:func:`coopctrl.twins.arm_model`) the plant's core object (``core/plant.hpp``) owns:
+    :meth:`measure`, :meth:`step`, :meth:`sensor` and :meth:`derivative` run there (eq 1,
+    6 and 16; ``tests/oracle_plant.py`` states them in Python). This class keeps the
+    state, the time, the truth and its changes, and evaluates the disturbance
+    (:meth:`external_torque`, a function of time alone) at each RK4 step's start, middle
+    and end for the core.
     ``uncertainty`` (sensor noise, quantisation, delay, torque limits) is applied by the
     loop between :meth:`measure` (the truth) and the controller.
     """
@@ -135,13 +130,12 @@ class SimulatedPlant:
     uncertainty: Uncertainty | None = None
     _pending: list[ParameterChange] = field(init=False)
     _both: CombinedArms = field(init=False, repr=False)
-    _data: pin.Data = field(init=False, repr=False)
-    #: (model, data, tool frame, contact frame, task) of the combined model, for the loop.
-    _frames: tuple = field(init=False, repr=False)
-    _stages: np.ndarray = field(init=False, repr=False)  # RK4 stage derivatives, row each
+    _twin: object = field(init=False, repr=False)  # twins.core.ArmModel of _both
+    _core: object = field(init=False, repr=False)  # twins.core.Plant on _twin
     _stored: np.ndarray | None = field(init=False, repr=False, default=None)  # see _current
     _revision: tuple[int, int] = field(init=False, repr=False)
-    _sensed: tuple[bytes, _Sensor] | None = field(init=False, repr=False, default=None)
+    #: The state and stiffness the core's plant holds (its sensor kinematics are theirs).
+    _synced: bytes | None = field(init=False, repr=False, default=None)
     _disturbed: dict[float, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -159,19 +153,18 @@ class SimulatedPlant:
         if self.substeps < 1:
             raise GainError(f"substeps must be >= 1, got {self.substeps}")
         self._both = self.system.combined()
-        self._data = self._both.model.createData()
-        both = self._both
-        self._stages = np.zeros((4, both.model.nq + both.model.nv))
-        self._frames = (
-            both.model,
-            self._data,
-            both.tool_frame_id,
-            both.contact_frame_id,
-            self.system.task,
-        )
         self._revision = self.system.revision
+        self._build_core()
         self._pending = sorted(self.changes, key=lambda change: change.t)
         self._apply_changes()
+
+    def _build_core(self) -> None:
+        """The core's plant on a new twin of the combined model (tool, contact frames)."""
+        both = self._both
+        self._twin = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
+        spatial = bool(self.system.task.nonlinear_rate)
+        self._core = twins.core.Plant(self._twin, both.leader_nv, 0, 1, spatial)
+        self._synced = None
 
     @property
     def state(self) -> np.ndarray:
@@ -195,74 +188,42 @@ class SimulatedPlant:
             return state
         return self.state
 
-    def _split(self, state: np.ndarray) -> tuple[np.ndarray, ...]:
-        nb, na = self.system.leader.nv, self.system.follower.nv
-        return (
-            state[:nb],
-            state[nb : nb + na],
-            state[nb + na : 2 * nb + na],
-            state[2 * nb + na :],
-        )
+    def _settle(self) -> object:
+        """The core's plant with the current inertias, gravity, stiffness and limits."""
+        self._refresh()
+        core = self._core
+        core.stiffness = self.stiffness
+        core.substeps = int(self.substeps)
+        core.max_speed, core.max_deflection = float(self.max_speed), float(self.max_deflection)
+        return core
 
-    def _sense(self, state: np.ndarray) -> _Sensor:
-        """F_a and the task rows of J_a - J_c at ``state`` (one kinematics pass).
-
-        The state (and stiffness) of the last call is remembered, so asking again for it
-        costs nothing.
-        """
+    def _sync(self) -> object:
+        """:meth:`_settle`, and the plant's state and time handed to the core's plant (its
+        sensor kinematics computed again only if the state or the stiffness changed)."""
+        core = self._settle()
+        state = self._current()
         key = state.tobytes() + self.stiffness.tobytes()
-        if self._sensed is not None and self._sensed[0] == key:
-            return self._sensed[1]
-        sensed = self._kinematics(state[: self._both.model.nq])
-        self._sensed = (key, sensed)
-        return sensed
-
-    def _kinematics(self, q: np.ndarray) -> _Sensor:
-        """F_a and the task rows of J_a - J_c at joint positions ``q`` = [q_b, q_a].
-
-        A task space whose deflection rate needs the two placements (space) keeps them.
-        """
-        model, data, tool, contact, task = self._frames
-        pin.computeJointJacobians(model, data, q)
-        tool_placement = pin.updateFramePlacement(model, data, tool)
-        contact_placement = pin.updateFramePlacement(model, data, contact)
-        deflection = task.deflection(tool_placement, contact_placement)
-        # J_a - J_c on [q_b, q_a]: its leader block is -J_c, its follower block J_a.
-        relative = (
-            pin.getFrameJacobian(model, data, tool, _LWA)
-            - pin.getFrameJacobian(model, data, contact, _LWA)
-        ).take(task.row_index, 0)
-        placements = (
-            (tool_placement.copy(), contact_placement.copy()) if task.nonlinear_rate else None
-        )
-        return _Sensor(self.stiffness * deflection, relative, placements)
-
-    def _rate(self, sensed: _Sensor, state: np.ndarray) -> np.ndarray:
-        """dF_a/dt = K_pp de/dt; in the plane de/dt = J_a qd_a - J_c qd_b (-J_c is the
-        leader block of J_a - J_c), in space the task's exact rate of the SO(3) log."""
-        both = self._both
-        v = state[both.model.nq :]
-        nb = both.leader_nv
-        relative = sensed.relative
-        contact_twist = relative[:, :nb].dot(v[:nb])  # -J_c qd_b
-        rate = relative[:, nb:].dot(v[nb:]) + contact_twist
-        if sensed.placements is not None:
-            rate = self.system.task.deflection_rate(*sensed.placements, rate, -contact_twist)
-        return self.stiffness * rate
+        if key != self._synced:
+            core.set_state(state, self.time)
+            self._synced = key
+        core.time = self.time
+        return core
 
     def sensor(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """F_a, dF_a/dt and the Jacobians J_c (leader) and J_a (follower) at ``state``."""
-        sensed = self._sense(state)
+        """F_a (eq 16), dF_a/dt and the Jacobians J_c (leader) and J_a (follower) at
+        ``state``, by the core (one Jacobian pass)."""
+        core = self._settle()
+        wrench, rate, relative = core.sensor(np.ascontiguousarray(state, dtype=float))
         nb = self._both.leader_nv
-        J_c, J_a = -sensed.relative[:, :nb], sensed.relative[:, nb:].copy()
-        return sensed.wrench.copy(), self._rate(sensed, state), J_c, J_a
+        # relative = J_a - J_c on [q_b, q_a]: its leader block is -J_c, its follower block J_a.
+        return wrench, rate, -relative[:, :nb], relative[:, nb:].copy()
 
     def external_torque(self, t: float) -> np.ndarray | None:
         """[D_b(t), D_a(t)], the disturbance's joint torques at ``t`` (None for none).
 
-        A subclass may override it (the compiled loop evaluates it ahead, at each RK4
-        step's start and middle, so it must depend on time alone); the values of the few
-        latest times an RK4 step asks for are remembered.
+        A subclass may override it (it is evaluated ahead, at each RK4 step's start,
+        middle and end, so it must depend on time alone); the values of the few latest
+        times asked for are remembered.
         """
         if self.disturbance is None:
             return None
@@ -274,113 +235,79 @@ class SimulatedPlant:
             value = self._disturbed[t] = np.concatenate([d_b, d_a])
         return value
 
-    def _acceleration(
-        self, q: np.ndarray, v: np.ndarray, torque: np.ndarray, sensed: _Sensor | None = None
-    ) -> np.ndarray:
-        """qdd of both arms (eq 1, 6 and 16) under the held joint torques ``torque``.
+    def disturbances(self, starts: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
+        """[D_b, D_a] at each RK4 step's start (``starts``, its last the last step's end)
+        and middle (start + ``half``), as the core's step takes them, or empty arrays.
 
-        The arms feel ``torque`` plus the sensor's generalised forces: -J_a^T F_a on the
-        follower and +J_c^T F_a on the leader, i.e. -(J_a - J_c)^T F_a on [q_b, q_a].
-        ``sensed`` is the sensor at ``q`` if known; the combined model must be fresh.
+        A class that overrides :meth:`external_torque` is asked at each time; else the
+        disturbance's ``many`` (if it has one) gives them all at once.
         """
-        sensed = sensed if sensed is not None else self._kinematics(q)
-        return pin.aba(
-            self._both.model, self._data, q, v, torque - sensed.relative.T.dot(sensed.wrench)
+        custom = "external_torque" in vars(self) or (
+            type(self).external_torque is not SimulatedPlant.external_torque
         )
+        if self.disturbance is None and not custom:
+            return np.zeros(0), np.zeros(0)
+        width = self.system.leader.nv + self.system.follower.nv
+        many = None if custom else getattr(self.disturbance, "many", None)
 
-    def _held(self, tau: np.ndarray, t: float) -> np.ndarray:
-        """The joint torques at time ``t``: the controller's ``tau`` plus the disturbance."""
-        disturbance = self.external_torque(t)
-        return tau if disturbance is None else tau + disturbance
+        def rows(times: np.ndarray) -> np.ndarray:
+            if many is not None:
+                values = np.ascontiguousarray(many(times), dtype=float)
+            else:
+                values = [self.external_torque(t) for t in times.tolist()]
+                values = [np.zeros(width) if value is None else value for value in values]
+                values = np.array(values, dtype=float).reshape(len(times), -1)
+            if values.shape != (len(times), width):
+                raise DimensionError(
+                    f"the disturbance must give one row of {width} torques [D_b, D_a]"
+                    f" per time, got shape {values.shape} for {len(times)} times"
+                )
+            return values
 
-    def _evaluate(self, t: float, state: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """d(state)/dt for the held torques ``tau`` = [tau_b, tau_a] (eq 1, 6 and 16).
-
-        The combined model must be fresh (:meth:`_refresh`).
-        """
-        n = self._both.model.nq
-        v = state[n:]
-        acceleration = self._acceleration(state[:n], v, self._held(tau, t), self._sense(state))
-        return np.concatenate((v, acceleration))
+        mids = np.array([t + half for t in starts[:-1].tolist()])
+        return rows(starts), rows(mids)
 
     def derivative(
         self, t: float, state: np.ndarray, tau_leader: np.ndarray, tau_follower: np.ndarray
     ) -> np.ndarray:
-        """d(state)/dt of the closed system (eq 1, 6 and 16) for held torques."""
-        self._refresh()
-        return self._evaluate(t, state, np.concatenate([tau_leader, tau_follower]))
+        """d(state)/dt = [v, qdd] of the closed system (eq 1, 6 and 16) for held torques
+        and the disturbance at ``t``, by the core (as an RK4 stage computes it)."""
+        core = self._settle()
+        torque = np.concatenate([tau_leader, tau_follower]).astype(float)
+        disturbance = self.external_torque(t)
+        if disturbance is not None:
+            torque = torque + disturbance
+        return core.derivative(np.ascontiguousarray(state, dtype=float), torque)
 
     def measure(self) -> Measurement:
-        """Joint states, sensor wrench F_a and its rate at the current time."""
-        state = self._current()
-        sensed = self._sense(state)
+        """Joint states, sensor wrench F_a and its rate (eq 16) at the current time."""
+        wrench, wrench_rate = self._sync().measure()
         return Measurement(
             self.time,
             self.q_leader.copy(),
             self.v_leader.copy(),
             self.q_follower.copy(),
             self.v_follower.copy(),
-            sensed.wrench.copy(),
-            self._rate(sensed, state),
+            wrench,
+            wrench_rate,
         )
 
     def step(self, tau_leader: np.ndarray, tau_follower: np.ndarray, duration: float) -> None:
-        """Hold the torques for ``duration`` [s], integrating with ``substeps`` RK4 steps."""
-        tau_leader = np.asarray(tau_leader, dtype=float)
-        tau_follower = np.asarray(tau_follower, dtype=float)
-        tau = np.concatenate([tau_leader, tau_follower])
-        if not math.isfinite(tau.dot(tau)) and not np.all(np.isfinite(tau)):
-            raise DivergenceError(
-                f"t = {self.time:.4f} s: controller returned non-finite torques"
-                f" (leader {tau_leader}, follower {tau_follower})"
-            )
-        self._refresh()
+        """Hold the torques for ``duration`` [s]: ``substeps`` RK4 steps of eq 1, 6 and 16
+        in the core, then its divergence checks (:class:`DivergenceError`: non-finite
+        torques or state, a joint speed above ``max_speed``, a deflection above
+        ``max_deflection``; the plant keeps the state it stopped at)."""
+        tau = np.concatenate([tau_leader, tau_follower]).astype(float)
+        core = self._sync()
         h = duration / self.substeps
-        half = h / 2
-        # The stage steps as 0-d arrays: a 0-d array times a vector costs less than a float.
-        step_half, step_full = np.array(half), np.array(h)
-        weights = np.array([h / 6, h / 3, h / 3, h / 6])
-        n = self._both.model.nq
-        acceleration = self._acceleration
-        k1, k2, k3, k4 = stages = self._stages
-        state, t = self._current(), self.time
-        for _ in range(self.substeps):
-            # Classic RK4; each row of ``stages`` is one stage's d(state)/dt = [v, qdd].
-            # The first stage's kinematics are those of the state (kept by _sense).
-            held, held_mid = self._held(tau, t), self._held(tau, t + half)
-            v = k1[:n] = state[n:]
-            k1[n:] = acceleration(state[:n], v, held, self._sense(state))
-            x = state + step_half * k1
-            v = k2[:n] = x[n:]
-            k2[n:] = acceleration(x[:n], v, held_mid)
-            x = state + step_half * k2
-            v = k3[:n] = x[n:]
-            k3[n:] = acceleration(x[:n], v, held_mid)
-            x = state + step_full * k3
-            v = k4[:n] = x[n:]
-            k4[n:] = acceleration(x[:n], v, self._held(tau, t + h))
-            state = state + weights.dot(stages)
-            t += h
-        self._set_state(state, t)
+        at, mid = self.disturbances(clock(self.time, h, self.substeps + 1), h / 2)
+        message = core.step(tau, duration, at, mid)
+        state = core.state()
+        self.adopt(state, core.time)
+        self._synced = state.tobytes() + self.stiffness.tobytes()
+        if message:
+            raise DivergenceError(message)
         self._apply_changes()
-
-    def _set_state(self, state: np.ndarray, t: float) -> None:
-        # The dot product is finite only if every entry is; else look closer.
-        if not math.isfinite(state.dot(state)) and not np.all(np.isfinite(state)):
-            raise DivergenceError(f"t = {t:.4f} s: the plant state became NaN or infinite")
-        speed = max(map(abs, state[self._both.model.nq :].tolist()))
-        if speed > self.max_speed:
-            raise DivergenceError(
-                f"t = {t:.4f} s: a joint speed reached {speed:.3g} rad/s"
-                f" (limit {self.max_speed:g}); the closed loop diverged"
-            )
-        self.adopt(state, t)
-        deflection = max(map(abs, (self._sense(state).wrench / self.stiffness).tolist()))
-        if deflection > self.max_deflection:
-            raise DivergenceError(
-                f"t = {t:.4f} s: the sensor deflection reached {deflection:.3g}"
-                f" (limit {self.max_deflection:g}); the arms lost contact or crushed the object"
-            )
 
     def adopt(self, state: np.ndarray, t: float) -> None:
         """Take ``state`` = [q_b, q_a, v_b, v_a] and time ``t`` as the plant's, unchecked.
@@ -388,11 +315,12 @@ class SimulatedPlant:
         For a loop that integrated this plant elsewhere (:mod:`coopctrl.compiled`) and
         checked each state as :meth:`step` does. ``state`` is kept, not copied.
         """
-        q_b, q_a, v_b, v_a = self._split(state)
-        self._sensed = None
+        nb, na = self.system.leader.nv, self.system.follower.nv
+        self._synced = None
         # Views of the new state (see _current); no one else holds it.
         self._stored = state
-        self.q_leader, self.q_follower, self.v_leader, self.v_follower = q_b, q_a, v_b, v_a
+        self.q_leader, self.q_follower = state[:nb], state[nb : nb + na]
+        self.v_leader, self.v_follower = state[nb + na : 2 * nb + na], state[2 * nb + na :]
         self.time = t
 
     def combined_model(self) -> CombinedArms:
@@ -417,13 +345,25 @@ class SimulatedPlant:
             set_parameters(self.system, self._pending.pop(0).values)
 
     def _refresh(self) -> None:
-        """Copy new inertias or gravity of ``system`` into the combined model."""
-        if self.system.revision != self._revision:
-            self.system.update_combined(self._both)
-            self._revision = self.system.revision
+        """Copy new inertias or gravity of ``system`` into the combined model and its
+        twin in the core (``set_inertias``; a new gravity builds a new twin)."""
+        if self.system.revision == self._revision:
+            return
+        gravity = self._both.model.gravity.linear.copy()
+        self.system.update_combined(self._both)
+        self._revision = self.system.revision
+        if np.array_equal(gravity, self._both.model.gravity.linear):
+            self._twin.set_inertias(joint_inertias(self._both.model))
+        else:
+            self._build_core()
 
     def energy(self) -> float:
-        """Kinetic + gravity potential energy of both arms and object + sensor spring [J]."""
+        """Kinetic + gravity potential energy of both arms and object + sensor spring [J].
+
+        A diagnostic of the true system, not a step of the plant, so it stays in Python on
+        each arm's own Pinocchio model (an independent check of the core's integration);
+        only the spring's F_a comes from :meth:`measure`.
+        """
         system = self.system
         total = 0.0
         for arm, q, v in (
@@ -434,6 +374,14 @@ class SimulatedPlant:
             total += pin.computePotentialEnergy(arm.model, arm.data, q)
         wrench = self.measure().wrench
         return total + 0.5 * float(np.sum(wrench**2 / self.stiffness))
+
+
+def clock(start: float, step: float, count: int) -> np.ndarray:
+    """start, start + step, (start + step) + step, ...: the plant's clock, ``count`` times
+    (numpy's cumsum adds in order, so each time has the bits of ``t += step``)."""
+    increments = np.full(max(count, 1), float(step))
+    increments[0] = start
+    return np.cumsum(increments)
 
 
 def check_measurement(measurement: Measurement) -> None:

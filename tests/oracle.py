@@ -1,16 +1,20 @@
 """The closed loop in Python: the oracle the core's loop is checked against.
 
 This is the loop coopctrl ran in Python before the core (``core/loop.cpp``) took it
-over; it drives the same plant and controller objects through their Python ``measure``,
-``step`` and ``controller.step`` (the readable statement of eq 1, 6, 7, 16-18, 29 and
-31-33 in ``coopctrl.plant`` and ``coopctrl.control``). Tests compare the core's
-trajectory with this one to 1e-9 (test_compiled.py, test_hooks.py, test_regression.py).
+over; it drives coopctrl's plant through the oracle plant (``oracle_plant.py``: eq 1, 6
+and 16 in Python, on the plant's own state, truth and disturbance), any other plant
+through its own ``measure`` and ``step``, and the controller through its Python
+``controller.step`` (eq 7, 17-18, 29 and 31-33 in ``coopctrl.control``). Tests compare
+the core's trajectory with this one to 1e-9 (test_compiled.py, test_hooks.py,
+test_regression.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from oracle_plant import OraclePlant
 
+from coopctrl.compiled import plant_in_python
 from coopctrl.errors import DivergenceError, SingularityError
 from coopctrl.simulate import LOGGED, Trajectory, TruthMonitor, truth_missing
 
@@ -24,8 +28,10 @@ def python_loop(plant, controller, duration: float) -> Trajectory:
     times = log.columns["t"] = np.zeros(steps)
     unknown = np.full(len(controller.parameters), np.nan)
     packed = None
+    # coopctrl's plant steps in Python (the oracle); another plant as it is.
+    stepped = OraclePlant(plant) if plant_in_python(plant) is None else plant
     for k in range(steps):
-        m = plant.measure()
+        m = stepped.measure()
         try:
             out = controller.step(m)
         except (DivergenceError, SingularityError) as error:
@@ -54,7 +60,7 @@ def python_loop(plant, controller, duration: float) -> Trajectory:
         np.concatenate(row, out=packed[k])
         log.size = k + 1
         try:
-            plant.step(out.tau_leader, out.tau_follower, controller.period)
+            stepped.step(out.tau_leader, out.tau_follower, controller.period)
         except DivergenceError as error:
             log.diverged, log.message = True, str(error)
             break

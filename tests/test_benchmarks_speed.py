@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from oracle_plant import OraclePlant
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
 STATS = {"median_ns", "p95_ns", "mean_ns", "n"}
@@ -125,7 +126,9 @@ def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None
 
     config = load_scenario(speed.CASE)
     run = build_run(config, speed.CONTROLLER)
-    plant, controller = run.plant, run.controller
+    # The Python loop's plant is the oracle's (tests/oracle_plant.py): coopctrl's own
+    # plant steps in the core, without Python Pinocchio calls.
+    plant, controller = OraclePlant(run.plant), run.controller
     for _ in range(20):
         out = controller.step(plant.measure())
         plant.step(out.tau_leader, out.tau_follower, controller.period)

@@ -28,6 +28,7 @@ CLOSED_FORM_TOL = 1e-14  # relative error of the closed-form inverse, per unit o
 IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
 SAMPLED_RTOL = 1e-15  # a path computed in a batch (numpy) against one time (math)
 PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
+COMBINED_RTOL = 1e-12  # the core's combined model against each arm's own, mixed abs/rel
 
 
 def _plant(contact: Contact, seed: int = 0) -> SimulatedPlant:
@@ -98,22 +99,25 @@ def test_derivative_follows_inertia_and_gravity_changed_after_construction(
 
 
 def test_one_model_for_both_arms_is_the_two_arms(contact: Contact) -> None:
-    # ABA and the frame Jacobians of the combined model against each arm on its own.
+    # ABA and the frame Jacobians of the combined model (the core's twin) against each arm
+    # on its own in Python: the same to round-off (the core applies F_a as Pinocchio's
+    # external forces, not as J^T F_a).
     plant = _plant(contact, seed=3)
     system = plant.system
     rng = np.random.default_rng(4)
     tau_b, tau_a = rng.normal(0.0, 5.0, 3), rng.normal(0.0, 1.0, 3)
     derivative = plant.derivative(0.0, plant.state, tau_b, tau_a)
     wrench, _, J_c, J_a = plant.sensor(plant.state)
-    np.testing.assert_array_equal(J_c, system.contact_kinematics(plant.q_leader, ZERO)[1])
-    np.testing.assert_array_equal(J_a, system.tool_kinematics(plant.q_follower, ZERO)[1])
+    same = {"rtol": COMBINED_RTOL, "atol": COMBINED_RTOL}
+    np.testing.assert_allclose(J_c, system.contact_kinematics(plant.q_leader, ZERO)[1], **same)
+    np.testing.assert_allclose(J_a, system.tool_kinematics(plant.q_follower, ZERO)[1], **same)
     for arm, q, v, tau, offset in (
         (system.leader, plant.q_leader, plant.v_leader, tau_b + J_c.T @ wrench, 0),
         (system.follower, plant.q_follower, plant.v_follower, tau_a - J_a.T @ wrench, 3),
     ):
         data = arm.model.createData()
-        np.testing.assert_array_equal(
-            derivative[6 + offset : 9 + offset], pin.aba(arm.model, data, q, v, tau)
+        np.testing.assert_allclose(
+            derivative[6 + offset : 9 + offset], pin.aba(arm.model, data, q, v, tau), **same
         )
 
 

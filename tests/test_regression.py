@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from oracle import run_loop
+from oracle_plant import OraclePlant
 
 from coopctrl.build import build_run
 from coopctrl.experiment import execute
@@ -151,7 +152,9 @@ def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> Simulat
 
 
 def _period_python(plant: SimulatedPlant, controller) -> dict:
-    """One period of the Python loop: what it logs, and the state it leaves."""
+    """One period of the Python loop (the oracle plant, tests/oracle_plant.py, and the
+    controller's Python step): what it logs, and the state it leaves in ``plant``."""
+    plant = OraclePlant(plant)
     m = plant.measure()
     out = controller.step(m)
     logged = {
@@ -221,7 +224,7 @@ def test_one_period_from_every_recorded_state_matches(case, warmed, engine):
         np.testing.assert_array_equal(got.pop("estimate_before"), steps["in/estimate"][index])
         got["estimate"] = controller.estimate
         got["q_guess"] = controller.leader_reference.q_guess
-        after = plant.measure()
+        after = (OraclePlant(plant) if engine == "python" else plant).measure()
         got.update(
             {
                 "q_leader": plant.q_leader,

@@ -1,0 +1,102 @@
+"""The core's twins of Pinocchio models: what :mod:`coopctrl.compiled` (the loop) and
+:mod:`coopctrl.plant` (the plant) hand to the C++ core, ``coopctrl._loop``.
+
+A twin is rebuilt in C++ from a model's joints, placements, inertias, armature and gravity
+(:func:`arm_model`); new inertias go in with ``set_inertias(joint_inertias(model))``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import CoopCtrlError
+
+try:
+    from . import _loop as core
+except ImportError as error:  # pragma: no cover - an install that failed to build it
+    core = None
+    IMPORT_ERROR = (
+        f"coopctrl's core (coopctrl._loop) is not built ({error}); install coopctrl's"
+        " binary wheel, or build it with a C++17 compiler (pip install -e .)"
+    )
+else:
+    IMPORT_ERROR = ""
+
+#: Joints the compiled models take (Pinocchio's short names).
+JOINT_TYPES = frozenset(
+    {
+        "JointModelRX",
+        "JointModelRY",
+        "JointModelRZ",
+        "JointModelRevoluteUnaligned",
+        "JointModelPX",
+        "JointModelPY",
+        "JointModelPZ",
+        "JointModelPrismaticUnaligned",
+    }
+)
+_UNALIGNED = ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned")
+
+
+def model_unsupported(model: pin.Model) -> str | None:
+    """Why the core cannot take ``model`` (a joint other than revolute or prismatic), or None."""
+    for index in range(1, model.njoints):
+        name = model.joints[index].shortname()
+        if name not in JOINT_TYPES:
+            return (
+                f"joint '{model.names[index]}' is a {name}; the compiled loop takes revolute"
+                " and prismatic joints"
+            )
+    if model.nq != model.nv:  # pragma: no cover - one-DOF joints have nq = nv
+        return f"nq = {model.nq} differs from nv = {model.nv}"
+    return None
+
+
+def joint_inertias(model: pin.Model) -> np.ndarray:
+    """Each joint's inertia as mass, lever (3), inertia about the COM (xx, xy, yy, xz, yz, zz)."""
+    rows = np.empty((model.njoints - 1, 10))
+    for index in range(1, model.njoints):
+        inertia = model.inertias[index]
+        rotational = inertia.inertia
+        rows[index - 1, 0] = inertia.mass
+        rows[index - 1, 1:4] = inertia.lever
+        rows[index - 1, 4:] = rotational[(0, 0, 1, 0, 1, 2), (0, 1, 1, 2, 2, 2)]
+    return rows
+
+
+def arm_model(model: pin.Model, frames: Sequence[int]):
+    """The compiled twin of ``model`` (``_loop.ArmModel``), with ``frames`` in that order.
+
+    Joints, their placements, inertias and armature and the gravity are copied; of the
+    frames only those named (their parent joint and placement). ``frame_index(k)`` of the
+    result is the twin's index of ``frames[k]``.
+    """
+    if core is None:
+        raise CoopCtrlError(IMPORT_ERROR)
+    reason = model_unsupported(model)
+    if reason:
+        raise CoopCtrlError(f"model '{model.name or 'unnamed'}': {reason}")
+    types, parents, axes, placements = [], [], [], []
+    for index in range(1, model.njoints):
+        joint = model.joints[index]
+        name = joint.shortname()
+        types.append(name)
+        parents.append(int(model.parents[index]))
+        axes.append(np.asarray(joint.extract().axis) if name in _UNALIGNED else np.zeros(3))
+        placements.append(model.jointPlacements[index].homogeneous)
+    described = [
+        (int(model.frames[f].parentJoint), model.frames[f].placement.homogeneous) for f in frames
+    ]
+    return core.ArmModel(
+        types,
+        parents,
+        np.array(axes).reshape(-1, 3),
+        np.array(placements).reshape(-1, 4, 4),
+        joint_inertias(model),
+        np.asarray(model.armature, dtype=float),
+        np.asarray(model.gravity.linear, dtype=float),
+        described,
+    )
