@@ -52,7 +52,7 @@ from .parameters import ParameterSet
 from .plant import Measurement, SimulatedPlant, clock
 from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
 from .twins import IMPORT_ERROR as _IMPORT_ERROR
-from .twins import arm_model, joint_inertias, model_unsupported
+from .twins import arm_model, model_unsupported
 from .twins import core as _loop
 
 #: The vectors the loop logs each period besides t, in row order: the core's one layout
@@ -339,7 +339,7 @@ class Prepared:
     """A compiled loop set up for a run (:func:`prepare`): what :func:`run` drives."""
 
     loop: object  # _loop.Loop
-    combined: object  # _loop.ArmModel of the plant (both arms), for new inertias
+    combined: object  # _loop.ArmModel of the plant (both arms): the plant's own twin
     packed: np.ndarray  # the log's rows (Trajectory.pack)
     times: np.ndarray  # start of each period on the plant's clock
     ends: np.ndarray  # end of each period
@@ -390,13 +390,16 @@ def _callbacks(plant, controller: CooperativeController) -> list[str]:
 
 
 def _build_loop(plant, controller: CooperativeController):
-    """The core's loop of ``plant`` and ``controller`` and the twin of the plant's combined
-    model (for a plant driven through Python, of the controller's: the core's plant then
-    stands idle)."""
+    """The core's loop of ``plant`` and ``controller`` on the plant's own twin of its
+    combined model (for a plant driven through Python, a twin of the controller's: the
+    core's plant then stands idle)."""
     own = plant_in_python(plant) is None
     nominal = controller.system
-    both = plant.combined_model() if own else nominal.combined()
-    combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
+    if own:
+        combined = plant.core_model()
+    else:
+        both = nominal.combined()
+        combined = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
     leader = arm_model(
         nominal.leader.model,
         [nominal.leader.tool_frame_id, nominal.object_frame_id, nominal.contact_frame_id],
@@ -580,9 +583,9 @@ def run_stretches(prepared, plant, controller, steps, log, monitor, progress) ->
                 return
             if own:
                 # What the plant does at the end of each step: apply the changes now due.
+                # (The plant hands the new inertias to its twin, the loop's plant's model.)
                 plant.time = loop.time
-                if plant.apply_due_changes():
-                    prepared.combined.set_inertias(joint_inertias(plant.combined_model().model))
+                plant.apply_due_changes()
             if progress is not None:
                 progress(float(prepared.times[k - 1]))
     finally:

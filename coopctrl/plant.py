@@ -329,6 +329,13 @@ class SimulatedPlant:
         self._refresh()
         return self._both
 
+    def core_model(self) -> object:
+        """The core's twin of :meth:`combined_model` (``_loop.ArmModel``, frames tool and
+        contact), current with the true system: the model the plant's core object steps,
+        for a loop in the core (:mod:`coopctrl.compiled`) to step it too."""
+        self._refresh()
+        return self._twin
+
     def next_change(self) -> float | None:
         """The time of the next parameter change still to come, or None."""
         return self._pending[0].t if self._pending else None
@@ -338,6 +345,7 @@ class SimulatedPlant:
         the end of each step; whether the truth changed."""
         revision = self.system.revision
         self._apply_changes()
+        self._refresh()  # the twin, which a loop in the core may be stepping, now
         return self.system.revision != revision
 
     def _apply_changes(self) -> None:
