@@ -136,6 +136,7 @@ class SimulatedPlant:
     _revision: tuple[int, int] = field(init=False, repr=False)
     #: The state and stiffness the core's plant holds (its sensor kinematics are theirs).
     _synced: bytes | None = field(init=False, repr=False, default=None)
+    _settings: tuple | None = field(init=False, repr=False, default=None)  # what it holds
     _disturbed: dict[float, np.ndarray] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -164,7 +165,7 @@ class SimulatedPlant:
         self._twin = arm_model(both.model, [both.tool_frame_id, both.contact_frame_id])
         spatial = bool(self.system.task.nonlinear_rate)
         self._core = twins.core.Plant(self._twin, both.leader_nv, 0, 1, spatial)
-        self._synced = None
+        self._synced = self._settings = None
 
     @property
     def state(self) -> np.ndarray:
@@ -192,9 +193,13 @@ class SimulatedPlant:
         """The core's plant with the current inertias, gravity, stiffness and limits."""
         self._refresh()
         core = self._core
-        core.stiffness = self.stiffness
-        core.substeps = int(self.substeps)
-        core.max_speed, core.max_deflection = float(self.max_speed), float(self.max_deflection)
+        settings = (self.stiffness.tobytes(), self.substeps, self.max_speed, self.max_deflection)
+        if settings != self._settings:
+            core.stiffness = self.stiffness
+            core.substeps = int(self.substeps)
+            core.max_speed = float(self.max_speed)
+            core.max_deflection = float(self.max_deflection)
+            self._settings = settings
         return core
 
     def _sync(self) -> object:
@@ -235,12 +240,15 @@ class SimulatedPlant:
             value = self._disturbed[t] = np.concatenate([d_b, d_a])
         return value
 
-    def disturbances(self, starts: np.ndarray, half: float) -> tuple[np.ndarray, np.ndarray]:
+    def disturbances(
+        self, starts: np.ndarray, half: float, batch: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         """[D_b, D_a] at each RK4 step's start (``starts``, its last the last step's end)
         and middle (start + ``half``), as the core's step takes them, or empty arrays.
 
-        A class that overrides :meth:`external_torque` is asked at each time; else the
-        disturbance's ``many`` (if it has one) gives them all at once.
+        A class that overrides :meth:`external_torque` is asked at each time; else, with
+        ``batch``, the disturbance's ``many`` (if it has one) gives them all at once (for
+        a whole run; one step's few times cost less one at a time).
         """
         custom = "external_torque" in vars(self) or (
             type(self).external_torque is not SimulatedPlant.external_torque
@@ -248,7 +256,7 @@ class SimulatedPlant:
         if self.disturbance is None and not custom:
             return np.zeros(0), np.zeros(0)
         width = self.system.leader.nv + self.system.follower.nv
-        many = None if custom else getattr(self.disturbance, "many", None)
+        many = None if custom or not batch else getattr(self.disturbance, "many", None)
 
         def rows(times: np.ndarray) -> np.ndarray:
             if many is not None:
@@ -300,7 +308,7 @@ class SimulatedPlant:
         tau = np.concatenate([tau_leader, tau_follower]).astype(float)
         core = self._sync()
         h = duration / self.substeps
-        at, mid = self.disturbances(clock(self.time, h, self.substeps + 1), h / 2)
+        at, mid = self.disturbances(clock(self.time, h, self.substeps + 1), h / 2, batch=False)
         message = core.step(tau, duration, at, mid)
         state = core.state()
         self.adopt(state, core.time)
