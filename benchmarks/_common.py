@@ -133,20 +133,23 @@ class InterfacePlant:
     drives its Python measure and step as it would a foreign plant's; with
     ``report_truth`` it also reports the plant's true system and K_pp."""
 
-    def __init__(self, plant, *, report_truth: bool = False) -> None:
+    def __init__(self, plant, *, report_truth: bool = False, stepped=None) -> None:
         self.plant = plant
+        #: What measure and step call: the plant itself, or (``stepped``) another
+        #: PlantInterface on its state, such as the plant's Python oracle.
+        self.stepped = stepped if stepped is not None else plant
         if report_truth:
             self.system, self.stiffness = plant.system, plant.stiffness
 
     @property
     def time(self) -> float:
-        return self.plant.time
+        return self.stepped.time
 
     def measure(self):
-        return self.plant.measure()
+        return self.stepped.measure()
 
     def step(self, tau_leader, tau_follower, duration) -> None:
-        self.plant.step(tau_leader, tau_follower, duration)
+        self.stepped.step(tau_leader, tau_follower, duration)
 
 
 def summarize(values: Sequence[float]) -> dict[str, float | int]:

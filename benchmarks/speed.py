@@ -45,6 +45,9 @@ import numpy as np
 import pinocchio as pin
 from _common import InterfacePlant
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from oracle_plant import OraclePlant  # the plant's Python statement (the oracle)
+
 import coopctrl.simulate as simulate_module
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -132,13 +135,14 @@ def _typical(counts: list) -> dict:
 
 
 def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
-    """Per-call times of measure, controller step, plant step and the floor, interleaved.
+    """Per-call times of the Python loop's measure, controller step, plant step (the
+    plant's oracle, tests/oracle_plant.py) and the floor, interleaved.
 
     Each period runs the closed loop once and then the floor once, so that both see the
     same machine state (it is shared: its speed drifts by tens of percent within minutes).
     """
     run = build_run(config, CONTROLLER)
-    plant, controller, period = run.plant, run.controller, run.controller.period
+    plant, controller, period = OraclePlant(run.plant), run.controller, run.controller.period
     floor = floor_calls(build_run(config, CONTROLLER))
     clock = time.perf_counter_ns
     measure, control, step, bare = [], [], [], []
@@ -288,7 +292,7 @@ def _loop_of(run, engine: str):
         return run.plant, run.controller
     controller = object.__new__(_PythonStep)
     controller.__dict__.update(run.controller.__dict__)
-    return InterfacePlant(run.plant, report_truth=True), controller
+    return InterfacePlant(run.plant, report_truth=True, stepped=OraclePlant(run.plant)), controller
 
 
 def _run_case(config: dict, engine: str):
