@@ -12,7 +12,8 @@ In one run, interleaved, the median (and min-max spread) wall time of ``simulate
 - ``robust_term``: a controller subclass whose ``robust_term`` is eq 31 in Python (called
   twice a period);
 - ``foreign_plant``: a plant that implements only PlantInterface (time, measure, step),
-  wrapping coopctrl's own Python plant: the loop is compiled, the plant is Python;
+  wrapping coopctrl's own plant: the loop is compiled, the plant is called through Python
+  each period (its own measure and step run in the core);
 - ``controller_step``: a controller subclass that overrides its whole ``step`` (as
   ``extended`` did before its terms were in the core): the core calls the whole
   controller back each period, which is what any subclass cost before the hooks (the
