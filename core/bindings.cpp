@@ -414,6 +414,56 @@ namespace coopctrl
         return out;
       }
 
+      /// One period of the controller alone, its plant idle (coopctrl.compiled's
+      /// CoreController): from a measurement and the object's path row (x, xd, xdd) and
+      /// F_da row (F, Fd, Fdd) at its time. Returns (0, "", (tau_b, tau_a, q_db, F_da, X, Y,
+      /// U, Phat before the update)), or a Stop's (kind, message, None).
+      py::tuple control(
+        double t, const Array & q_b, const Array & v_b, const Array & q_a, const Array & v_a,
+        const Array & wrench, const Array & rate, const Array & path_row, const Array & force_row)
+      {
+        Controller & c = loop.controller;
+        const int d = c.task.dim(), nb = c.leader.arm.nv(), na = c.follower.arm.nv();
+        Measurement m;
+        m.t = t;
+        m.q_leader = Eigen::Map<const VecX>(data_of(q_b, c.leader.arm.nq(), "q_leader"), q_b.size());
+        m.v_leader = Eigen::Map<const VecX>(data_of(v_b, nb, "v_leader"), nb);
+        m.q_follower =
+          Eigen::Map<const VecX>(data_of(q_a, c.follower.arm.nq(), "q_follower"), q_a.size());
+        m.v_follower = Eigen::Map<const VecX>(data_of(v_a, na, "v_follower"), na);
+        m.wrench = Eigen::Map<const VecX>(data_of(wrench, d, "wrench"), d);
+        m.wrench_rate = Eigen::Map<const VecX>(data_of(rate, d, "wrench_rate"), d);
+        VecX estimate(c.law.nominal.size());
+        const double * path = c.path;
+        const double * force = c.force;
+        c.path = data_of(path_row, 3 * d, "path");
+        c.force = data_of(force_row, 3 * d, "force");
+        struct Restore // the run's inputs again, however the step ends
+        {
+          Controller & c;
+          const double *path, *force;
+          ~Restore()
+          {
+            c.path = path;
+            c.force = force;
+          }
+        } restore{c, path, force};
+        try
+        {
+          const Output & out = c.step(m, 0, estimate.data());
+          return py::make_tuple(
+            0, "",
+            py::make_tuple(
+              array_of(out.tau_leader), array_of(out.tau_follower), array_of(out.q_desired),
+              array_of(out.wrench_desired), array_of(out.X), array_of(out.Y), array_of(out.U),
+              array_of(estimate)));
+        }
+        catch (const Stop & stop)
+        {
+          return py::make_tuple((int)stop.kind, stop.message, py::none());
+        }
+      }
+
       void set_reference_history(const Array & q, const Array & history)
       {
         LeaderReference & r = loop.controller.reference;
@@ -682,6 +732,18 @@ PYBIND11_MODULE(_loop, m)
     .def("set_reference_history", &PyLoop::set_reference_history)
     .def("reference_state", &PyLoop::reference_state)
     .def("estimate", [](const PyLoop & self) { return array_of(self.loop.controller.law.estimate); })
+    .def(
+      "set_estimate",
+      [](PyLoop & self, const Array & estimate) {
+        AdaptiveLaw & law = self.loop.controller.law;
+        const long p = law.nominal.size();
+        law.estimate = Eigen::Map<const VecX>(data_of(estimate, p, "estimate"), p);
+      },
+      py::arg("estimate"))
+    .def(
+      "control", &PyLoop::control, py::arg("t"), py::arg("q_leader"), py::arg("v_leader"),
+      py::arg("q_follower"), py::arg("v_follower"), py::arg("wrench"), py::arg("wrench_rate"),
+      py::arg("path"), py::arg("force"))
     .def("columns", [](const PyLoop & self) { return self.loop.columns(); })
     .def("set_inputs", &PyLoop::set_inputs)
     .def(
