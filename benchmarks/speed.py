@@ -46,6 +46,7 @@ import pinocchio as pin
 from _common import InterfacePlant
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from oracle_control import oracle_step  # the controller's Python statement (the oracle)
 from oracle_plant import OraclePlant  # the plant's Python statement (the oracle)
 
 import coopctrl.simulate as simulate_module
@@ -136,7 +137,7 @@ def _typical(counts: list) -> dict:
 
 def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
     """Per-call times of the Python loop's measure, controller step, plant step (the
-    plant's oracle, tests/oracle_plant.py) and the floor, interleaved.
+    oracles, tests/oracle_control.py and tests/oracle_plant.py) and the floor, interleaved.
 
     Each period runs the closed loop once and then the floor once, so that both see the
     same machine state (it is shared: its speed drifts by tens of percent within minutes).
@@ -150,7 +151,7 @@ def time_loop(config: dict, warmup: int, iterations: int) -> dict[str, dict[str,
         t0 = clock()
         m = plant.measure()
         t1 = clock()
-        out = controller.step(m)
+        out = oracle_step(controller, m)
         t2 = clock()
         plant.step(out.tau_leader, out.tau_follower, period)
         t3 = clock()
@@ -277,11 +278,11 @@ def time_cases(config: dict, repeats: int) -> dict[str, dict[str, float]]:
 
 
 class _PythonStep(CooperativeController):
-    """coopctrl's controller with its ``step`` overridden (by itself): the core calls the
-    whole controller back in Python each period."""
+    """coopctrl's controller with its ``step`` overridden by the controller's Python
+    statement (tests/oracle_control.py): the core calls it back each period."""
 
     def step(self, m):
-        return super().step(m)
+        return oracle_step(self, m)
 
 
 def _loop_of(run, engine: str):

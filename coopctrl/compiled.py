@@ -4,10 +4,12 @@
 redundant arms. ``core/*.cpp`` holds one unit per concept (plant, task space, reference,
 leader law, follower law, adaptive law, robust term, uncertainty, loop); the Python
 statements of the same equations (``tests/oracle_plant.py`` for the plant,
-:mod:`coopctrl.reference`, :mod:`coopctrl.control`) are checked against it to 1e-9 by the
-oracle loop of ``tests/oracle.py``. Pinocchio supplies every model quantity: the models
-are rebuilt in C++ from the Python models' joints, placements and inertias
-(:func:`~coopctrl.twins.arm_model`).
+``tests/oracle_control.py`` for the controller's period, :mod:`coopctrl.reference`) are
+checked against it to 1e-9 by the oracle loop of ``tests/oracle.py``.
+:class:`CoreController` runs the core's controller one period at a time for
+:meth:`CooperativeController.step` (a user's own loop). Pinocchio supplies every model
+quantity: the models are rebuilt in C++ from the Python models' joints, placements and
+inertias (:func:`~coopctrl.twins.arm_model`).
 
 The core calls back into Python for what it cannot run itself:
 
@@ -36,7 +38,7 @@ import numpy as np
 
 from .control.adaptive import AdaptiveLaw
 from .control.consistency import ConsistentSet
-from .control.cooperative import CooperativeController
+from .control.cooperative import ControlOutput, CooperativeController
 from .control.extended import ExtendedController, MomentumPrediction, ProjectedCompositeLaw
 from .control.follower import FollowerForceControl
 from .control.leader import LeaderPositionControl
@@ -82,7 +84,8 @@ OVERRIDABLE: dict[type, tuple[str, ...]] = {
 
 def refusal(plant: object, controller: object) -> str | None:
     """Why the core cannot run this plant and controller at all, or None if it can (it
-    needs its extension, and twins of the controller's models and of the plant's)."""
+    needs its extension, twins of the controller's models and of the plant's, and, unless
+    the controller's class has its own ``step``, parts that :func:`step_refusal` takes)."""
     if _loop is None:
         return _IMPORT_ERROR
     systems = [(controller.system, "controller")]
@@ -95,6 +98,10 @@ def refusal(plant: object, controller: object) -> str | None:
             reason = model_unsupported(arm.model)
             if reason:
                 return f"the {whose}'s {arm.name}: {reason}"
+    if isinstance(controller, CooperativeController) and "step" not in overridden(
+        controller, CooperativeController
+    ):
+        return step_refusal(controller)  # its step is the core's: the parts must be too
     return None
 
 
@@ -136,6 +143,37 @@ def controller_in_python(controller: object) -> str | None:
     return None
 
 
+def step_refusal(controller: CooperativeController) -> str | None:
+    """Why the core cannot compute one period of ``controller``'s own laws (what
+    :meth:`CooperativeController.step` runs on :class:`CoreController`), or None.
+
+    Unlike :func:`controller_in_python` it looks past the controller's own class (a
+    subclass's ``step`` reaches this one through ``super().step``) and past its path and
+    force references (evaluated in Python at the measurement's time): it refuses a part the
+    core would not see (a law overriding more than :data:`OVERRIDABLE`, a parameter set
+    overriding its methods, a leader reference of another class or on another model).
+    """
+    if isinstance(controller, ExtendedController):
+        reason = _extended_parts(controller)
+        if not reason and "robust_term" in overridden(controller, CooperativeController):
+            reason = "the controller overrides robust_term, which extended's core step never calls"
+    else:
+        reason = _parts(controller)
+    if reason:
+        return reason
+    reference, parameters = controller.leader_reference, controller.parameters
+    if type(reference) not in _REFERENCES:
+        return (
+            f"the leader reference is a {type(reference).__name__}, not coopctrl's"
+            " LeaderReference or SpatialLeaderReference"
+        )
+    if not isinstance(parameters, ParameterSet) or overridden(parameters, ParameterSet):
+        return f"the parameters are a {type(parameters).__name__} that overrides ParameterSet"
+    if reference.system is not controller.system:
+        return "the leader reference solves its IK on another model than the controller's"
+    return None
+
+
 def _parts(controller: CooperativeController) -> str | None:
     """Why the core cannot mirror the laws of a paper's controller (a subclass overriding
     more than :data:`OVERRIDABLE` allows), or None."""
@@ -151,8 +189,14 @@ def _parts(controller: CooperativeController) -> str | None:
 def _extended_in_python(controller: ExtendedController) -> str | None:
     """Why the core cannot mirror an ``extended`` controller, or None: it mirrors
     coopctrl's own classes exactly (no override of any of its parts)."""
+    return _foreign(controller, ExtendedController, "the controller is") or _extended_parts(
+        controller
+    )
+
+
+def _extended_parts(controller: ExtendedController) -> str | None:
+    """Why the core cannot mirror the parts of an ``extended`` controller, or None."""
     parts = [
-        (controller, ExtendedController, "the controller is"),
         (controller.leader, LeaderPositionControl, "the leader's control is"),
         (controller.follower, FollowerForceControl, "the follower's control is"),
         *((p, MomentumPrediction, "a prediction is") for p in controller.predictions.values()),
@@ -237,6 +281,14 @@ def hooks(controller: CooperativeController) -> dict[str, Callable]:
             )
 
         return {"control": control}
+    return part_hooks(controller)
+
+
+def part_hooks(controller: CooperativeController) -> dict[str, Callable]:
+    """The hooks of the single steps ``controller``'s parts override (:data:`OVERRIDABLE`),
+    never ``control``: what the core's controller calls back within its own step (the
+    loop's, and :class:`CoreController`'s, which a subclass's ``step`` reaches through
+    ``super().step``)."""
     out: dict[str, Callable] = {}
     if isinstance(controller, ExtendedController):
         return out  # all of it in the core (the projection's hook: _set_extended)
@@ -387,9 +439,24 @@ def _callbacks(plant, controller: CooperativeController) -> list[str]:
 
 
 def _build_loop(plant, controller: CooperativeController):
+    """The core's loop of ``plant`` and ``controller`` (:func:`_core_loop`), with its
+    hooks and the state it continues from."""
+    own = plant_in_python(plant) is None
+    loop, combined, leader, follower = _core_loop(plant, controller)
+    loop.set_hooks(hooks(controller), (DivergenceError, SingularityError))
+    if own:
+        loop.set_state(np.ascontiguousarray(plant.state), plant.time)
+    if controller_in_python(controller) is None:
+        _reference_state(loop, controller.leader_reference)
+        if isinstance(controller, ExtendedController):
+            _set_extended(loop, controller)
+    return loop, combined, leader, follower
+
+
+def _core_loop(plant, controller: CooperativeController):
     """The core's loop of ``plant`` and ``controller`` on the plant's own twin of its
-    combined model (for a plant driven through Python, a twin of the controller's: the
-    core's plant then stands idle)."""
+    combined model (for a plant driven through Python, or none, a twin of the
+    controller's: the core's plant then stands idle), and the three twins."""
     own = plant_in_python(plant) is None
     nominal = controller.system
     if own:
@@ -414,13 +481,6 @@ def _build_loop(plant, controller: CooperativeController):
         tool_in_object(nominal).homogeneous,
         _settings(plant, controller),
     )
-    loop.set_hooks(hooks(controller), (DivergenceError, SingularityError))
-    if own:
-        loop.set_state(np.ascontiguousarray(plant.state), plant.time)
-    if controller_in_python(controller) is None:
-        _reference_state(loop, controller.leader_reference)
-        if isinstance(controller, ExtendedController):
-            _set_extended(loop, controller)
     return loop, combined, leader, follower
 
 
@@ -690,6 +750,12 @@ def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> 
         controller.law.estimate = loop.estimate()
     if isinstance(controller, ExtendedController):
         _extended_back(loop, controller)
+    _reference_back(loop, controller.leader_reference)
+
+
+def _reference_back(loop, reference) -> None:
+    """Leave the Python leader reference's warm start where the core's ended (the
+    reverse of :func:`_reference_state`)."""
     q, known, pose, jacobian, history = loop.reference_state()
     n = len(q)
     recent = [
@@ -702,4 +768,115 @@ def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> 
         for row in history
     ]
     solution = FrameState(q, pose, jacobian, np.zeros(len(pose))) if known else None
-    controller.leader_reference.resume(q, solution, recent)
+    reference.resume(q, solution, recent)
+
+
+#: Failure codes of ``_loop.Loop.control`` as the errors the Python controller raises.
+_CONTROL_ERRORS = {
+    _SINGULARITY: SingularityError,
+    _STATE: StateError,
+    _REACHABILITY: ReachabilityError,
+}
+
+
+class CoreController:
+    """The core's controller (core/controller.cpp) of one Python controller, stepped one
+    period at a time: what :meth:`CooperativeController.step` runs.
+
+    It is a ``_loop.Loop`` whose plant stands idle (a twin of the controller's own arms),
+    configured as :func:`prepare` configures a run's, with the hooks of what the
+    controller's parts override (:func:`part_hooks`, never ``control``). Each
+    :meth:`step` pushes Phat, the leader reference's warm start and ``extended``'s state
+    in, and hands them back after, so the Python objects stay where a run (or the user)
+    leaves them. :meth:`current` says whether its settings are still the controller's.
+    """
+
+    def __init__(self, controller: CooperativeController) -> None:
+        reason = refusal(None, controller) or step_refusal(controller)
+        if reason:
+            raise CoopCtrlError(f"the core cannot step this controller: {reason}")
+        self.controller = controller
+        self.parts = _parts_of(controller)
+        self.settings = _settings(None, controller)
+        self.loop = _core_loop(None, controller)[0]
+        self.loop.set_hooks(part_hooks(controller), (DivergenceError, SingularityError))
+        self.dim = controller.system.task.dim
+
+    def current(self, controller: CooperativeController) -> bool:
+        """Whether this core object still mirrors ``controller``: the same controller and
+        parts, and the same settings (gains, rates, robust gains, ...; Phat aside)."""
+        parts = _parts_of(controller)
+        return (
+            self.controller is controller
+            and len(parts) == len(self.parts)
+            and all(a is b for a, b in zip(parts, self.parts, strict=True))
+            and _same(_settings(None, controller), self.settings)
+        )
+
+    def step(self, m: Measurement):
+        """One period of eq 7, 18, 29 and 31-33 (``extended``: and its four terms) in the
+        core from ``m``, with the object's path and F_da evaluated at ``m.t``: the
+        :class:`~coopctrl.control.cooperative.ControlOutput`."""
+        controller, loop = self.controller, self.loop
+        reference = controller.leader_reference
+        path = np.concatenate(reference.object_path.evaluate(m.t))
+        force = np.concatenate(controller.force_reference.evaluate(m.t))
+        law = controller.law
+        if law is not None:
+            loop.set_estimate(law.estimate)
+        _reference_state(loop, reference)
+        if isinstance(controller, ExtendedController):
+            _set_extended(loop, controller)
+        failure, message, out = loop.control(
+            m.t, m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench,
+            m.wrench_rate, path, force,
+        )  # fmt: skip
+        _reference_back(loop, reference)
+        if failure:
+            raise _CONTROL_ERRORS.get(failure, CoopCtrlError)(message)
+        if law is not None:
+            law.estimate = loop.estimate()
+        if isinstance(controller, ExtendedController):
+            _extended_back(loop, controller)
+        return ControlOutput(*out)
+
+
+def _parts_of(controller: CooperativeController) -> tuple:
+    """The objects a :class:`CoreController` was built from (compared by identity)."""
+    gains = (controller.gains,) if isinstance(controller, ExtendedController) else ()
+    law = controller.law
+    consistent = (getattr(law, "consistent", None),)
+    return (
+        type(controller),
+        controller.leader,
+        controller.follower,
+        law,
+        controller.leader_reference,
+        controller.parameters,
+        controller.system,
+        *gains,
+        *consistent,
+    )
+
+
+def _same(a, b) -> bool:
+    """Whether two :func:`_settings` values are equal (Phat, ``estimate``, aside)."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[key], b[key]) for key in a if key != "estimate")
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and np.array_equal(a, b)
+    if isinstance(a, (list, tuple)):
+        return (
+            isinstance(b, (list, tuple))
+            and len(a) == len(b)
+            and all(_same(x, y) for x, y in zip(a, b, strict=True))
+        )
+    return a == b
+
+
+def core_controller(controller: CooperativeController, kept: CoreController | None):
+    """``kept`` if it still mirrors ``controller`` (:meth:`CoreController.current`), else
+    a new :class:`CoreController` of it."""
+    if kept is not None and kept.current(controller):
+        return kept
+    return CoreController(controller)

@@ -3,8 +3,9 @@
 This is the loop coopctrl ran in Python before the core (``core/loop.cpp``) took it
 over; it drives coopctrl's plant through the oracle plant (``oracle_plant.py``: eq 1, 6
 and 16 in Python, on the plant's own state, truth and disturbance), any other plant
-through its own ``measure`` and ``step``, and the controller through its Python
-``controller.step`` (eq 7, 17-18, 29 and 31-33 in ``coopctrl.control``). Tests compare
+through its own ``measure`` and ``step``, and the controller through the oracle controller
+(``oracle_control.py``: eq 7, 17-18, 29 and 31-33, and ``extended``'s terms, in Python;
+a controller whose class overrides ``step`` through that ``step``). Tests compare
 the core's trajectory with this one to 1e-9 (test_compiled.py, test_hooks.py,
 test_regression.py).
 """
@@ -12,9 +13,11 @@ test_regression.py).
 from __future__ import annotations
 
 import numpy as np
+from oracle_control import oracle_step
 from oracle_plant import OraclePlant
 
-from coopctrl.compiled import plant_in_python
+from coopctrl.compiled import overridden, plant_in_python
+from coopctrl.control.cooperative import CooperativeController
 from coopctrl.errors import DivergenceError, SingularityError
 from coopctrl.simulate import LOGGED, Trajectory, TruthMonitor, truth_missing
 
@@ -30,10 +33,11 @@ def python_loop(plant, controller, duration: float) -> Trajectory:
     packed = None
     # coopctrl's plant steps in Python (the oracle); another plant as it is.
     stepped = OraclePlant(plant) if plant_in_python(plant) is None else plant
+    control = python_step(controller)
     for k in range(steps):
         m = stepped.measure()
         try:
-            out = controller.step(m)
+            out = control(m)
         except (DivergenceError, SingularityError) as error:
             log.diverged, log.message = True, f"t = {m.t:.4f} s: {error}"
             break
@@ -71,6 +75,16 @@ def python_loop(plant, controller, duration: float) -> Trajectory:
         if monitor is not None:
             columns["eq34"] = monitor.eq34_rows(q_leader, q_follower)
     return log
+
+
+def python_step(controller):
+    """The controller's period in Python: the oracle's statement (oracle_control.py), or
+    the controller's own ``step`` where its class overrides it (or is not coopctrl's)."""
+    if not isinstance(controller, CooperativeController) or "step" in overridden(
+        controller, CooperativeController
+    ):
+        return controller.step
+    return lambda m: oracle_step(controller, m)
 
 
 def run_loop(engine: str, plant, controller, duration: float, **options) -> Trajectory:

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from oracle_control import oracle_step
 from oracle_plant import OraclePlant
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
@@ -126,17 +127,17 @@ def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None
 
     config = load_scenario(speed.CASE)
     run = build_run(config, speed.CONTROLLER)
-    # The Python loop's plant is the oracle's (tests/oracle_plant.py): coopctrl's own
-    # plant steps in the core, without Python Pinocchio calls.
+    # The Python loop's plant and controller are the oracles (tests/oracle_plant.py,
+    # tests/oracle_control.py): coopctrl's own step in the core, without Python Pinocchio calls.
     plant, controller = OraclePlant(run.plant), run.controller
     for _ in range(20):
-        out = controller.step(plant.measure())
+        out = oracle_step(controller, plant.measure())
         plant.step(out.tau_leader, out.tau_follower, controller.period)
     periods = 200
 
     def loop() -> None:
         for _ in range(periods):
-            out = controller.step(plant.measure())
+            out = oracle_step(controller, plant.measure())
             plant.step(out.tau_leader, out.tau_follower, controller.period)
 
     floor = speed.floor_calls(build_run(config, speed.CONTROLLER))

@@ -307,7 +307,6 @@ def _subclass(value):
     [
         ("parameters", "the parameters are a MyParameterSet"),
         ("object_path", "the object's path is a MyTaskReference"),
-        ("reference_system", "another model than the controller's"),
     ],
 )
 def test_what_the_core_would_not_see_runs_the_controller_in_python(change, expected):
@@ -315,17 +314,24 @@ def test_what_the_core_would_not_see_runs_the_controller_in_python(change, expec
     controller = run.controller
     if change == "parameters":
         controller.parameters = _subclass(controller.parameters)
-    elif change == "object_path":
+    else:
         object.__setattr__(
             controller.leader_reference,
             "object_path",
             _subclass(controller.leader_reference.object_path),
         )
-    else:
-        controller.leader_reference.system = controller.system.copy()
     assert expected in compiled.controller_in_python(controller)
     log = simulate(run.plant, controller, 0.01)  # the whole controller called back
     assert any(expected in part for part in log.python), log.python
+
+
+def test_a_leader_reference_on_another_model_is_refused_before_the_run():
+    # Its step is the core's (CooperativeController.step), whose IK runs on the
+    # controller's own model: the run is refused, saying why, before it starts.
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    run.controller.leader_reference.system = run.controller.system.copy()
+    with pytest.raises(CoopCtrlError, match="another model than the controller's"):
+        simulate(run.plant, run.controller, 0.01)
 
 
 def test_a_disturbance_of_the_wrong_shape_is_refused():

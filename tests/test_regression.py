@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from oracle import run_loop
+from oracle_control import oracle_step
 from oracle_plant import OraclePlant
 
 from coopctrl.build import build_run
@@ -153,10 +154,11 @@ def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> Simulat
 
 def _period_python(plant: SimulatedPlant, controller) -> dict:
     """One period of the Python loop (the oracle plant, tests/oracle_plant.py, and the
-    controller's Python step): what it logs, and the state it leaves in ``plant``."""
+    oracle controller, tests/oracle_control.py): what it logs, and the state it leaves in
+    ``plant``."""
     plant = OraclePlant(plant)
     m = plant.measure()
-    out = controller.step(m)
+    out = oracle_step(controller, m)
     logged = {
         "wrench": m.wrench,
         "wrench_rate": m.wrench_rate,

@@ -46,6 +46,9 @@ class AdaptiveLaw:
         """:meth:`update` for a known W^T mu (``projected``), without W itself.
 
         The estimate is replaced, never changed in place, so an earlier one stays valid.
+        The core integrates eq 29 itself (core/adaptive); a subclass that overrides this
+        method is called back by the core's controller each period (in a run's loop and in
+        :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat.
         """
         self.estimate = self.estimate + dt * (-self.rates * projected)
         return self.estimate

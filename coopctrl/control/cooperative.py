@@ -113,8 +113,9 @@ class CooperativeController:
             )
         self.nominal_values = parameters.values(nominal)
         self.law = AdaptiveLaw(self.nominal_values, rates) if adaptive and len(parameters) else None
-        self._leader_columns = _index(parameters.role_indices["leader"])
-        self._follower_columns = _index(parameters.role_indices["follower"])
+        #: The core's twin of this controller (coopctrl.compiled.CoreController), made
+        #: by the first :meth:`step`.
+        self.core = None
 
     @property
     def estimate(self) -> np.ndarray:
@@ -127,112 +128,36 @@ class CooperativeController:
             self.law.reset()
 
     def step(self, m: Measurement) -> ControlOutput:
-        """Torques for one control period from a measurement (then updates Phat)."""
+        """Torques for one control period from a measurement (then updates Phat).
+
+        Eq 7 (tau_b) and eq 18 (tau_a) on E = q_b - q_db, E_f = F_a - F_da, with the
+        adaptive terms U_b1, U_f1 and eq 29 when adaptive, and the robust terms U_b2, U_f2
+        of eq 31-33 on mu = 2 Y + C X when robust. The core's controller computes it
+        (core/controller.cpp, through :class:`coopctrl.compiled.CoreController`, kept as
+        ``self.core`` and rebuilt when the settings change); it calls back the methods
+        that a subclass overrides (:data:`coopctrl.compiled.OVERRIDABLE`). Phat, the leader
+        reference's warm start and ``extended``'s state go in before and come back after,
+        so the Python objects hold them. The Python statement of this step is
+        ``tests/oracle_control.py``, the oracle the core is held to. A controller whose
+        parts the core cannot see (:func:`coopctrl.compiled.step_refusal`) is refused
+        with a :class:`~coopctrl.errors.CoopCtrlError` that says why.
+        """
+        from .. import compiled  # compiled imports this module
+
         check_measurement(m)
-        q_d, qd_d, qdd_d = self.leader_reference.evaluate(m.t)
-        F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
-        E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
-        E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
-        # 2 Y + C X; x + x is 2 x exactly, without a scalar-by-array product.
-        mu_b = E_dot + E_dot + self.position_gains.K_db * E
-        mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
-        if self.robust:
-            U_b = self.robust_term("leader", mu_b, E, E_dot)
-            U_f = self.robust_term("follower", mu_f, E_f, E_f_dot)
-        else:
-            U_b, U_f = np.zeros_like(E), np.zeros_like(E_f)
-        J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
-        tau_b = self.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
-        tau_a = self.follower.torque(
-            m.q_follower,
-            m.v_follower,
-            m.wrench,
-            m.wrench_rate,
-            Fdd_d,
-            E_f,
-            E_f_dot,
-            U_f,
-            J,
-            J_inv,
-            J_dot,
-        )
-        # The law replaces its estimate when it updates, so this one stays as it is now.
-        estimate = self.law.estimate if self.law is not None else self.nominal_values.copy()
-        if self.law is not None:
-            tau_b, tau_a = self._adapt(m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a)
-        return ControlOutput(
-            tau_b,
-            tau_a,
-            q_d,
-            F_d,
-            np.concatenate([E, E_f]),
-            np.concatenate([E_dot, E_f_dot]),
-            np.concatenate([U_b, U_f]),
-            estimate,
-        )
+        self.core = compiled.core_controller(self, self.core)
+        return self.core.step(m)
 
     def robust_term(self, arm: str, mu: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """U of eq 31-33 for ``arm`` ("leader": U_b2 on mu_b, E, Edot; "follower": U_f2 on
         mu_f, E_f, Edot_f).
 
-        A subclass may override it to try another robust term; the compiled loop then
-        calls it back each period and runs the rest compiled.
+        A subclass may override it to try another robust term; the core's controller (in
+        a run's loop and in :meth:`step`) then calls it back twice a period and runs the
+        rest compiled.
         """
         gains = self.robust_leader if arm == "leader" else self.robust_follower
         return robust_control(gains, mu, robust_bound(gains, X, Y))
-
-    def _adapt(self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a):
-        """Add the adaptive torques W (Phat - Pbar) and advance Phat by eq 29."""
-        tau_b, tau_a, projected = self._adaptive_terms(
-            m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a
-        )
-        self.law.advance(projected, self.period)
-        return tau_b, tau_a
-
-    def _adaptive_terms(
-        self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a, extra_alpha=None
-    ):
-        """The torques with W (Phat - Pbar) added, and W^T mu of eq 29.
-
-        Eq 29 needs W^T mu only. Hbar is symmetric, so (Hbar_b^-1 W_b)^T mu_b is
-        W_b^T (Hbar_b^-1 mu_b) and (K_pp J_a Hbar_a^-1 W_f)^T mu_f is
-        W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed. ``extra_alpha`` is added
-        to the follower's alpha (a law that commands more acceleration, as ``extended``).
-        """
-        delta = self.law.estimate - self.nominal_values
-        # W^T mu; W's rows are the leader's joints, then the follower's task coordinates.
-        projected = np.zeros(len(self.parameters))
-        if self.parameters.size("leader"):
-            W_b = self.parameters.regressor(
-                "leader", self.system.leader, m.q_leader, m.v_leader, qdd_d
-            )
-            tau_b = tau_b + W_b.dot(delta[self._leader_columns])
-            projected[self._leader_columns] = W_b.T.dot(
-                self.leader.inverse_inertia(m.q_leader).dot(mu_b)
-            )
-        if self.parameters.size("follower"):
-            alpha = self.follower.joint_acceleration(
-                J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
-            )
-            if extra_alpha is not None:
-                alpha = alpha + extra_alpha
-            W_f = self.parameters.regressor(
-                "follower", self.system.follower, m.q_follower, m.v_follower, alpha
-            )
-            tau_a = tau_a + W_f.dot(delta[self._follower_columns])
-            projected[self._follower_columns] = W_f.T.dot(
-                self.follower.inverse_inertia(m.q_follower).dot(
-                    J.T.dot(self.follower.stiffness * mu_f)
-                )
-            )
-        return tau_b, tau_a, projected
-
-
-def _index(columns: np.ndarray) -> slice | np.ndarray:
-    """``columns`` as a slice when they are consecutive, so that indexing makes a view."""
-    if len(columns) and np.array_equal(columns, np.arange(columns[0], columns[0] + len(columns))):
-        return slice(int(columns[0]), int(columns[0]) + len(columns))
-    return columns
 
 
 def make_controller(name: str, *, extended=None, **kwargs) -> CooperativeController:

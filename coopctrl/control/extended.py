@@ -27,8 +27,10 @@ still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention
 With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
 ``adaptive-robust`` computes. A run goes through the core's twin of these terms
 (``core/extended.hpp``, which calls :meth:`ConsistentSet.project` back only when an
-estimate leaves the set); :meth:`ExtendedController.step` is their Python statement,
-the oracle tests/test_extended.py holds the core to.
+estimate leaves the set), and so does :meth:`ExtendedController.step` (the core's single
+period, as for the paper's controllers); their Python statement is
+``tests/oracle_control.py``, the oracle tests/test_extended.py and
+tests/test_oracle_control.py hold the core to.
 """
 
 from __future__ import annotations
@@ -43,11 +45,9 @@ import pinocchio as pin
 from ..errors import GainError, require_nonnegative, require_positive
 from ..model import Arm
 from ..parameters import ParameterSet
-from ..plant import Measurement, check_measurement
 from .adaptive import AdaptiveLaw
 from .consistency import ConsistentSet
-from .cooperative import ControlOutput, CooperativeController
-from .robust import robust_bound, robust_control
+from .cooperative import CooperativeController
 
 
 @dataclass(frozen=True)
@@ -348,85 +348,3 @@ class ExtendedController(CooperativeController):
         for prediction in self.predictions.values():
             prediction.reset()
         self.held_torques = None
-
-    def step(self, m: Measurement) -> ControlOutput:
-        """Torques for one control period from a measurement (then updates Phat)."""
-        check_measurement(m)
-        gains = self.gains
-        q_d, qd_d, qdd_d = self.leader_reference.evaluate(m.t)
-        F_d, Fd_d, Fdd_d = self.force_reference.evaluate(m.t)
-        E, E_dot = self.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
-        E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d
-        mu_b = E_dot + E_dot + self.position_gains.K_db * E
-        mu_f = E_f_dot + E_f_dot + self.force_gains.K_df * E_f
-        U_b = robust_control(self.robust_leader, mu_b, robust_bound(self.robust_leader, E, E_dot))
-        U_f = robust_control(
-            self.robust_follower, mu_f, robust_bound(self.robust_follower, E_f, E_f_dot)
-        )
-        J, J_inv, J_dot = self.follower.kinematics(m.q_follower, m.v_follower)
-        _, J_c, J_c_dot = self.system.contact_kinematics(m.q_leader, m.v_leader)
-        tau_b = self.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
-        if gains.coupling:
-            tau_b = tau_b + coupling_torque(J_c, m.wrench, gains.coupling)
-        # Eq 18 with term 2's acceleration added to the commanded one (one RNEA call).
-        M = Fdd_d - self.force_gains.K_df * E_f_dot - self.force_gains.K_pf * E_f
-        beta = self.follower.joint_acceleration(J_inv, J_dot, M + U_f, m.wrench_rate, m.v_follower)
-        contact = None
-        if gains.contact_feedforward:
-            contact = contact_acceleration(
-                J_inv, J_dot, J_c, J_c_dot, m.v_leader, qdd_d, gains.contact_feedforward
-            )
-            beta = beta + contact
-        follower = self.follower.arm
-        tau_a = pin.rnea(follower.model, follower.data, m.q_follower, m.v_follower, beta) + J.T.dot(
-            m.wrench
-        )
-        estimate = self.law.estimate if self.law is not None else self.nominal_values.copy()
-        if self.law is not None:
-            tau_b, tau_a = self._adapt_extended(
-                m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
-            )
-        self.held_torques = (tau_b, tau_a)
-        return ControlOutput(
-            tau_b,
-            tau_a,
-            q_d,
-            F_d,
-            np.concatenate([E, E_f]),
-            np.concatenate([E_dot, E_f_dot]),
-            np.concatenate([U_b, U_f]),
-            estimate,
-        )
-
-    def _adapt_extended(
-        self, m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, J_c, contact, tau_b, tau_a
-    ):
-        """W (Phat - Pbar) in the torques; eq 29 with term 4 and term 3 (the law)."""
-        # W at the acceleration eq 18 now commands (the contact feed-forward included).
-        tau_b, tau_a, projected = self._adaptive_terms(
-            m, qdd_d, Fdd_d, mu_b, mu_f, J, J_inv, J_dot, tau_b, tau_a, contact
-        )
-        if self.predictions:
-            previous = self.held_torques
-            external = {"leader": J_c.T.dot(m.wrench), "follower": -J.T.dot(m.wrench)}
-            states = {"leader": (m.q_leader, m.v_leader), "follower": (m.q_follower, m.v_follower)}
-            for role, prediction in self.predictions.items():
-                columns = prediction.columns
-                torque = None if previous is None else previous[0 if role == "leader" else 1]
-                prediction.update(*states[role], external[role], torque)
-                error = prediction.error(self.law.estimate[columns])
-                direction, unexplained = composite_direction(
-                    prediction.Phi,
-                    error,
-                    self.law.rates[columns],
-                    self.gains.composite,
-                    self.gains.regularization,
-                )
-                weight = disturbance_gate(unexplained, self.gains.gate)
-                if self.gains.gate_adaptive:
-                    projected[columns] = weight * (projected[columns] + direction)
-                else:
-                    projected[columns] = projected[columns] + weight * direction
-                self.gate_weights[role] = weight
-        self.law.advance(projected, self.period)
-        return tau_b, tau_a

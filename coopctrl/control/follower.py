@@ -116,7 +116,12 @@ class FollowerForceControl:
         J_inv: np.ndarray,
         J_dot: np.ndarray,
     ) -> np.ndarray:
-        """tau_a of eq 18."""
+        """tau_a of eq 18.
+
+        The core computes this law itself (core/follower_law.cpp); a subclass that
+        overrides this method is called back by the core's controller each period (in a
+        run's loop and in :meth:`CooperativeController.step`), the rest staying compiled.
+        """
         M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
         beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate, v)
         return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T.dot(wrench)

@@ -40,7 +40,12 @@ class LeaderPositionControl:
         E_dot: np.ndarray,
         U: np.ndarray,
     ) -> np.ndarray:
-        """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration."""
+        """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration.
+
+        The core computes this law itself (core/leader_law.hpp); a subclass that overrides
+        this method is called back by the core's controller each period (in a run's loop
+        and in :meth:`CooperativeController.step`), the rest staying compiled.
+        """
         command = qdd_d - self.gains.K_db * E_dot - self.gains.K_pb * E + U
         return pin.rnea(self.arm.model, self.arm.data, q, v, command)  # a new array
 
