@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from oracle import run_loop
+from oracle_control import oracle_step
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -125,6 +126,24 @@ def test_an_overridden_step_runs_compiled_and_matches_the_python_loop(what):
         )
         changed |= bool(np.abs(expected - plain[name]).max() > 1e-6)
     assert changed, f"overriding {what} changed nothing: the hook was not called"
+
+
+@pytest.mark.parametrize("what", HOOKED[:4])
+def test_an_overridden_step_is_called_back_by_the_cores_single_step(what):
+    # controller.step from a user's own loop: the core's controller with the same hooks
+    # as a run's loop (never ``control``), against the oracle calling the override.
+    plant, controller = _variant(what)
+    _, oracle = _variant(what)
+    for k in range(5):
+        m = plant.measure()
+        mine, theirs = controller.step(m), oracle_step(oracle, m)
+        for name in ("tau_leader", "tau_follower", "U", "estimate"):
+            np.testing.assert_allclose(
+                getattr(mine, name), getattr(theirs, name), rtol=1e-9, atol=1e-9,
+                err_msg=f"{what} period {k}: {name}",
+            )  # fmt: skip
+        plant.step(mine.tau_leader, mine.tau_follower, controller.period)
+    np.testing.assert_allclose(controller.estimate, oracle.estimate, rtol=1e-9, atol=1e-9)
 
 
 def test_the_estimate_a_hooked_law_leaves_is_the_python_objects():

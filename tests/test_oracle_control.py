@@ -18,7 +18,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from oracle import python_loop
 from oracle_control import oracle_step
+from oracle_plant import OraclePlant
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -27,6 +29,7 @@ from coopctrl.control.gains import RobustGains
 from coopctrl.errors import CoopCtrlError
 from coopctrl.plant import Measurement
 from coopctrl.scenario import load_scenario
+from coopctrl.simulate import simulate
 
 RTOL = 1e-9  # relative, of each entry
 ATOL = 1e-9  # absolute, for entries near zero [the output's units]
@@ -171,3 +174,22 @@ def test_a_leader_reference_on_another_model_is_refused():
     run.controller.leader_reference.system = run.controller.system.copy()
     with pytest.raises(CoopCtrlError, match="another model than the controller's"):
         run.controller.step(run.plant.measure())
+
+
+@pytest.mark.parametrize("controller", ["adaptive-robust", "extended"])
+def test_a_run_continues_where_the_cores_steps_left_the_controller(controller):
+    # Periods stepped from Python (a user's loop), then a run: the warm start, Phat and
+    # extended's state the core's steps handed back are where the run starts.
+    core, oracle = _twins("fig2", controller)
+    period = core.controller.period
+    for _ in range(20):
+        out = core.controller.step(core.plant.measure())
+        core.plant.step(out.tau_leader, out.tau_follower, period)
+    stepped = OraclePlant(oracle.plant)
+    for _ in range(20):
+        out = oracle_step(oracle.controller, stepped.measure())
+        stepped.step(out.tau_leader, out.tau_follower, period)
+    log = simulate(core.plant, core.controller, 0.03).arrays()
+    expected = python_loop(oracle.plant, oracle.controller, 0.03).arrays()
+    for name in ("q_desired", "tau_leader", "tau_follower", "estimate", "wrench"):
+        _close(log[name], expected[name], f"the run after the steps: {name}")
