@@ -321,38 +321,48 @@ def _blocks(controller: CooperativeController, role: str) -> list:
 
 
 def _settings(plant, controller: CooperativeController) -> dict:
-    robust = controller.robust
-    nominal_nv = controller.system.leader.nv
+    """What the core's loop is configured with (``configure`` in core/bindings.cpp): the
+    :func:`_tunable` settings, Phat, and the parameter set's regressor blocks."""
     law = controller.law
+    return {
+        **_tunable(plant, controller),
+        "estimate": law.estimate if law is not None else np.zeros(0),
+        "blocks_leader": _blocks(controller, "leader"),
+        "blocks_follower": _blocks(controller, "follower"),
+        "leader_columns": controller.parameters.role_indices["leader"].tolist(),
+        "follower_columns": controller.parameters.role_indices["follower"].tolist(),
+    }
+
+
+def _tunable(plant, controller: CooperativeController) -> dict:
+    """The settings a user may change on a built controller (gains, rates, robust gains,
+    the period, ...), and the plant's: those :class:`CoreController` compares each step."""
+    robust = controller.robust
+    law = controller.law
+    follower = controller.follower
     # A plant driven through Python keeps its own settings: the core's plant stands idle.
     own = plant if plant_in_python(plant) is None else None
     settings = {
-        "sensor_stiffness": own.stiffness if own else controller.follower.stiffness,
+        "sensor_stiffness": own.stiffness if own else follower.stiffness,
         "substeps": int(own.substeps) if own else 1,
         "max_speed": float(own.max_speed) if own else 100.0,
         "max_deflection": float(own.max_deflection) if own else 1.0,
-        "stiffness": controller.follower.stiffness,
+        "stiffness": follower.stiffness,
         "K_db": controller.position_gains.K_db,
         "K_pb": controller.position_gains.K_pb,
         "K_df": controller.force_gains.K_df,
         "K_pf": controller.force_gains.K_pf,
-        "posture_K_p": controller.follower.posture.K_p,
-        "posture_K_d": controller.follower.posture.K_d,
-        "posture_rest": (
-            controller.follower.rest if controller.follower.rest is not None else np.zeros(0)
-        ),
-        "free": _free_joints(controller.leader_reference) or list(range(nominal_nv)),
+        "posture_K_p": follower.posture.K_p,
+        "posture_K_d": follower.posture.K_d,
+        "posture_rest": follower.rest if follower.rest is not None else np.zeros(0),
+        "free": _free_joints(controller.leader_reference)
+        or list(range(controller.system.leader.nv)),
         "adaptive": bool(controller.adaptive),
         "robust": bool(robust),
         "period": controller.period,
         "nominal": controller.nominal_values,
         "law": law is not None,
         "rates": law.rates if law is not None else np.zeros(0),
-        "estimate": law.estimate if law is not None else np.zeros(0),
-        "blocks_leader": _blocks(controller, "leader"),
-        "blocks_follower": _blocks(controller, "follower"),
-        "leader_columns": controller.parameters.role_indices["leader"].tolist(),
-        "follower_columns": controller.parameters.role_indices["follower"].tolist(),
     }
     if robust:
         for key, gains in (
@@ -797,7 +807,7 @@ class CoreController:
             raise CoopCtrlError(f"the core cannot step this controller: {reason}")
         self.controller = controller
         self.parts = _parts_of(controller)
-        self.settings = _settings(None, controller)
+        self.fingerprint = _fingerprint(controller)
         self.loop = _core_loop(None, controller)[0]
         self.loop.set_hooks(part_hooks(controller), (DivergenceError, SingularityError))
         self.dim = controller.system.task.dim
@@ -810,7 +820,7 @@ class CoreController:
             self.controller is controller
             and len(parts) == len(self.parts)
             and all(a is b for a, b in zip(parts, self.parts, strict=True))
-            and _same(_settings(None, controller), self.settings)
+            and _fingerprint(controller) == self.fingerprint
         )
 
     def step(self, m: Measurement):
@@ -859,19 +869,15 @@ def _parts_of(controller: CooperativeController) -> tuple:
     )
 
 
-def _same(a, b) -> bool:
-    """Whether two :func:`_settings` values are equal (Phat, ``estimate``, aside)."""
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[key], b[key]) for key in a if key != "estimate")
-    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return np.shape(a) == np.shape(b) and np.array_equal(a, b)
-    if isinstance(a, (list, tuple)):
-        return (
-            isinstance(b, (list, tuple))
-            and len(a) == len(b)
-            and all(_same(x, y) for x, y in zip(a, b, strict=True))
-        )
-    return a == b
+def _fingerprint(controller: CooperativeController) -> tuple:
+    """:func:`_tunable` of ``controller`` as one tuple that ``==`` compares cheaply (each
+    array as its shape and bytes)."""
+    return tuple(
+        (name, value.shape, value.tobytes())
+        if isinstance(value, np.ndarray)
+        else (name, tuple(value) if isinstance(value, list) else value)
+        for name, value in _tunable(None, controller).items()
+    )
 
 
 def core_controller(controller: CooperativeController, kept: CoreController | None):
