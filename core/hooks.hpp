@@ -10,8 +10,10 @@
 //   control          CooperativeController.step         the whole controller
 //
 // An empty hook means the compiled law runs; ``control`` (a subclass that overrides the
-// controller's step, or one whose parts the core cannot mirror) replaces them all. A
-// foreign plant is driven through PlantDriver (plant.hpp).
+// controller's step, or one whose parts the core cannot mirror) replaces them all. The
+// controller a Python CooperativeController steps one period at a time (Loop.control,
+// coopctrl.compiled.CoreController) never gets ``control``: a subclass's step reaches it
+// through super().step. A foreign plant is driven through PlantDriver (plant.hpp).
 #pragma once
 
 #include "plant.hpp"
