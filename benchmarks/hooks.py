@@ -14,10 +14,9 @@ In one run, interleaved, the median (and min-max spread) wall time of ``simulate
 - ``foreign_plant``: a plant that implements only PlantInterface (time, measure, step),
   wrapping coopctrl's own plant: the loop is compiled, the plant is called through Python
   each period (its own measure and step run in the core);
-- ``controller_step``: a controller subclass that overrides its whole ``step`` (as
-  ``extended`` did before its terms were in the core): the core calls the whole
-  controller back each period, which is what any subclass cost before the hooks (the
-  Python loop ran it then).
+- ``controller_step``: a controller subclass that overrides its whole ``step`` (with
+  ``super().step``, the core's single step called from Python): the core calls the whole
+  controller back each period.
 
 Each is given as times real time (simulated seconds per wall second) and as a ratio to
 ``compiled`` from the same run. The machine is shared and noisy: compare ratios.
