@@ -648,7 +648,8 @@ PYBIND11_MODULE(_loop, m)
       std::vector<ConsistentBody> described;
       for (const py::handle item : bodies)
         described.push_back(consistent_body(item.cast<py::dict>()));
-      return consistent(described, vector_of(estimate));
+      ConsistencyScratch scratch;
+      return consistent(described, vector_of(estimate), scratch);
     },
     py::arg("bodies"), py::arg("estimate"),
     "Whether an estimate passes term 3's test (ConsistentSet.inequalities' bodies)");

@@ -171,12 +171,12 @@ namespace coopctrl
       return;
     }
     // Term 2: w2 J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), xdd_c from the desired qdd_db.
-    const VecX xd_c = x.J_c * m.v_leader;
-    VecX xdd_c = x.J_c * qdd_d_;
-    xdd_c.noalias() += x.J_c_dot * m.v_leader;
-    const VecX inner = follower.J_inv * xd_c;
-    xdd_c.noalias() -= follower.J_dot * inner;
-    x.contact.noalias() = follower.J_inv * xdd_c;
+    x.xd_c.noalias() = x.J_c * m.v_leader;
+    x.xdd_c.noalias() = x.J_c * qdd_d_;
+    x.xdd_c.noalias() += x.J_c_dot * m.v_leader;
+    x.inner.noalias() = follower.J_inv * x.xd_c;
+    x.xdd_c.noalias() -= follower.J_dot * x.inner;
+    x.contact.noalias() = follower.J_inv * x.xdd_c;
     x.contact *= x.gains.contact;
   }
 } // namespace coopctrl

@@ -1,7 +1,5 @@
 #include "extended.hpp"
 
-#include <Eigen/Cholesky>
-#include <Eigen/LU>
 
 namespace coopctrl
 {
@@ -69,21 +67,24 @@ namespace coopctrl
 
   void composite_direction(
     const MatX & Phi, const VecX & error, const VecX & rates, double kappa, double delta,
-    VecX & direction, VecX & unexplained)
+    CompositeScratch & scratch, VecX & direction, VecX & unexplained)
   {
     direction.setZero(Phi.cols());
     unexplained.setZero(error.size());
     if (Phi.size() == 0)
       return;
-    const MatX S = (Phi * rates.asDiagonal()) * Phi.transpose();
+    MatX & S = scratch.S;
+    S.noalias() = (Phi * rates.asDiagonal()) * Phi.transpose();
     const double scale = S.trace();
     if (!(scale > 0.0))
       return;
     const double nu = (delta + 1e-12) * scale;
-    const MatX shifted = S + nu * MatX::Identity(S.rows(), S.cols());
-    const VecX y = shifted.partialPivLu().solve(error);
-    direction.noalias() = kappa * (Phi.transpose() * y);
-    unexplained = nu * y;
+    scratch.shifted = S;
+    scratch.shifted.diagonal().array() += nu;
+    scratch.lu.compute(scratch.shifted);
+    scratch.y = scratch.lu.solve(error);
+    direction.noalias() = kappa * (Phi.transpose() * scratch.y);
+    unexplained = nu * scratch.y;
   }
 
   double disturbance_gate(const VecX & unexplained, double r0)
@@ -94,21 +95,14 @@ namespace coopctrl
     return 1.0 / (1.0 + ratio * ratio);
   }
 
-  namespace
+  bool consistent(
+    const std::vector<ConsistentBody> & bodies, const VecX & estimate, ConsistencyScratch & scratch)
   {
-    bool positive(const MatX & M)
-    {
-      if (M.size() == 1)
-        return M(0, 0) > 0.0;
-      return Eigen::LLT<MatX>(M).info() == Eigen::Success;
-    }
-  } // namespace
-
-  bool consistent(const std::vector<ConsistentBody> & bodies, const VecX & estimate)
-  {
+    VecX & theta = scratch.theta;
+    MatX & M = scratch.M;
     for (const ConsistentBody & body : bodies)
     {
-      VecX theta((Eigen::Index)body.indices.size());
+      theta.resize((Eigen::Index)body.indices.size());
       for (std::size_t i = 0; i < body.indices.size(); ++i)
         theta[(Eigen::Index)i] = estimate[body.indices[i]];
       if (body.linear)
@@ -119,10 +113,12 @@ namespace coopctrl
       }
       for (std::size_t k = 0; k < body.A0.size(); ++k)
       {
-        MatX M = body.A0[k];
+        M = body.A0[k];
         for (Eigen::Index i = 0; i < theta.size(); ++i)
           M += theta[i] * body.A[k][(std::size_t)i];
-        if (!positive(M))
+        const bool positive = M.size() == 1 ? M(0, 0) > 0.0
+                                            : scratch.llt.compute(M).info() == Eigen::Success;
+        if (!positive)
           return false;
       }
     }
@@ -157,8 +153,8 @@ namespace coopctrl
       }
       prediction.error(theta_, error_);
       composite_direction(
-        prediction.Phi, error_, rates_, gains.composite, gains.regularization, direction_,
-        unexplained_);
+        prediction.Phi, error_, rates_, gains.composite, gains.regularization, composite_,
+        direction_, unexplained_);
       const double w = disturbance_gate(unexplained_, gains.gate);
       for (Eigen::Index i = 0; i < size; ++i)
       {
@@ -171,7 +167,7 @@ namespace coopctrl
 
   void Extended::keep_consistent(AdaptiveLaw & law, const VecX & previous)
   {
-    if (!projection || consistent(bodies, law.estimate))
+    if (!projection || consistent(bodies, law.estimate, tested_))
       return;
     const VecX kept = project(law.estimate, previous);
     if (kept.size() != law.estimate.size())

@@ -16,6 +16,9 @@
 
 #include "adaptive.hpp"
 
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+
 #include <functional>
 
 namespace coopctrl
@@ -75,11 +78,19 @@ namespace coopctrl
     void sample(const VecX & q, const VecX & v, const VecX & external, MomentumSample & s);
   };
 
+  /// composite_direction's matrices, kept between periods so that a period allocates nothing.
+  struct CompositeScratch
+  {
+    MatX S, shifted;
+    VecX y;
+    Eigen::PartialPivLU<MatX> lu;
+  };
+
   /// Term 4's Phi^T K e into ``direction`` and r = nu y (the part of e outside Phi's range)
   /// into ``unexplained`` (control/extended.py composite_direction).
   void composite_direction(
     const MatX & Phi, const VecX & error, const VecX & rates, double kappa, double delta,
-    VecX & direction, VecX & unexplained);
+    CompositeScratch & scratch, VecX & direction, VecX & unexplained);
 
   /// w = 1 / (1 + (|r| / r0)^4); 1 for r0 = 0.
   double disturbance_gate(const VecX & unexplained, double r0);
@@ -97,8 +108,17 @@ namespace coopctrl
     std::vector<std::vector<MatX>> A; // per LMI, one matrix per adapted parameter
   };
 
+  /// Scratch of the test, kept between periods.
+  struct ConsistencyScratch
+  {
+    VecX theta;
+    MatX M;
+    Eigen::LLT<MatX> llt;
+  };
+
   /// Whether ``estimate`` passes every body's test (no projection needed).
-  bool consistent(const std::vector<ConsistentBody> & bodies, const VecX & estimate);
+  bool consistent(
+    const std::vector<ConsistentBody> & bodies, const VecX & estimate, ConsistencyScratch & scratch);
 
   /// The four terms' gains, state and scratch, owned by the Controller when it is ``extended``.
   struct Extended
@@ -109,6 +129,7 @@ namespace coopctrl
     double weights[2] = {1.0, 1.0};               // the gate's w per role, last period
     bool projection = false;
     std::vector<ConsistentBody> bodies;
+    ConsistencyScratch tested_;
     /// The projection onto the set for (target, previous), called when the test fails.
     std::function<VecX(const VecX & target, const VecX & previous)> project;
     long long projections = 0; // periods in which the projection moved the estimate
@@ -117,7 +138,9 @@ namespace coopctrl
     // Contact kinematics of the leader's model at the measurement (task rows).
     MatX J_c, J_c_dot;
     VecX contact; // term 2's joint acceleration
+    VecX xd_c, xdd_c, inner; // term 2's contact twist, its acceleration, J_a^-1 xd_c
     VecX external_, error_, direction_, unexplained_, theta_, rates_;
+    CompositeScratch composite_;
     Mat6X full_;
 
     /// Term 4 added to ``projected`` (W^T mu) for the measured state, before eq 29's step.
