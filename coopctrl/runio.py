@@ -243,7 +243,10 @@ def _is_replaceable(target: Path) -> bool:
         return True
     if not target.is_dir():
         return False
-    names = {path.name for path in target.iterdir()}
+    try:
+        names = {path.name for path in target.iterdir()}
+    except FileNotFoundError:  # another writer set it aside meanwhile
+        return True
     return not names or bool(names & {MANIFEST, RUN_INFO, TRAJECTORY, METRICS})
 
 
@@ -330,12 +333,7 @@ class RunWriter:
             raise CoopCtrlError("RunWriter.commit() outside its with block")
         write_manifest(self.staging)
         for _ in range(_SWAP_ATTEMPTS):
-            old = None
-            if self.target.exists():
-                old = self.target.with_name(
-                    f".{self.target.name}.old.{_HOST}.{os.getpid()}.{secrets.token_hex(6)}"
-                )
-                self.target.rename(old)
+            old = self._set_aside()
             try:
                 self.staging.rename(self.target)
             except OSError:
@@ -350,16 +348,33 @@ class RunWriter:
             return self.target
         raise OutputError(f"could not move the run into '{self.target}' (written meanwhile?)")
 
+    def _set_aside(self) -> Path | None:
+        """Move the run in ``target`` aside (its new name), or None if there is none: also
+        when a concurrent writer set it aside between the check and the move."""
+        if not self.target.exists():
+            return None
+        old = self.target.with_name(
+            f".{self.target.name}.old.{_HOST}.{os.getpid()}.{secrets.token_hex(6)}"
+        )
+        try:
+            self.target.rename(old)
+        except FileNotFoundError:
+            return None
+        return old
+
 
 def _put_back(old: Path | None, target: Path) -> None:
     """The run set aside goes back into place; if another writer's complete run took the
     place meanwhile, the old one is superseded and deleted."""
     if old is None:
         return
-    if target.exists():
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        old.rename(target)
+    try:
+        if not target.exists():
+            old.rename(target)
+            return
+    except OSError:  # a concurrent writer's run moved in between the check and the move
+        pass
+    shutil.rmtree(old, ignore_errors=True)
 
 
 @dataclass
