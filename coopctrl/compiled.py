@@ -499,14 +499,10 @@ def _set_extended(loop, controller: ExtendedController) -> None:
     Python controller's state (its predictions' filters, the torques it last held)."""
     gains, law = controller.gains, controller.law
     predictions = [
-        {
-            "role": 0 if role == "leader" else 1,
-            "nominal": prediction.nominal,
-            "Phi": prediction.Phi,
-            "offset": prediction.offset,
-            "previous": prediction.previous,
-        }
-        for role, prediction in controller.predictions.items()
+        {"role": 0 if role == "leader" else 1, "nominal": prediction.nominal, **state}
+        for (role, prediction), state in zip(
+            controller.predictions.items(), _prediction_states(controller), strict=True
+        )
     ]
     coefficients = {p.coefficient for p in controller.predictions.values()}
     settings = {
@@ -531,6 +527,20 @@ def _set_extended(loop, controller: ExtendedController) -> None:
 
     bodies = consistent.inequalities() if consistent is not None else []
     loop.set_extended(settings, bodies, project)
+
+
+def _prediction_states(controller: ExtendedController) -> list[dict]:
+    """Each prediction's filter and last sample, as the core takes them."""
+    return [
+        {"Phi": p.Phi, "offset": p.offset, "previous": p.previous}
+        for p in controller.predictions.values()
+    ]
+
+
+def _resume_extended(loop, controller: ExtendedController) -> None:
+    """Hand ``extended``'s state (not its terms, which the loop keeps) to the core's
+    controller: what :meth:`CoreController.step` does before each period."""
+    loop.resume_extended(_prediction_states(controller), controller.held_torques)
 
 
 def passes_consistency_test(consistent: ConsistentSet, estimate: np.ndarray) -> bool:
@@ -810,6 +820,8 @@ class CoreController:
         self.fingerprint = _fingerprint(controller)
         self.loop = _core_loop(None, controller)[0]
         self.loop.set_hooks(part_hooks(controller), (DivergenceError, SingularityError))
+        if isinstance(controller, ExtendedController):
+            _set_extended(self.loop, controller)  # its terms once; its state each step
         self.dim = controller.system.task.dim
 
     def current(self, controller: CooperativeController) -> bool:
@@ -836,7 +848,7 @@ class CoreController:
             loop.set_estimate(law.estimate)
         _reference_state(loop, reference)
         if isinstance(controller, ExtendedController):
-            _set_extended(loop, controller)
+            _resume_extended(loop, controller)
         failure, message, out = loop.control(
             m.t, m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench,
             m.wrench_rate, path, force,

@@ -383,6 +383,32 @@ namespace coopctrl
         c.extended = std::move(x);
       }
 
+      /// ``extended``'s state from Python, its terms as set_extended made them: each
+      /// prediction's filter and last sample, the held torques (or None); the projection
+      /// count starts again from zero.
+      void resume_extended(const py::list & predictions, const py::object & held)
+      {
+        Extended * x = loop.controller.extended.get();
+        if (x == nullptr)
+          throw std::invalid_argument("resume_extended: the controller is not extended");
+        if (predictions.size() != x->predictions.size())
+          throw std::invalid_argument("resume_extended: one state per prediction");
+        for (std::size_t k = 0; k < x->predictions.size(); ++k)
+        {
+          MomentumPrediction & p = x->predictions[k];
+          p.has_previous = false;
+          resume_prediction(p, predictions[k].cast<py::dict>());
+        }
+        x->held = !held.is_none();
+        if (x->held)
+        {
+          const py::tuple torques = held.cast<py::tuple>();
+          x->held_leader = vector_of(torques[0].cast<Array>());
+          x->held_follower = vector_of(torques[1].cast<Array>());
+        }
+        x->projections = 0;
+      }
+
       /// Where ``extended``'s state ended: projections, the gate's weights, the held
       /// torques and each prediction's filter and last sample.
       py::dict extended_state() const
@@ -755,6 +781,7 @@ PYBIND11_MODULE(_loop, m)
       "set_extended", &PyLoop::set_extended, py::arg("settings"), py::arg("bodies"),
       py::arg("project"))
     .def("extended_state", &PyLoop::extended_state)
+    .def("resume_extended", &PyLoop::resume_extended, py::arg("predictions"), py::arg("held"))
     .def(
       "run", &PyLoop::run, py::arg("first"), py::arg("last"), py::arg("log").noconvert(),
       py::arg("timing") = py::none())
