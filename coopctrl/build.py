@@ -44,6 +44,7 @@ from .kinematics import solve_ik, solve_within_limits
 from .model import TwoArmSystem, build_system, check_joint_inertia
 from .parameters import ParameterSet, set_parameters
 from .pathcheck import PathReport, check_path
+from .pathstore import PathStore
 from .plant import ParameterChange, PlantInterface, SimulatedPlant, sensor_stiffness
 from .reference import (
     LeaderReference,
@@ -138,6 +139,8 @@ class BuildCache:
     limit: int = 32
     systems: dict[str, TwoArmSystem] = field(default_factory=dict)
     path_reports: dict[str, PathReport] = field(default_factory=dict)
+    #: Where passed path checks outlive the process (:mod:`coopctrl.pathstore`), if anywhere.
+    store: PathStore | None = None
 
     def system(self, scenario: Scenario) -> TwoArmSystem:
         """The system the scenario's ``[system]`` table names, built once per table."""
@@ -145,9 +148,25 @@ class BuildCache:
             self.systems, _digest(scenario, ("system",)), lambda: system_from_scenario(scenario)
         )
 
-    def path_report(self, scenario: Scenario, compute: Callable[[], PathReport]) -> PathReport:
-        """The path check of the scenario's motion, computed once per distinct motion."""
-        return self._get(self.path_reports, motion_digest(scenario), compute)
+    def path_report(
+        self, scenario: Scenario, system: TwoArmSystem, compute: Callable[[], PathReport]
+    ) -> PathReport:
+        """The path check of the scenario's motion on ``system``, computed once per
+        distinct motion (and, with a :attr:`store`, once per machine)."""
+        motion = motion_digest(scenario)
+        if self.store is None:
+            return self._get(self.path_reports, motion, compute)
+        store = self.store
+
+        def stored() -> PathReport:
+            key = store.key(motion, system)
+            report = store.load(key)
+            if report is None:
+                report = compute()
+                store.save(key, report)
+            return report
+
+        return self._get(self.path_reports, motion, stored)
 
     def owns(self, system: TwoArmSystem) -> bool:
         """Whether ``system`` is one this cache built (so its path check can be shared)."""
@@ -280,7 +299,7 @@ def build_run(
         return _path_report(scenario, truth, nominal, path, force_path, stiffness, q_a)
 
     shared = cache is not None and cache.owns(built)
-    report = cache.path_report(scenario, check) if shared else check()
+    report = cache.path_report(scenario, built, check) if shared else check()
     pulses = disturbance_pulses(scenario, truth, q_b, q_a)
     if plant is None:
         plant, windows, changes = _plant(scenario, truth, stiffness, (q_b, qd_b, q_a), pulses)

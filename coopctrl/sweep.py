@@ -30,6 +30,7 @@ from typing import Any
 
 from .build import BuildCache
 from .errors import CoopCtrlError, DependencyError, OutputError, RunFolderError
+from .pathstore import PathStore
 from .progress import Progress
 from .runio import (
     METRICS,
@@ -53,8 +54,9 @@ SPEC = "spec.json"
 RUNS, ROWS = "runs", "rows"
 _ORDER = ("id", "label", "case", "scenario", "controller", "draw", "repetition", "seed")
 _ORDER_TAIL = ("status", "reason", "engine", *TIMING_COLUMNS)
-#: One per worker process: systems and path checks shared between its runs.
-_CACHE = BuildCache()
+#: One per worker process: systems and path checks shared between its runs, passed path
+#: checks kept on disk for other workers and reruns (:mod:`coopctrl.pathstore`).
+_CACHE = BuildCache(store=PathStore.default())
 
 
 def run_sweep(

@@ -69,3 +69,11 @@ def contact_configuration(system: TwoArmSystem) -> Contact:
 def contact() -> Contact:
     """The contact configuration of the paper's layout (independent of gravity)."""
     return contact_configuration(make_system())
+
+
+@pytest.fixture(autouse=True)
+def _own_path_store(tmp_path_factory, monkeypatch):
+    """Each test keeps passed path checks (coopctrl.pathstore) in a folder of its own,
+    never in the user's cache, so that no test sees another's (the commands it starts
+    inherit the variable)."""
+    monkeypatch.setenv("COOPCTRL_CACHE", str(tmp_path_factory.mktemp("path-store")))

@@ -1,0 +1,103 @@
+"""Path checks kept on disk, so that commands of one desired motion check it once.
+
+The path check (:mod:`coopctrl.pathcheck`) solves both arms' inverse kinematics along
+the whole motion: 0.3-0.4 s of a 2 s ``coopctrl run fig2``. Its result depends only on
+the motion (:func:`~coopctrl.build.motion_digest`: the arms, object, sensor, references
+and duration), the arms' models as built and the code that checks. A
+:class:`PathStore` keeps each passed check's :class:`~coopctrl.pathcheck.PathReport` in
+a JSON file named by a SHA-256 key of all three:
+
+- the motion digest of the scenario;
+- the Pinocchio models of both arms (their serialisation: what the URDFs contain, not
+  their names), the task space and the frame ids the check reads;
+- the installed coopctrl: the size and modification time of each file of the package,
+  so that an edited checkout checks again.
+
+A failed check is never kept (it is run again and raises again). A file that cannot be
+read or parsed is treated as missing; files are written whole (a temporary file, then a
+rename), so that two commands writing one key leave one whole file.
+
+The folder is ``$COOPCTRL_CACHE``, else ``$XDG_CACHE_HOME/coopctrl``, else
+``~/.cache/coopctrl``; ``COOPCTRL_CACHE=off`` keeps nothing. The command line uses it
+(``coopctrl run``, ``coopctrl sweep``); the Python API does not unless given a
+:class:`~coopctrl.build.BuildCache` with a store.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from .model import TwoArmSystem
+from .pathcheck import PathReport
+
+#: The environment variable that names the folder, or turns the store off.
+ENVIRONMENT = "COOPCTRL_CACHE"
+_OFF = ("off", "0", "no", "none", "")
+_PACKAGE = Path(__file__).resolve().parent
+_FORMAT = 1  # the file's layout; a change makes every old file a miss
+
+
+@dataclass(frozen=True)
+class PathStore:
+    """Passed path checks in ``folder/paths/KEY.json`` (see the module's docstring)."""
+
+    folder: Path
+
+    @classmethod
+    def default(cls) -> PathStore | None:
+        """The store of ``$COOPCTRL_CACHE`` (or the user's cache folder); None when off."""
+        value = os.environ.get(ENVIRONMENT)
+        if value is not None:
+            return None if value.strip().lower() in _OFF else cls(Path(value).expanduser())
+        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        return cls(Path(base) / "coopctrl")
+
+    def key(self, motion: str, system: TwoArmSystem) -> str:
+        """The file name of a check: the motion digest, the models as built, the code."""
+        digest = hashlib.sha256()
+        for part in (str(_FORMAT), motion, system.task.name, _code_stamp()):
+            digest.update(part.encode())
+        for arm in (system.leader, system.follower):
+            digest.update(arm.model.saveToString().encode())
+            digest.update(str(arm.tool_frame_id).encode())
+        digest.update(f"{system.contact_frame_id} {system.object_frame_id}".encode())
+        return digest.hexdigest()
+
+    def load(self, key: str) -> PathReport | None:
+        """The report kept under ``key``, or None (missing, unreadable or of another layout)."""
+        try:
+            data = json.loads((self.folder / "paths" / f"{key}.json").read_text())
+            return PathReport(**data)
+        except (OSError, ValueError, TypeError):
+            return None
+
+    def save(self, key: str, report: PathReport) -> None:
+        """Keep ``report`` under ``key``, written whole; a folder that cannot be written
+        keeps nothing (the store only saves time)."""
+        folder = self.folder / "paths"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{key[:12]}-")
+        except OSError:
+            return
+        try:
+            with os.fdopen(handle, "w") as stream:
+                json.dump(report.as_dict(), stream)
+            os.replace(temporary, folder / f"{key}.json")
+        except OSError:
+            Path(temporary).unlink(missing_ok=True)
+
+
+def _code_stamp() -> str:
+    """Size and modification time of each file of the installed package."""
+    entries = []
+    for path in sorted(_PACKAGE.rglob("*")):
+        if path.suffix in (".py", ".so", ".toml", ".urdf") and "__pycache__" not in path.parts:
+            stat = path.stat()
+            entries.append(f"{path.relative_to(_PACKAGE)}:{stat.st_size}:{stat.st_mtime_ns}")
+    return "\n".join(entries)
