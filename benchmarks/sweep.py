@@ -18,7 +18,10 @@ Measurements (``--only NAME,...`` picks some; all by default):
   ``run_task`` against ``simulate`` alone on the same built run, medians of
   ``--overhead-runs`` distinct masses.
 - ``cli``: ``coopctrl run fig2 --out DIR`` with figures, a fresh process each time,
-  median wall (target < 1.2 s); ``python -X importtime`` says what the import costs.
+  median wall (target < 1.2 s), interleaved with ``--no-figures``; the first command of
+  the measurement is reported apart (``cold_wall_s``: it checks the path, which the
+  others read from the path store, :mod:`coopctrl.pathstore`); ``python -X importtime``
+  says what the import costs.
 
 Usage:
     .venv/bin/python benchmarks/sweep.py --save benchmarks/results/sweep.json
@@ -213,14 +216,17 @@ def measure_overhead(count: int) -> dict[str, Any]:
 
 
 def measure_cli(repeats: int) -> dict[str, Any]:
-    """``coopctrl run fig2 --out DIR`` (figures on) in a fresh process; and its imports."""
-    walls = []
+    """``coopctrl run fig2 --out DIR`` in a fresh process each time, with figures and with
+    ``--no-figures``, interleaved, in a path store of its own: the first command checks
+    the path (cold), the others read it (warm); and what the import costs."""
+    walls: dict[str, list[float]] = {"figures": [], "no_figures": []}
     with tempfile.TemporaryDirectory(prefix="coopctrl-cli-") as out:
+        env = {**ENV, "COOPCTRL_CACHE": str(Path(out) / "store")}
         command = [sys.executable, "-m", "coopctrl", "run", "fig2", "--out", out, "--quiet"]
+        cold = _wall(command, env)
         for _ in range(repeats):
-            start = _ns()
-            subprocess.run(command, env=ENV, check=True, capture_output=True)
-            walls.append((_ns() - start) * 1e-9)
+            walls["figures"].append(_wall(command, env))
+            walls["no_figures"].append(_wall([*command, "--no-figures"], env))
         imports = subprocess.run(
             [sys.executable, "-X", "importtime", "-c", "import coopctrl.cli, coopctrl.experiment"],
             env=ENV,
@@ -228,7 +234,20 @@ def measure_cli(repeats: int) -> dict[str, Any]:
             text=True,
             check=True,
         ).stderr
-    return {"wall_s": walls, "median_wall_s": statistics.median(walls), **_import_cost(imports)}
+    return {
+        "cold_wall_s": cold,
+        "wall_s": walls["figures"],
+        "median_wall_s": statistics.median(walls["figures"]),
+        "no_figures_wall_s": walls["no_figures"],
+        "median_no_figures_wall_s": statistics.median(walls["no_figures"]),
+        **_import_cost(imports),
+    }
+
+
+def _wall(command: list[str], env: dict[str, str]) -> float:
+    start = _ns()
+    subprocess.run(command, env=env, check=True, capture_output=True)
+    return (_ns() - start) * 1e-9
 
 
 def _import_cost(report: str) -> dict[str, Any]:

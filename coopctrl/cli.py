@@ -21,7 +21,6 @@ from pathlib import Path
 from .budget import DEFAULT_MAX_IK, DEFAULT_MAX_STEPS, Budget
 from .control import CONTROLLERS
 from .errors import CoopCtrlError
-from .runio import ensure_writable, run_folder, write_json
 
 #: What `coopctrl reproduce` runs: both paper cases, panels (a) and (b).
 REPRODUCE_CASES = ("fig2", "fig3")
@@ -211,6 +210,15 @@ def _budget(args: argparse.Namespace) -> Budget:
     return Budget(args.max_memory, args.max_steps, args.max_ik)
 
 
+def _command_cache():
+    """What the runs of one command share: systems and path checks; passed path checks
+    are kept on disk for the next command (:mod:`coopctrl.pathstore`)."""
+    from .build import BuildCache
+    from .pathstore import PathStore
+
+    return BuildCache(store=PathStore.default())
+
+
 def _run_one(scenario, controller: str, out: Path, args, **options):
     from .experiment import execute
     from .progress import TimeProgress
@@ -326,6 +334,18 @@ def _paper_figure(out: Path, case: str) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
+    """``coopctrl run``: its figures drawn by a process started first (the worker imports
+    matplotlib while this one loads the arms and simulates, :mod:`coopctrl.figureworker`)."""
+    if args.no_figures:
+        return _run_with(args, None)
+    from .figureworker import FigureWorker
+
+    with FigureWorker() as drawer:
+        return _run_with(args, drawer)
+
+
+def _run_with(args: argparse.Namespace, drawer) -> int:
+    from .runio import run_folder
     from .scenario import load_scenario
 
     if args.until is not None and not 0 < args.until < float("inf"):
@@ -340,6 +360,8 @@ def _run(args: argparse.Namespace) -> int:
         duration=args.until,
         figures=not args.no_figures,
         trajectory=not args.no_trajectory,
+        drawer=drawer,
+        cache=_command_cache(),
     )
     print(_summary_line(result.metrics))
     if "path_check" in result.metrics:
@@ -354,15 +376,17 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from .runio import ensure_writable, run_folder, write_json
     from .scenario import load_scenario
 
     ensure_writable(args.out)
     summary, diverged = {}, False
+    cache = _command_cache()
     for case in REPRODUCE_CASES:
         scenario = load_scenario(case)
         for controller in REPRODUCE_CONTROLLERS:
             out = run_folder(args.out, scenario.name, controller)
-            metrics = _run_one(scenario, controller, out, args).metrics
+            metrics = _run_one(scenario, controller, out, args, cache=cache).metrics
             summary.setdefault(case, {})[controller] = metrics
             diverged |= bool(metrics.get("diverged"))
             print(_summary_line(metrics))

@@ -27,6 +27,7 @@ from .control.bounds import eq33_report, eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
+from .figureworker import FigureWorker
 from .metrics import compute_metrics
 from .model import TwoArmSystem
 from .plant import PlantInterface
@@ -64,6 +65,7 @@ def execute(
     duration: float | None = None,
     budget: Budget | None = None,
     cache: BuildCache | None = None,
+    drawer: FigureWorker | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
 
@@ -79,7 +81,9 @@ def execute(
     trajectory up to the divergence (run.json's ``diverged_at_s``), so that ``play`` shows
     it.
     ``cache`` (:class:`~coopctrl.build.BuildCache`) shares the system and the path check
-    between the runs of one process, as a sweep worker does.
+    between the runs of one process, as a sweep worker does. ``drawer``
+    (:class:`~coopctrl.figureworker.FigureWorker`, started before) draws the figures in
+    a second process while the trajectory is written, as ``coopctrl run`` does.
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -126,16 +130,28 @@ def execute(
     info = run_info(run, log, diverged, message, length)
     if diverged and len(signals.get("t", ())):
         info["diverged_at_s"] = float(signals["t"][-1])  # the last period logged whole
-    folder = _write(writer, info, metrics, signals, trajectory=trajectory, figures=figures)
+    folder = _write(
+        writer, info, metrics, signals, trajectory=trajectory, figures=figures, drawer=drawer
+    )
     return RunResult(metrics, signals, folder, diverged, message, log.engine)
 
 
-def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figures: bool) -> Path:
+def _write(
+    writer: RunWriter,
+    info,
+    metrics,
+    signals,
+    *,
+    trajectory: bool,
+    figures: bool,
+    drawer: FigureWorker | None = None,
+) -> Path:
     """The run folder, whole: trajectory, run.json, metrics.json, figures (a diverged
     run's up to the divergence, which they mark).
 
-    The trajectory is written by a second thread while the figures are drawn: zlib
-    compresses without holding the GIL. Leaving the block waits for that thread first.
+    The trajectory is written by a second thread while the figures are drawn (here, or
+    by ``drawer``'s process): zlib compresses without holding the GIL. Leaving the block
+    waits for that thread first.
     """
     with writer, ThreadPoolExecutor(max_workers=1) as background:
         written = (
@@ -144,9 +160,12 @@ def _write(writer: RunWriter, info, metrics, signals, *, trajectory: bool, figur
         writer.write_json(RUN_INFO, info)
         writer.write_json(METRICS, metrics)
         if figures and len(signals.get("t", ())):
-            from .plots import plot_run
+            if drawer is not None:
+                drawer.draw(writer.folder, signals, info)
+            else:
+                from .plots import plot_run
 
-            plot_run(writer.folder, signals, info)
+                plot_run(writer.folder, signals, info)
         if written is not None:
             written.result()  # its error, if any, is raised here
         return writer.commit()

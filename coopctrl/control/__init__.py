@@ -11,16 +11,32 @@
   the physically consistent parameter set they keep the estimates in.
 """
 
-from .cooperative import CONTROLLERS, ControlOutput, CooperativeController, make_controller
-from .gains import ForceGains, PositionGains, PostureGains, RobustGains
+from importlib import import_module
 
-__all__ = [
-    "CONTROLLERS",
-    "ControlOutput",
-    "CooperativeController",
-    "ForceGains",
-    "PositionGains",
-    "PostureGains",
-    "RobustGains",
-    "make_controller",
-]
+from .names import CONTROLLERS
+
+#: Where each name of the package lives; imported on first use (PEP 562), so that the
+#: controller names load without the arms' dynamics (the command line lists them).
+_LAZY = {
+    "ControlOutput": ".cooperative",
+    "CooperativeController": ".cooperative",
+    "make_controller": ".cooperative",
+    "ForceGains": ".gains",
+    "PositionGains": ".gains",
+    "PostureGains": ".gains",
+    "RobustGains": ".gains",
+}
+
+__all__ = ["CONTROLLERS", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -29,16 +29,8 @@ from .adaptive import AdaptiveLaw
 from .follower import FollowerForceControl
 from .gains import ForceGains, PositionGains, PostureGains, RobustGains
 from .leader import LeaderPositionControl
+from .names import CONTROLLERS
 from .robust import robust_bound, robust_control
-
-#: Controller names and whether they use (adaptive, robust) terms.
-CONTROLLERS: dict[str, tuple[bool, bool]] = {
-    "inverse-dynamics": (False, False),
-    "adaptive": (True, False),
-    "robust": (False, True),
-    "adaptive-robust": (True, True),
-    "extended": (True, True),
-}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,122 @@
+"""A second process that draws a run's figures, started before the run.
+
+Importing matplotlib and drawing a run's pages take about as long as the rest of a
+``coopctrl run fig2`` (0.4-0.6 s each, on one core). ``coopctrl run`` therefore starts
+this process first: it imports :mod:`coopctrl.plots` while the command loads the arms
+and simulates, then draws the pages into the run folder that is being written (which is
+committed whole only once they are there, :class:`~coopctrl.runio.RunWriter`), while the
+command writes the trajectory.
+
+The protocol is one exchange over the process's standard streams: the command sends one
+pickled ``(folder, signals, info)``, the worker answers one JSON line, ``{"paths":
+[...]}`` or ``{"error": "..."}``, and exits. A worker that fails to start, dies or
+reports an error costs only time: :meth:`FigureWorker.draw` then draws the figures in
+the command's own process, so that a genuine plotting error is raised there, with its
+traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+#: How long [s] a worker may take to draw a run's pages before the command draws them.
+DRAW_TIMEOUT = 60.0
+
+
+class FigureWorker:
+    """A worker process waiting for one run's signals (see the module's docstring).
+
+    Use it as a context manager: leaving the block ends the process.
+    """
+
+    def __init__(self) -> None:
+        #: Why the last :meth:`draw` drew in this process (None: the worker drew).
+        self.fallback: str | None = None
+        self._process: subprocess.Popen | None = None
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "coopctrl.figureworker"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+            )
+        except OSError as error:
+            self.fallback = f"the worker did not start: {error}"
+
+    def __enter__(self) -> FigureWorker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def draw(self, folder: Path, signals: dict, info: dict[str, Any]) -> list[Path]:
+        """Draw the run's figures into ``folder`` (:func:`~coopctrl.plots.plot_run`), in the
+        worker if it is alive, else here (:attr:`fallback` says why); the paths written."""
+        paths = self._ask(folder, signals, info)
+        if paths is None:
+            from .plots import plot_run
+
+            return plot_run(folder, signals, info)
+        return paths
+
+    def _ask(self, folder: Path, signals: dict, info: dict[str, Any]) -> list[Path] | None:
+        process, self._process = self._process, None
+        if process is None:
+            self.fallback = self.fallback or "the worker was ended before the run"
+            return None
+        try:
+            pickle.dump((str(folder), signals, info), process.stdin, pickle.HIGHEST_PROTOCOL)
+            process.stdin.close()
+            process.wait(DRAW_TIMEOUT)
+            answer = json.loads(process.stdout.read() or b"{}")
+        except (OSError, ValueError, subprocess.TimeoutExpired) as error:
+            _end(process)
+            self.fallback = f"the worker failed: {type(error).__name__}: {error}"
+            return None
+        if "paths" not in answer:
+            self.fallback = f"the worker answered: {answer.get('error', 'nothing')}"
+            return None
+        self.fallback = None
+        return [Path(path) for path in answer["paths"]]
+
+    def close(self) -> None:
+        """End the worker if it has not drawn (an error before the run, no figures)."""
+        process, self._process = self._process, None
+        if process is not None:
+            _end(process)
+
+
+def _end(process: subprocess.Popen) -> None:
+    for stream in (process.stdin, process.stdout):
+        with contextlib.suppress(OSError):
+            stream.close()
+    process.kill()
+    process.wait()
+
+
+def _serve() -> int:
+    """The worker's side: import the plots, read one run, draw it, answer on one line."""
+    from .plots import plot_run
+
+    try:
+        folder, signals, info = pickle.load(sys.stdin.buffer)
+    except (EOFError, pickle.UnpicklingError):  # the command needed no figures
+        return 0
+    try:
+        paths = plot_run(Path(folder), signals, info)
+        answer = {"paths": [str(path) for path in paths]}
+    except Exception as error:  # answered, and drawn again by the command, which raises
+        answer = {"error": f"{type(error).__name__}: {error}"}
+    sys.stdout.write(json.dumps(answer))
+    sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_serve())

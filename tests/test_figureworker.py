@@ -1,0 +1,51 @@
+"""The figure worker (coopctrl.figureworker): the pages it draws are the command's own,
+and a worker that is gone or fails costs time, never figures or an error's truth."""
+
+from __future__ import annotations
+
+import pytest
+
+from coopctrl.experiment import execute
+from coopctrl.figureworker import FigureWorker
+from coopctrl.plots import plot_run
+from coopctrl.runio import load_run
+from coopctrl.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def record(tmp_path_factory):
+    """A short fig2 run read back: its signals and run info, as the command has them."""
+    out = tmp_path_factory.mktemp("run") / "fig2"
+    execute(load_scenario("fig2", ["duration=0.3"]), "adaptive-robust", out, figures=False)
+    return load_run(out)
+
+
+@pytest.mark.filterwarnings("ignore:disturbance")
+def test_the_workers_pages_are_the_ones_drawn_here(record, tmp_path):
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir(), there.mkdir()
+    expected = plot_run(here, record.signals, record.info)
+    with FigureWorker() as worker:
+        drawn = worker.draw(there, record.signals, record.info)
+        assert worker.fallback is None  # the worker drew them
+    assert [path.name for path in drawn] == [path.name for path in expected]
+    for path in expected:
+        assert (there / path.name).read_bytes() == path.read_bytes()
+
+
+def test_a_dead_worker_costs_no_figure(record, tmp_path):
+    with FigureWorker() as worker:
+        worker.close()  # as if it had died before the run ended
+        drawn = worker.draw(tmp_path, record.signals, record.info)
+        assert "ended before the run" in worker.fallback
+    assert sorted(path.name for path in drawn) == ["estimates.png", "forces_errors.png"]
+    assert all(path.stat().st_size > 10_000 for path in drawn)
+
+
+def test_a_plotting_error_is_raised_by_the_command(record, tmp_path):
+    signals = dict(record.signals)
+    del signals["wrench"]
+    with FigureWorker() as worker:
+        with pytest.raises(KeyError, match="wrench"):
+            worker.draw(tmp_path, signals, record.info)
+        assert worker.fallback == "the worker answered: KeyError: 'wrench'"
