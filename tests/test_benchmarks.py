@@ -233,3 +233,28 @@ def test_arms_readme_table_is_the_committed_run(capsys):
     for label in arms.CASES:
         assert cases[label]["path_check"] == "passed", label
         assert cases[label]["mass_relative_error_final"] <= arms.MASS_TOLERANCE, label
+
+
+def test_the_noise_limit_is_a_lower_bound_that_scales_with_the_noise():
+    """benchmarks/noise_limit.py: the Cramér-Rao bound of the noise cases lies below
+    every error extended reaches under that noise, and doubling the noise doubles it."""
+    limit = _module("noise_limit")
+    from coopctrl.build import build_run
+    from coopctrl.experiment import execute
+    from coopctrl.scenario import load_scenario
+
+    result = limit.measure("fig2", 0.5)
+    for p in result["parameters"].values():
+        assert 0 < p["bound_relative_std"] < min(p["noisy_relative_errors"])
+    scenario = load_scenario("fig2", ["duration=0.5"])
+    with pytest.warns(UserWarning):
+        run = build_run(scenario, "extended")
+        signals = execute(scenario, "extended", figures=False).signals
+    labels = run.controller.system.task.wrench_labels
+    once = limit.noise_variances(limit.NOISE, labels)
+    twice = limit.noise_variances(
+        ["uncertainty.force_noise=0.06", "uncertainty.torque_noise=0.006"], labels
+    )
+    bound = np.linalg.inv(limit.fisher_information(run, signals, once))
+    doubled = np.linalg.inv(limit.fisher_information(run, signals, twice))
+    np.testing.assert_allclose(doubled, 4.0 * bound, rtol=1e-9)
