@@ -72,9 +72,10 @@ class PathStore:
         """The report kept under ``key``, or None (missing, unreadable or of another layout)."""
         try:
             data = json.loads((self.folder / "paths" / f"{key}.json").read_text())
-            return PathReport(**data)
+            report = PathReport(**data)
         except (OSError, ValueError, TypeError):
             return None
+        return report if _well_formed(report) else None
 
     def save(self, key: str, report: PathReport) -> None:
         """Keep ``report`` under ``key``, written whole; a folder that cannot be written
@@ -91,6 +92,26 @@ class PathStore:
             os.replace(temporary, folder / f"{key}.json")
         except OSError:
             Path(temporary).unlink(missing_ok=True)
+
+
+def _well_formed(report: PathReport) -> bool:
+    """Whether a report read back has the types a check writes (a file edited by hand
+    or by another program is a miss)."""
+    numbers = (
+        report.min_manipulability,
+        report.min_manipulability_time_s,
+        report.min_joint_margin_rad,
+    )
+    return (
+        isinstance(report.samples, int)
+        and isinstance(report.spacing_s, float)
+        and all(
+            isinstance(values, dict)
+            and set(values) == {"leader", "follower"}
+            and all(isinstance(value, (int, float)) for value in values.values())
+            for values in numbers
+        )
+    )
 
 
 def _code_stamp() -> str:

@@ -59,6 +59,18 @@ def test_an_unreadable_file_is_a_miss_and_a_failed_check_is_not_kept(tmp_path):
     (tmp_path / "paths").mkdir()
     (tmp_path / "paths" / f"{key}.json").write_text('{"samples": 3')  # cut short
     assert store.load(key) is None
+    (tmp_path / "paths" / f"{key}.json").write_text(
+        json.dumps(
+            {
+                "samples": "many",
+                "spacing_s": 0.01,
+                "min_manipulability": {},
+                "min_manipulability_time_s": {},
+                "min_joint_margin_rad": {},
+            }
+        )
+    )
+    assert store.load(key) is None  # parsed, but not what a check writes
     report = _report(scenario, store)
     assert PathStore(tmp_path).load(key) == report
     assert json.loads((tmp_path / "paths" / f"{key}.json").read_text())["samples"] == 101
