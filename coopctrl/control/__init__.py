@@ -11,8 +11,7 @@
   the physically consistent parameter set they keep the estimates in.
 """
 
-from importlib import import_module
-
+from .._lazy import lazy_names
 from .names import CONTROLLERS
 
 #: Where each name of the package lives; imported on first use (PEP 562), so that the
@@ -30,13 +29,4 @@ _LAZY = {
 __all__ = ["CONTROLLERS", *_LAZY]
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        value = getattr(import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY)
