@@ -19,6 +19,7 @@ missing or does not match its files. JSON is strict everywhere: no NaN or Infini
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -262,9 +263,25 @@ class RunWriter:
     staging: Path | None = field(default=None, init=False)
 
     def check(self) -> None:
-        """Before a run: the target can be written and replaced (it is a run folder or new)."""
+        """Before a run: the target can be written and replaced (it is a run folder or new).
+
+        The folders made to prove it are removed again, so that a run refused after the
+        check (a bad value, a missing core) leaves nothing behind; the block makes them.
+        """
+        self._prove(keep=False)
+
+    def _prove(self, keep: bool) -> None:
         self.target = Path(self.target)
-        ensure_writable(self.target.parent)
+        parent = self.target.parent
+        made = (
+            [] if keep else [folder for folder in (parent, *parent.parents) if not folder.exists()]
+        )
+        try:
+            ensure_writable(parent)
+        finally:
+            for folder in made:  # the deepest first; one another writer filled stays
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
         if not _is_replaceable(self.target):
             raise OutputError(
                 f"'{self.target}' exists and is not a coopctrl run folder; refusing to replace it",
@@ -272,7 +289,7 @@ class RunWriter:
             )
 
     def __enter__(self) -> RunWriter:
-        self.check()
+        self._prove(keep=True)
         clean_leftovers(self.target)
         name = f".{self.target.name}.partial.{_HOST}.{os.getpid()}.{secrets.token_hex(6)}"
         self.staging = self.target.parent / name

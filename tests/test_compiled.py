@@ -9,6 +9,8 @@ from one loop to the other.
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -269,14 +271,29 @@ def test_a_case_it_runs_warns_nothing():
         assert simulate(run.plant, run.controller, 0.01).engine == "compiled"
 
 
-def test_without_the_extension_a_run_is_refused_saying_how_to_get_it(monkeypatch):
+#: Run before coopctrl is imported: the extension cannot be found, as after a failed build.
+_WITHOUT_CORE = """
+import importlib.abc, sys
+
+class NoCore(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name == "coopctrl._loop":
+            raise ImportError("No module named 'coopctrl._loop'")
+
+sys.meta_path.insert(0, NoCore())
+"""
+
+
+def test_without_the_extension_a_run_is_refused_saying_how_to_get_it(tmp_path):
     # What an install whose build failed gets: no silent fallback (the wheel is the way).
-    message = "coopctrl's core (coopctrl._loop) is not built (no module); install"
-    monkeypatch.setattr(compiled, "_loop", None)
-    monkeypatch.setattr(compiled, "_IMPORT_ERROR", message)
-    run = build_run(load_scenario("fig2"), "adaptive-robust")
-    with pytest.raises(CoopCtrlError, match=r"core .* is not built"):
-        simulate(run.plant, run.controller, 0.01)
+    code = _WITHOUT_CORE + "from coopctrl.cli import main\nsys.exit(main())"
+    command = [sys.executable, "-c", code, "run", "fig2", "--until", "0.01", "--out", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("coopctrl: error: coopctrl's core"), lines
+    assert "is not built" in lines[0] and "binary wheel" in lines[0]
+    assert not list(tmp_path.iterdir())  # nothing written
 
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])

@@ -191,3 +191,17 @@ def test_find_runs_lists_run_folders_below_a_root_and_skips_writers_leftovers(tm
         tmp_path / name for name in ("fig2/robust", "fig2/adaptive", "fig3/robust")
     )
     assert [load_run(path).metrics for path in found] == [{"value": 1.0}] * 3
+
+
+def test_the_check_before_a_run_leaves_no_folder_behind(tmp_path):
+    target = tmp_path / "out" / "fig2" / "adaptive-robust"
+    writer = RunWriter(target)
+    writer.check()  # what execute does before the run; the run may then be refused
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "file").touch()
+    with pytest.raises(OutputError, match="cannot write"):
+        RunWriter(tmp_path / "file" / "run").check()  # still refused at once
+    with writer:
+        writer.write_json("run.json", {"ok": True})
+        writer.commit()
+    assert (target / "run.json").is_file()
