@@ -18,4 +18,11 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY)
+def _version() -> str:
+    """The installed distribution's version (``coopctrl.__version__``)."""
+    from importlib.metadata import version
+
+    return version("coopctrl")
+
+
+__getattr__, __dir__ = lazy_names(__name__, globals(), _LAZY, {"__version__": _version})

@@ -175,6 +175,7 @@ def _add_sweep(commands) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from .pathstore import PathStore
     from .sweep import run_sweep
 
     table = run_sweep(
@@ -186,6 +187,7 @@ def _sweep(args: argparse.Namespace) -> int:
         trajectories=not args.no_trajectories,
         figures=args.figures,
         progress=not args.quiet,
+        store=PathStore.default(),
     )
     counts = table["status"].value_counts().to_dict()
     summary = ", ".join(

@@ -22,11 +22,19 @@ import json
 import pickle
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
 #: How long [s] a worker may take to draw a run's pages before the command draws them.
 DRAW_TIMEOUT = 60.0
+#: Signals larger than this [bytes] are drawn in the command's process: a copy in the
+#: worker would double the memory the run's budget (:mod:`coopctrl.budget`) allowed.
+COPY_LIMIT = 256 * 2**20
+#: The folder that holds the coopctrl this command imported: the worker starts there, so
+#: that ``python -m`` (which puts its working folder first on the path) imports the same
+#: coopctrl, whichever folder the command was started from.
+_HOME = Path(__file__).resolve().parents[1]
 
 
 class FigureWorker:
@@ -45,9 +53,10 @@ class FigureWorker:
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
+                cwd=_HOME,
             )
         except OSError as error:
-            self.fallback = f"the worker did not start: {error}"
+            self.fallback = f"the figure worker did not start ({error})"
 
     def __enter__(self) -> FigureWorker:
         return self
@@ -58,17 +67,24 @@ class FigureWorker:
     def draw(self, folder: Path, signals: dict, info: dict[str, Any]) -> list[Path]:
         """Draw the run's figures into ``folder`` (:func:`~coopctrl.plots.plot_run`), in the
         worker if it is alive, else here (:attr:`fallback` says why); the paths written."""
-        paths = self._ask(folder, signals, info)
+        paths = self._ask(Path(folder).resolve(), signals, info)
         if paths is None:
             from .plots import plot_run
 
+            if self.fallback.startswith("the figure worker"):  # else as planned, or raises
+                warnings.warn(f"{self.fallback}; drawing the figures in this process", stacklevel=2)
             return plot_run(folder, signals, info)
         return paths
 
     def _ask(self, folder: Path, signals: dict, info: dict[str, Any]) -> list[Path] | None:
         process, self._process = self._process, None
         if process is None:
-            self.fallback = self.fallback or "the worker was ended before the run"
+            self.fallback = self.fallback or "the figure worker was ended before the run"
+            return None
+        size = sum(getattr(array, "nbytes", 0) for array in signals.values())
+        if size > COPY_LIMIT:
+            _end(process)
+            self.fallback = f"the run's signals ({size / 2**20:.0f} MiB) stay in this process"
             return None
         try:
             pickle.dump((str(folder), signals, info), process.stdin, pickle.HIGHEST_PROTOCOL)
@@ -77,10 +93,17 @@ class FigureWorker:
             answer = json.loads(process.stdout.read() or b"{}")
         except (OSError, ValueError, subprocess.TimeoutExpired) as error:
             _end(process)
-            self.fallback = f"the worker failed: {type(error).__name__}: {error}"
+            self.fallback = f"the figure worker failed ({type(error).__name__}: {error})"
             return None
+        except BaseException:  # Ctrl-C while it draws: it must not outlive the command
+            _end(process)
+            raise
         if "paths" not in answer:
-            self.fallback = f"the worker answered: {answer.get('error', 'nothing')}"
+            self.fallback = (
+                f"the worker answered: {answer['error']}"
+                if "error" in answer
+                else f"the figure worker exited without an answer (status {process.returncode})"
+            )
             return None
         self.fallback = None
         return [Path(path) for path in answer["paths"]]

@@ -18,17 +18,22 @@ read or parsed is treated as missing; files are written whole (a temporary file,
 rename), so that two commands writing one key leave one whole file.
 
 The folder is ``$COOPCTRL_CACHE``, else ``$XDG_CACHE_HOME/coopctrl``, else
-``~/.cache/coopctrl``; ``COOPCTRL_CACHE=off`` keeps nothing. The command line uses it
-(``coopctrl run``, ``coopctrl sweep``); the Python API does not unless given a
-:class:`~coopctrl.build.BuildCache` with a store.
+``~/.cache/coopctrl``; ``COOPCTRL_CACHE=off`` (or ``0``, ``no``, ``none``, empty)
+keeps nothing. The command line uses it (``coopctrl run``, ``reproduce``, ``sweep``);
+the Python API does not unless given one: a :class:`~coopctrl.build.BuildCache` with a
+store (for the systems that cache builds, as ``execute`` without ``system=`` does), or
+``run_sweep(..., store=...)``. Temporary files of writers that were killed are removed
+after an hour.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +52,9 @@ class PathStore:
     """Passed path checks in ``folder/paths/KEY.json`` (see the module's docstring)."""
 
     folder: Path
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "folder", Path(self.folder).expanduser())  # str or Path
 
     @classmethod
     def default(cls) -> PathStore | None:
@@ -83,15 +91,30 @@ class PathStore:
         folder = self.folder / "paths"
         try:
             folder.mkdir(parents=True, exist_ok=True)
+            _remove_stale(folder)
             handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{key[:12]}-")
         except OSError:
             return
         try:
+            os.fchmod(handle, 0o644)  # mkstemp's 0600 would hide it from a shared folder
             with os.fdopen(handle, "w") as stream:
                 json.dump(report.as_dict(), stream)
             os.replace(temporary, folder / f"{key}.json")
         except OSError:
             Path(temporary).unlink(missing_ok=True)
+
+
+#: A temporary file older than this [s] was left by a writer that was killed.
+_STALE_S = 3600.0
+
+
+def _remove_stale(folder: Path) -> None:
+    """Remove temporary files that killed writers left in ``folder``."""
+    now = time.time()
+    for path in folder.glob(".*"):
+        with contextlib.suppress(OSError):
+            if now - path.stat().st_mtime > _STALE_S:
+                path.unlink()
 
 
 def _well_formed(report: PathReport) -> bool:
@@ -104,14 +127,21 @@ def _well_formed(report: PathReport) -> bool:
     )
     return (
         isinstance(report.samples, int)
+        and report.samples > 0
         and isinstance(report.spacing_s, float)
+        and report.spacing_s > 0
         and all(
             isinstance(values, dict)
             and set(values) == {"leader", "follower"}
-            and all(isinstance(value, (int, float)) for value in values.values())
+            and all(_number(value) for value in values.values())
             for values in numbers
         )
     )
+
+
+def _number(value: object) -> bool:
+    """A float or int that is not NaN (a limit-free joint's margin may be infinite)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
 
 
 def _code_stamp() -> str:

@@ -54,9 +54,10 @@ SPEC = "spec.json"
 RUNS, ROWS = "runs", "rows"
 _ORDER = ("id", "label", "case", "scenario", "controller", "draw", "repetition", "seed")
 _ORDER_TAIL = ("status", "reason", "engine", *TIMING_COLUMNS)
-#: One per worker process: systems and path checks shared between its runs, passed path
-#: checks kept on disk for other workers and reruns (:mod:`coopctrl.pathstore`).
-_CACHE = BuildCache(store=PathStore.default())
+#: One per worker process and path store: systems and path checks shared between its
+#: runs (passed path checks kept on disk for other workers and reruns when the sweep
+#: was given a store, :mod:`coopctrl.pathstore`), by the store's folder.
+_CACHES: dict[str | None, BuildCache] = {}
 
 
 def run_sweep(
@@ -69,12 +70,15 @@ def run_sweep(
     trajectories: bool = True,
     figures: bool = False,
     progress: bool = True,
+    store: PathStore | None = None,
 ):
     """Run every run of ``spec`` not yet complete in ``out``; the table as a DataFrame.
 
     ``jobs`` worker processes (default: the CPU count); ``dask`` runs them on a
     ``LocalCluster`` on 127.0.0.1, ``scheduler`` (``tcp://HOST:PORT``) on an existing
     cluster. ``trajectories`` keeps each run's ``trajectory.npz``, ``figures`` its PNGs.
+    ``store`` keeps passed path checks between workers and sweeps (``coopctrl sweep``
+    gives :meth:`PathStore.default() <coopctrl.pathstore.PathStore.default>`).
     """
     require_sweep_extra(dask or scheduler is not None)
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
@@ -84,7 +88,7 @@ def run_sweep(
     ensure_writable(out / RUNS)
     ensure_writable(out / ROWS)
     write_json(out / SPEC, spec.as_dict() | {"runs": len(plan)})
-    tasks = [_task(run, out, trajectories, figures) for run in plan]
+    tasks = [_task(run, out, trajectories, figures, store) for run in plan]
     todo = [task for task in tasks if _recorded(out, task) is None]
     with Progress(len(tasks), spec.name, enabled=progress) as bar:
         bar.update(len(tasks) - len(todo), skipped=True)
@@ -116,14 +120,24 @@ def _jobs(jobs: int | None) -> int:
     return jobs
 
 
-def _task(run: PlannedRun, out: Path, trajectories: bool, figures: bool) -> dict[str, Any]:
+def _task(
+    run: PlannedRun, out: Path, trajectories: bool, figures: bool, store: PathStore | None
+) -> dict[str, Any]:
     """What a worker needs for one run: plain data and the typed scenario (picklable)."""
     return {
         "run": run,
         "folder": str(out / RUNS / run.id),
         "trajectory": trajectories,
         "figures": figures,
+        "store": None if store is None else str(store.folder),
     }
+
+
+def _cache(store: str | None) -> BuildCache:
+    """This worker's cache for the path store ``store`` (a folder, or None)."""
+    if store not in _CACHES:
+        _CACHES[store] = BuildCache(store=None if store is None else PathStore(store))
+    return _CACHES[store]
 
 
 def _execute(tasks: list[dict], jobs: int, dask: bool, scheduler: str | None) -> Iterator[dict]:
@@ -176,7 +190,7 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
                 figures=task["figures"],
                 trajectory=task["trajectory"],
                 duration=run.duration,
-                cache=_CACHE,
+                cache=_cache(task.get("store")),
             )
         if result.diverged:
             status, reason = "diverged", result.message

@@ -8,6 +8,10 @@ sensor reads a squeeze.
 
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +73,12 @@ def contact_configuration(system: TwoArmSystem) -> Contact:
 def contact() -> Contact:
     """The contact configuration of the paper's layout (independent of gravity)."""
     return contact_configuration(make_system())
+
+
+#: Before any test module is imported (some copy the environment for the commands they
+#: start), passed path checks go to a folder of this process's own, never the user's.
+os.environ["COOPCTRL_CACHE"] = tempfile.mkdtemp(prefix="coopctrl-test-store-")
+atexit.register(shutil.rmtree, os.environ["COOPCTRL_CACHE"], True)
 
 
 @pytest.fixture(autouse=True)

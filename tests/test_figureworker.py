@@ -3,6 +3,8 @@ and a worker that is gone or fails costs time, never figures or an error's truth
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 
 from coopctrl.experiment import execute
@@ -36,8 +38,8 @@ def test_the_workers_pages_are_the_ones_drawn_here(record, tmp_path):
 def test_a_dead_worker_costs_no_figure(record, tmp_path):
     with FigureWorker() as worker:
         worker.close()  # as if it had died before the run ended
-        drawn = worker.draw(tmp_path, record.signals, record.info)
-        assert "ended before the run" in worker.fallback
+        with pytest.warns(UserWarning, match="ended before the run; drawing the figures in"):
+            drawn = worker.draw(tmp_path, record.signals, record.info)
     assert sorted(path.name for path in drawn) == ["estimates.png", "forces_errors.png"]
     assert all(path.stat().st_size > 10_000 for path in drawn)
 
@@ -49,3 +51,28 @@ def test_a_plotting_error_is_raised_by_the_command(record, tmp_path):
         with pytest.raises(KeyError, match="wrench"):
             worker.draw(tmp_path, signals, record.info)
         assert worker.fallback == "the worker answered: KeyError: 'wrench'"
+
+
+def test_the_worker_draws_with_the_coopctrl_of_the_command(record, tmp_path, monkeypatch):
+    # python -m puts the working folder first on the path: a folder holding another
+    # coopctrl (an older checkout) must not lend the worker its plots.
+    other = tmp_path / "elsewhere" / "coopctrl"
+    other.mkdir(parents=True)
+    (other / "__init__.py").write_text("")
+    (other / "figureworker.py").write_text("raise SystemExit('the wrong coopctrl')\n")
+    monkeypatch.chdir(other.parent)
+    out = tmp_path / "out"
+    out.mkdir()
+    with FigureWorker() as worker:
+        worker.draw(out, record.signals, record.info)
+        assert worker.fallback is None
+    assert sorted(path.name for path in out.iterdir()) == ["estimates.png", "forces_errors.png"]
+
+
+def test_signals_too_large_to_copy_are_drawn_here_without_a_warning(record, tmp_path, monkeypatch):
+    monkeypatch.setattr("coopctrl.figureworker.COPY_LIMIT", 1000)
+    with FigureWorker() as worker, warnings.catch_warnings():
+        warnings.simplefilter("error")
+        drawn = worker.draw(tmp_path, record.signals, record.info)
+        assert "stay in this process" in worker.fallback
+    assert len(drawn) == 2

@@ -21,6 +21,17 @@ def test_every_listed_name_imports(package):
         package.nothing_here  # noqa: B018
 
 
+def test_submodules_and_the_version_are_attributes_as_before_the_lazy_names():
+    code = (
+        "import coopctrl, coopctrl.control\n"
+        "print(coopctrl.model.pseudo_inverse.__name__,"
+        " coopctrl.control.consistency.consistency_violations.__name__,"
+        " 'plant' in dir(coopctrl), coopctrl.__version__.count('.') >= 1)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["pseudo_inverse", "consistency_violations", "True", "True"]
+
+
 def test_the_command_line_starts_without_pinocchio_or_matplotlib():
     code = (
         "import sys, coopctrl.cli, coopctrl.control\n"

@@ -89,3 +89,16 @@ def test_the_environment_chooses_the_folder_or_none(monkeypatch, tmp_path):
     monkeypatch.delenv("COOPCTRL_CACHE")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert PathStore.default() == PathStore(tmp_path / "xdg" / "coopctrl")
+
+
+def test_a_folder_given_as_text_works_and_files_are_readable_by_others(tmp_path):
+    scenario = load_scenario("fig2", ["duration=1.0"])
+    store = PathStore(str(tmp_path / "as-text"))
+    report = _report(scenario, store)
+    (path,) = (tmp_path / "as-text" / "paths").glob("*.json")
+    assert path.stat().st_mode & 0o777 == 0o644
+    assert store.load(path.stem) == report
+    data = json.loads(path.read_text())
+    data["min_manipulability"]["leader"] = float("nan")
+    path.write_text(json.dumps(data))  # Python writes NaN; a check never does
+    assert store.load(path.stem) is None
