@@ -89,9 +89,13 @@ def run_sweep(
     ensure_writable(out / ROWS)
     write_json(out / SPEC, spec.as_dict() | {"runs": len(plan)})
     tasks = [_task(run, out, trajectories, figures, store) for run in plan]
-    todo = [task for task in tasks if _recorded(out, task) is None]
+    recorded = [_recorded(out, task) for task in tasks]
+    todo = [task for task, row in zip(tasks, recorded, strict=True) if row is None]
+    done = [row for row in recorded if row is not None]
     with Progress(len(tasks), spec.name, enabled=progress) as bar:
-        bar.update(len(tasks) - len(todo), skipped=True)
+        not_ok = sum(row.get("status") != "ok" for row in done)
+        bar.update(not_ok, skipped=True, failed=True)  # done before, not ok: as the table says
+        bar.update(len(done) - not_ok, skipped=True)
         for row in _execute(todo, jobs, dask, scheduler):
             write_json(out / ROWS / f"{row['id']}.json", row)
             bar.update(1, failed=row["status"] != "ok")
