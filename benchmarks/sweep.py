@@ -21,7 +21,8 @@ Measurements (``--only NAME,...`` picks some; all by default):
   median wall (target < 1.2 s), interleaved with ``--no-figures``; the first command of
   the measurement is reported apart (``cold_wall_s``: it checks the path, which the
   others read from the path store, :mod:`coopctrl.pathstore`); ``python -X importtime``
-  says what the import costs.
+  says what the import costs; ``--cli-against CHECKOUT`` times another checkout's command
+  between them (the ratio of the medians).
 
 Usage:
     .venv/bin/python benchmarks/sweep.py --save benchmarks/results/sweep.json
@@ -215,18 +216,24 @@ def measure_overhead(count: int) -> dict[str, Any]:
     return {"runs": count, "wall_s": wall, "simulate_s": sim, "overhead_s": wall - sim}
 
 
-def measure_cli(repeats: int) -> dict[str, Any]:
+def measure_cli(repeats: int, against: Path | None = None) -> dict[str, Any]:
     """``coopctrl run fig2 --out DIR`` in a fresh process each time, with figures and with
     ``--no-figures``, interleaved, in a path store of its own: the first command checks
-    the path (cold), the others read it (warm); and what the import costs."""
-    walls: dict[str, list[float]] = {"figures": [], "no_figures": []}
+    the path (cold), the others read it (warm); and what the import costs. ``against``,
+    another checkout, runs the same command (figures on) between them, for the ratio."""
+    walls: dict[str, list[float]] = {"figures": [], "no_figures": [], "against": []}
     with tempfile.TemporaryDirectory(prefix="coopctrl-cli-") as out:
         env = {**ENV, "COOPCTRL_CACHE": str(Path(out) / "store")}
         command = [sys.executable, "-m", "coopctrl", "run", "fig2", "--out", out, "--quiet"]
+        other = {**env, "PYTHONPATH": str(against)} if against else None
         cold = _wall(command, env)
+        if other:
+            _wall(command, other)  # its own first, path checking, command
         for _ in range(repeats):
             walls["figures"].append(_wall(command, env))
             walls["no_figures"].append(_wall([*command, "--no-figures"], env))
+            if other:
+                walls["against"].append(_wall(command, other))
         imports = subprocess.run(
             [sys.executable, "-X", "importtime", "-c", "import coopctrl.cli, coopctrl.experiment"],
             env=ENV,
@@ -234,7 +241,7 @@ def measure_cli(repeats: int) -> dict[str, Any]:
             text=True,
             check=True,
         ).stderr
-    return {
+    result = {
         "cold_wall_s": cold,
         "wall_s": walls["figures"],
         "median_wall_s": statistics.median(walls["figures"]),
@@ -242,6 +249,12 @@ def measure_cli(repeats: int) -> dict[str, Any]:
         "median_no_figures_wall_s": statistics.median(walls["no_figures"]),
         **_import_cost(imports),
     }
+    if other:
+        median = statistics.median(walls["against"])
+        result["against"] = {"checkout": str(against), "wall_s": walls["against"]}
+        result["against"] |= {"median_wall_s": median}
+        result["median_over_against"] = result["median_wall_s"] / median
+    return result
 
 
 def _wall(command: list[str], env: dict[str, str]) -> float:
@@ -276,6 +289,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--backend-until", type=float, default=1.0, help="[s] each backend run's length"
     )
     parser.add_argument("--overhead-runs", type=int, default=8)
+    parser.add_argument(
+        "--cli-against",
+        type=Path,
+        help="another checkout (its core built in place, e.g. a git worktree with the"
+        " .so copied in): its coopctrl run fig2 is timed interleaved with this one's",
+    )
     parser.add_argument("--save", type=Path, help="write the results to this JSON file")
     args = parser.parse_args(argv)
     wanted = [name for name in args.only.split(",") if name]
@@ -287,7 +306,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "backends": lambda: measure_backends(args.backend_until),
         "montecarlo": lambda: measure_monte_carlo(args.jobs),
         "overhead": lambda: measure_overhead(args.overhead_runs),
-        "cli": lambda: measure_cli(args.repeats),
+        "cli": lambda: measure_cli(args.repeats, args.cli_against),
     }
     results: dict[str, Any] = {"benchmark": "sweep", "machine": machine(), "targets": TARGETS}
     if args.save and args.save.exists():  # measurements not taken now keep their record
