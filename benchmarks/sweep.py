@@ -226,14 +226,16 @@ def measure_cli(repeats: int, against: Path | None = None) -> dict[str, Any]:
         env = {**ENV, "COOPCTRL_CACHE": str(Path(out) / "store")}
         command = [sys.executable, "-m", "coopctrl", "run", "fig2", "--out", out, "--quiet"]
         other = {**env, "PYTHONPATH": str(against)} if against else None
-        cold = _wall(command, env)
+        if other and _imported(env, out) == _imported(other, out):
+            raise SystemExit(f"--cli-against {against} imports this checkout's coopctrl")
+        cold = _wall(command, env, out)
         if other:
-            _wall(command, other)  # its own first, path checking, command
+            _wall(command, other, out)  # its own first, path checking, command
         for _ in range(repeats):
-            walls["figures"].append(_wall(command, env))
-            walls["no_figures"].append(_wall([*command, "--no-figures"], env))
+            walls["figures"].append(_wall(command, env, out))
+            walls["no_figures"].append(_wall([*command, "--no-figures"], env, out))
             if other:
-                walls["against"].append(_wall(command, other))
+                walls["against"].append(_wall(command, other, out))
         imports = subprocess.run(
             [sys.executable, "-X", "importtime", "-c", "import coopctrl.cli, coopctrl.experiment"],
             env=ENV,
@@ -257,10 +259,21 @@ def measure_cli(repeats: int, against: Path | None = None) -> dict[str, Any]:
     return result
 
 
-def _wall(command: list[str], env: dict[str, str]) -> float:
+def _wall(command: list[str], env: dict[str, str], folder: str) -> float:
+    """Wall time [s] of ``command`` started in ``folder``: ``python -m`` puts its working
+    folder first on the path, so a command started in a checkout imports that checkout."""
     start = _ns()
-    subprocess.run(command, env=env, check=True, capture_output=True)
+    subprocess.run(command, env=env, check=True, capture_output=True, cwd=folder)
     return (_ns() - start) * 1e-9
+
+
+def _imported(env: dict[str, str], folder: str) -> str:
+    """The coopctrl package a command with ``env`` started in ``folder`` imports."""
+    code = "import coopctrl; print(coopctrl.__file__)"
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, cwd=folder, capture_output=True, text=True
+    )
+    return done.stdout.strip()
 
 
 def _import_cost(report: str) -> dict[str, Any]:
