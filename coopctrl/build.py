@@ -159,7 +159,10 @@ class BuildCache:
         store = self.store
 
         def stored() -> PathReport:
-            key = store.key(motion, system)
+            try:
+                key = store.key(motion, system)
+            except OSError:  # the package's files unreadable: the store only saves time
+                return compute()
             report = store.load(key)
             if report is None:
                 report = compute()

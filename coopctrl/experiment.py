@@ -99,17 +99,7 @@ def execute(
         built = system
     else:
         built = cache.system(scenario) if cache is not None else system_from_scenario(scenario)
-    substeps = getattr(plant, "substeps", 1) if plant is not None else scenario.plant_substeps
-    budget.check(
-        sizes.loop(
-            sizes.periods(length, scenario.control_period),
-            int(substeps),
-            built.leader.nv,
-            built.follower.nv,
-            built.task.dim,
-            len(scenario.estimate.parameters),
-        )
-    )
+    _check_loop_size(scenario, built, plant, length, budget)
     run = build_run(scenario, controller, system=built, plant=plant, budget=budget, cache=cache)
     eq34 = _check_eq34(run) if CONTROLLERS[controller][1] and plant is None else ""
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
@@ -134,6 +124,22 @@ def execute(
         writer, info, metrics, signals, trajectory=trajectory, figures=figures, drawer=drawer
     )
     return RunResult(metrics, signals, folder, diverged, message, log.engine)
+
+
+def _check_loop_size(scenario, system, plant, length: float, budget: Budget) -> None:
+    """The run's log and loop fit the budget (:func:`coopctrl.budget.loop`), before any
+    is allocated."""
+    substeps = getattr(plant, "substeps", 1) if plant is not None else scenario.plant_substeps
+    budget.check(
+        sizes.loop(
+            sizes.periods(length, scenario.control_period),
+            int(substeps),
+            system.leader.nv,
+            system.follower.nv,
+            system.task.dim,
+            len(scenario.estimate.parameters),
+        )
+    )
 
 
 def _write(

@@ -9,10 +9,11 @@ command writes the trajectory.
 
 The protocol is one exchange over the process's standard streams: the command sends one
 pickled ``(folder, signals, info)``, the worker answers one JSON line, ``{"paths":
-[...]}`` or ``{"error": "..."}``, and exits. A worker that fails to start, dies or
-reports an error costs only time: :meth:`FigureWorker.draw` then draws the figures in
-the command's own process, so that a genuine plotting error is raised there, with its
-traceback.
+[...]}`` or ``{"error": "..."}``, and exits; both within DRAW_TIMEOUT. A worker that
+fails to start, dies, hangs or reports an error costs time (at most DRAW_TIMEOUT), not
+figures: :meth:`FigureWorker.draw` then draws them in the command's own process (with a
+warning, unless the worker reported a plotting error, which is then raised there with
+its traceback).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from typing import Any
 
 #: How long [s] a worker may take to draw a run's pages before the command draws them.
 DRAW_TIMEOUT = 60.0
+#: The worker's command line (started in _HOME).
+COMMAND = (sys.executable, "-m", "coopctrl.figureworker")
 #: Signals larger than this [bytes] are drawn in the command's process: a copy in the
 #: worker would double the memory the run's budget (:mod:`coopctrl.budget`) allowed.
 COPY_LIMIT = 256 * 2**20
@@ -49,7 +52,7 @@ class FigureWorker:
         self._process: subprocess.Popen | None = None
         try:
             self._process = subprocess.Popen(
-                [sys.executable, "-m", "coopctrl.figureworker"],
+                list(COMMAND),
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
@@ -77,6 +80,8 @@ class FigureWorker:
         return paths
 
     def _ask(self, folder: Path, signals: dict, info: dict[str, Any]) -> list[Path] | None:
+        """Hand the run to the worker and wait for its answer, at most DRAW_TIMEOUT for
+        both; the paths it drew, or None (and :attr:`fallback` says why)."""
         process, self._process = self._process, None
         if process is None:
             self.fallback = self.fallback or "the figure worker was ended before the run"
@@ -87,21 +92,25 @@ class FigureWorker:
             self.fallback = f"the run's signals ({size / 2**20:.0f} MiB) stay in this process"
             return None
         try:
-            pickle.dump((str(folder), signals, info), process.stdin, pickle.HIGHEST_PROTOCOL)
-            process.stdin.close()
-            process.wait(DRAW_TIMEOUT)
-            answer = json.loads(process.stdout.read() or b"{}")
-        except (OSError, ValueError, subprocess.TimeoutExpired) as error:
+            message = pickle.dumps((str(folder), signals, info), pickle.HIGHEST_PROTOCOL)
+            output, _ = process.communicate(message, timeout=DRAW_TIMEOUT)
+            answer = json.loads(output or b"{}")
+        except subprocess.TimeoutExpired:
+            _end(process)
+            self.fallback = f"the figure worker did not answer within {DRAW_TIMEOUT:g} s"
+            return None
+        except Exception as error:  # a pipe closed early, an answer cut short, a pickle
             _end(process)
             self.fallback = f"the figure worker failed ({type(error).__name__}: {error})"
             return None
         except BaseException:  # Ctrl-C while it draws: it must not outlive the command
             _end(process)
             raise
-        if "paths" not in answer:
+        if not isinstance(answer, dict) or "paths" not in answer:
+            error = answer.get("error") if isinstance(answer, dict) else None
             self.fallback = (
-                f"the worker answered: {answer['error']}"
-                if "error" in answer
+                f"the worker answered: {error}"
+                if error
                 else f"the figure worker exited without an answer (status {process.returncode})"
             )
             return None
@@ -116,10 +125,12 @@ class FigureWorker:
 
 
 def _end(process: subprocess.Popen) -> None:
-    for stream in (process.stdin, process.stdout):
-        with contextlib.suppress(OSError):
-            stream.close()
+    """Kill the worker (if it still runs), close its pipes and reap it."""
     process.kill()
+    for stream in (process.stdin, process.stdout):
+        if stream is not None:
+            with contextlib.suppress(OSError, ValueError):
+                stream.close()
     process.wait()
 
 

@@ -3,15 +3,16 @@
 The path check (:mod:`coopctrl.pathcheck`) solves both arms' inverse kinematics along
 the whole motion: 0.3-0.4 s of a 2 s ``coopctrl run fig2``. Its result depends only on
 the motion (:func:`~coopctrl.build.motion_digest`: the arms, object, sensor, references
-and duration), the arms' models as built and the code that checks. A
+and duration), the arms' models as built, and the code that checks and the libraries it
+runs on. A
 :class:`PathStore` keeps each passed check's :class:`~coopctrl.pathcheck.PathReport` in
 a JSON file named by a SHA-256 key of all three:
 
 - the motion digest of the scenario;
 - the Pinocchio models of both arms (their serialisation: what the URDFs contain, not
   their names), the task space and the frame ids the check reads;
-- the installed coopctrl: the size and modification time of each file of the package,
-  so that an edited checkout checks again.
+- the installed coopctrl (the size and modification time of each file of the package,
+  so that an edited checkout checks again), Python, Pinocchio and numpy (their versions).
 
 A failed check is never kept (it is run again and raises again). A file that cannot be
 read or parsed is treated as missing; files are written whole (a temporary file, then a
@@ -32,6 +33,8 @@ import contextlib
 import hashlib
 import json
 import os
+import stat as stat_module
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -61,14 +64,16 @@ class PathStore:
         """The store of ``$COOPCTRL_CACHE`` (or the user's cache folder); None when off."""
         value = os.environ.get(ENVIRONMENT)
         if value is not None:
-            return None if value.strip().lower() in _OFF else cls(Path(value).expanduser())
+            if value.strip().lower() in _OFF:
+                return None
+            return cls(Path(value).expanduser().absolute())
         base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
         return cls(Path(base) / "coopctrl")
 
     def key(self, motion: str, system: TwoArmSystem) -> str:
         """The file name of a check: the motion digest, the models as built, the code."""
         digest = hashlib.sha256()
-        for part in (str(_FORMAT), motion, system.task.name, _code_stamp()):
+        for part in (str(_FORMAT), motion, system.task.name, _code_stamp(), _versions()):
             digest.update(part.encode())
         for arm in (system.leader, system.follower):
             digest.update(arm.model.saveToString().encode())
@@ -96,8 +101,8 @@ class PathStore:
         except OSError:
             return
         try:
-            os.fchmod(handle, 0o644)  # mkstemp's 0600 would hide it from a shared folder
             with os.fdopen(handle, "w") as stream:
+                os.fchmod(stream.fileno(), 0o644)  # mkstemp's 0600 hides it from a shared folder
                 json.dump(report.as_dict(), stream)
             os.replace(temporary, folder / f"{key}.json")
         except OSError:
@@ -145,10 +150,24 @@ def _number(value: object) -> bool:
 
 
 def _code_stamp() -> str:
-    """Size and modification time of each file of the installed package."""
+    """Size and modification time of each file of the installed package (an editor's
+    lock file or a file removed meanwhile is left out, not an error)."""
     entries = []
     for path in sorted(_PACKAGE.rglob("*")):
-        if path.suffix in (".py", ".so", ".toml", ".urdf") and "__pycache__" not in path.parts:
+        if path.suffix not in (".py", ".so", ".toml", ".urdf") or "__pycache__" in path.parts:
+            continue
+        try:
             stat = path.stat()
+        except OSError:
+            continue
+        if stat_module.S_ISREG(stat.st_mode):
             entries.append(f"{path.relative_to(_PACKAGE)}:{stat.st_size}:{stat.st_mtime_ns}")
     return "\n".join(entries)
+
+
+def _versions() -> str:
+    """Python's, Pinocchio's and numpy's versions: the IK's results depend on them too."""
+    import numpy
+    import pinocchio
+
+    return f"{sys.version} {pinocchio.__version__} {numpy.__version__}"

@@ -19,7 +19,6 @@ missing or does not match its files. JSON is strict everywhere: no NaN or Infini
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -83,6 +82,19 @@ def ensure_writable(folder: Path) -> None:
             f"cannot write into '{folder}': {error.strerror or error}{_under_a_file(folder)}",
             value=str(folder),
         ) from None
+
+
+def _probe(folder: Path) -> None:
+    """:func:`ensure_writable` without making ``folder``: where it is missing, its nearest
+    existing parent must be a folder this process may write into."""
+    if folder.is_dir():
+        ensure_writable(folder)  # writes and removes a probe file, makes no folder
+        return
+    existing = next((path for path in (folder, *folder.parents) if path.exists()), None)
+    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        file = _under_a_file(folder)
+        detail = f"it cannot be made{file}" if file else f"'{existing}' is not writable"
+        raise OutputError(f"cannot write into '{folder}': {detail}", value=str(folder))
 
 
 def _under_a_file(path: Path) -> str:
@@ -265,23 +277,14 @@ class RunWriter:
     def check(self) -> None:
         """Before a run: the target can be written and replaced (it is a run folder or new).
 
-        The folders made to prove it are removed again, so that a run refused after the
-        check (a bad value, a missing core) leaves nothing behind; the block makes them.
+        Makes no folder (a run refused after the check leaves nothing behind): a missing
+        parent is proved writable at the nearest folder that exists; the block makes it.
         """
-        self._prove(keep=False)
-
-    def _prove(self, keep: bool) -> None:
         self.target = Path(self.target)
-        parent = self.target.parent
-        made = (
-            [] if keep else [folder for folder in (parent, *parent.parents) if not folder.exists()]
-        )
-        try:
-            ensure_writable(parent)
-        finally:
-            for folder in made:  # the deepest first; one another writer filled stays
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
+        _probe(self.target.parent)
+        self._check_replaceable()
+
+    def _check_replaceable(self) -> None:
         if not _is_replaceable(self.target):
             raise OutputError(
                 f"'{self.target}' exists and is not a coopctrl run folder; refusing to replace it",
@@ -289,7 +292,9 @@ class RunWriter:
             )
 
     def __enter__(self) -> RunWriter:
-        self._prove(keep=True)
+        self.target = Path(self.target)
+        ensure_writable(self.target.parent)
+        self._check_replaceable()
         clean_leftovers(self.target)
         name = f".{self.target.name}.partial.{_HOST}.{os.getpid()}.{secrets.token_hex(6)}"
         self.staging = self.target.parent / name

@@ -235,26 +235,34 @@ def test_arms_readme_table_is_the_committed_run(capsys):
         assert cases[label]["mass_relative_error_final"] <= arms.MASS_TOLERANCE, label
 
 
-def test_the_noise_limit_is_a_lower_bound_that_scales_with_the_noise():
-    """benchmarks/noise_limit.py: the Cramér-Rao bound of the noise cases lies below
-    every error extended reaches under that noise, and doubling the noise doubles it."""
+def test_the_noise_limit_is_the_covariance_of_the_efficient_estimator():
+    """benchmarks/noise_limit.py: along a logged fig2 run, weighted least squares on
+    simulated readings y_k = W_k theta - J_k^T n_k (efficient for this linear model) has
+    the covariance I^-1 of the bound; and the noise cases parse into Sigma."""
     limit = _module("noise_limit")
     from coopctrl.build import build_run
     from coopctrl.experiment import execute
     from coopctrl.scenario import load_scenario
 
-    result = limit.measure("fig2", 0.5)
-    for p in result["parameters"].values():
-        assert 0 < p["bound_relative_std"] < min(p["noisy_relative_errors"])
     scenario = load_scenario("fig2", ["duration=0.5"])
     with pytest.warns(UserWarning):
         run = build_run(scenario, "extended")
         signals = execute(scenario, "extended", figures=False).signals
     labels = run.controller.system.task.wrench_labels
-    once = limit.noise_variances(limit.NOISE, labels)
-    twice = limit.noise_variances(
-        ["uncertainty.force_noise=0.06", "uncertainty.torque_noise=0.006"], labels
-    )
-    bound = np.linalg.inv(limit.fisher_information(run, signals, once))
-    doubled = np.linalg.inv(limit.fisher_information(run, signals, twice))
-    np.testing.assert_allclose(doubled, 4.0 * bound, rtol=1e-9)
+    variances = limit.noise_variances(limit.NOISE, labels)
+    np.testing.assert_array_equal(variances, [0.03**2, 0.03**2, 0.003**2])
+    rows, jacobians = limit.regression_rows(run, signals)
+    bound = np.linalg.inv(limit.fisher_information(rows, jacobians, variances))
+    rng = np.random.default_rng(7)
+    draws = 400
+    weights = [np.linalg.inv(J.T.dot(variances[:, None] * J)) for J in jacobians]
+    estimates = np.zeros((draws, len(bound)))
+    for d in range(draws):
+        score = sum(
+            W.T.dot(C.dot(-J.T.dot(rng.normal(0.0, np.sqrt(variances)))))
+            for W, J, C in zip(rows, jacobians, weights, strict=True)
+        )
+        estimates[d] = bound.dot(score)  # the estimate's error from the truth
+    empirical = np.cov(estimates.T)
+    # 400 draws: a standard deviation within about 7 %, here 15 % allowed.
+    np.testing.assert_allclose(np.sqrt(np.diag(empirical)), np.sqrt(np.diag(bound)), rtol=0.15)

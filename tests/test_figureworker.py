@@ -3,6 +3,8 @@ and a worker that is gone or fails costs time, never figures or an error's truth
 
 from __future__ import annotations
 
+import sys
+import time
 import warnings
 
 import pytest
@@ -76,3 +78,27 @@ def test_signals_too_large_to_copy_are_drawn_here_without_a_warning(record, tmp_
         drawn = worker.draw(tmp_path, record.signals, record.info)
         assert "stay in this process" in worker.fallback
     assert len(drawn) == 2
+
+
+@pytest.mark.parametrize(
+    ("worker", "reason"),
+    [
+        ("import time; time.sleep(60)", "did not answer within 1 s"),  # hung: never reads
+        ("import sys; sys.stdin.buffer.read(); print('no json')", "failed (JSONDecodeError"),
+        ("raise SystemExit(3)", "exited without an answer (status 3)"),  # gone before the end
+    ],
+    ids=["hung", "garbled", "gone"],
+)
+def test_a_worker_that_hangs_or_garbles_costs_at_most_the_timeout(
+    record, tmp_path, monkeypatch, worker, reason
+):
+    monkeypatch.setattr("coopctrl.figureworker.COMMAND", (sys.executable, "-c", worker))
+    monkeypatch.setattr("coopctrl.figureworker.DRAW_TIMEOUT", 1.0)
+    start = time.perf_counter()
+    with FigureWorker() as worker_, pytest.warns(UserWarning, match="drawing the figures in"):
+        if "SystemExit" in worker:
+            time.sleep(0.5)  # let it exit first
+        drawn = worker_.draw(tmp_path, record.signals, record.info)
+    assert reason in worker_.fallback
+    assert len(drawn) == 2
+    assert time.perf_counter() - start < 20

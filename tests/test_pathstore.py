@@ -47,6 +47,10 @@ def test_the_key_follows_the_motion_the_models_and_the_code(monkeypatch, tmp_pat
     longer = system.copy()
     longer.follower.model.lowerPositionLimit[0] -= 0.1  # what a changed URDF would give
     assert store.key(motion_digest(scenario), longer) != key
+    for change in ("path_check.spacing=0.02", "sensor.stiffness=[3000, 3000, 300]"):
+        assert store.key(motion_digest(load_scenario("fig2", [change])), system) != key
+    guess = load_scenario("fig2", ["system.leader_guess=[-0.4, 1.0, -0.5]"])
+    assert store.key(motion_digest(guess), system) != key
     assert store.key(motion_digest(load_scenario("fig2", ["object.mass=35"])), system) == key
     monkeypatch.setattr(pathstore, "_code_stamp", lambda: "an edited checkout")
     assert store.key(motion_digest(scenario), system) != key
