@@ -30,6 +30,7 @@ after an hour.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -149,9 +150,11 @@ def _number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
 
 
+@functools.cache
 def _code_stamp() -> str:
     """Size and modification time of each file of the installed package (an editor's
-    lock file or a file removed meanwhile is left out, not an error)."""
+    lock file or a file removed meanwhile is left out, not an error), once a process:
+    the code a process runs is the code it imported."""
     entries = []
     for path in sorted(_PACKAGE.rglob("*")):
         if path.suffix not in (".py", ".so", ".toml", ".urdf") or "__pycache__" in path.parts:
@@ -165,6 +168,7 @@ def _code_stamp() -> str:
     return "\n".join(entries)
 
 
+@functools.cache
 def _versions() -> str:
     """Python's, Pinocchio's and numpy's versions: the IK's results depend on them too."""
     import numpy

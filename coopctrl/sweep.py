@@ -56,8 +56,8 @@ _ORDER = ("id", "label", "case", "scenario", "controller", "draw", "repetition",
 _ORDER_TAIL = ("status", "reason", "engine", *TIMING_COLUMNS)
 #: One per worker process and path store: systems and path checks shared between its
 #: runs (passed path checks kept on disk for other workers and reruns when the sweep
-#: was given a store, :mod:`coopctrl.pathstore`), by the store's folder.
-_CACHES: dict[str | None, BuildCache] = {}
+#: was given a store, :mod:`coopctrl.pathstore`).
+_CACHES: dict[PathStore | None, BuildCache] = {}
 
 
 def run_sweep(
@@ -133,14 +133,14 @@ def _task(
         "folder": str(out / RUNS / run.id),
         "trajectory": trajectories,
         "figures": figures,
-        "store": None if store is None else str(store.folder),
+        "store": store,
     }
 
 
-def _cache(store: str | None) -> BuildCache:
-    """This worker's cache for the path store ``store`` (a folder, or None)."""
+def _cache(store: PathStore | None) -> BuildCache:
+    """This worker's cache for the path store ``store`` (or none)."""
     if store not in _CACHES:
-        _CACHES[store] = BuildCache(store=None if store is None else PathStore(store))
+        _CACHES[store] = BuildCache(store=store)
     return _CACHES[store]
 
 
