@@ -37,7 +37,6 @@ from _common import InterfacePlant
 from coopctrl.build import build_run
 from coopctrl.control import CooperativeController
 from coopctrl.control.adaptive import AdaptiveLaw
-from coopctrl.control.robust import robust_bound, robust_control
 from coopctrl.progress import Progress
 from coopctrl.scenario import load_scenario
 from coopctrl.simulate import simulate
@@ -52,11 +51,12 @@ class PythonLaw(AdaptiveLaw):
 
 
 class PythonRobust(CooperativeController):
-    """Eq 31-33 in Python."""
+    """Eq 31-33 written again in Python."""
 
     def robust_term(self, arm, mu, X, Y):
         gains = self.robust_leader if arm == "leader" else self.robust_follower
-        return robust_control(gains, mu, robust_bound(gains, X, Y))
+        rho = gains.b1 + gains.b2 * np.linalg.norm(X) + gains.b3 * np.linalg.norm(Y)
+        return (-rho / max(np.linalg.norm(mu), gains.eps)) * mu
 
 
 class PythonStep(CooperativeController):

@@ -100,3 +100,24 @@ def arm_model(model: pin.Model, frames: Sequence[int]):
         np.asarray(model.gravity.linear, dtype=float),
         described,
     )
+
+
+class ArmTwin:
+    """The core's twin of one :class:`~coopctrl.model.Arm`, kept current: rebuilt when the
+    arm's model is another or :attr:`Arm.revision` moved (new inertias or gravity).
+
+    What the laws' default methods (:mod:`coopctrl.control`) hand to the core's single
+    laws (``_loop.leader_torque``, ``_loop.FollowerLaw``).
+    """
+
+    def __init__(self) -> None:
+        self._model: pin.Model | None = None
+        self._revision = -1
+        self._twin = None
+
+    def of(self, arm) -> core.ArmModel:
+        """The twin of ``arm`` (with its tool frame as frame 0)."""
+        if arm.model is not self._model or arm.revision != self._revision:
+            self._twin = arm_model(arm.model, [arm.tool_frame_id])
+            self._model, self._revision = arm.model, arm.revision
+        return self._twin

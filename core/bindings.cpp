@@ -575,6 +575,64 @@ namespace coopctrl
           out[k] = counts[kCallNames[k]].cast<long long>();
       return out;
     }
+
+    /// ``a`` as a vector of ``n`` numbers, else std::invalid_argument naming ``what``.
+    VecX sized(const Array & a, long n, const char * what)
+    {
+      if (a.ndim() != 1 || a.size() != n)
+        throw std::invalid_argument(
+          format("%s: expected a vector of %ld numbers, got %zd", what, n, a.size()));
+      return vector_of(a);
+    }
+
+    /// ``a`` as a ``rows`` x ``columns`` matrix, else std::invalid_argument naming ``what``.
+    MatX shaped(const Array & a, long rows, long columns, const char * what)
+    {
+      if (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != columns)
+        throw std::invalid_argument(format("%s: expected a %ld x %ld matrix", what, rows, columns));
+      return rows_of(a, (int)columns, what);
+    }
+
+    /// The core's follower law (eq 18) on ``arm`` with the kinematics given, for
+    /// FollowerForceControl's methods (control/follower.py).
+    struct BoundFollower
+    {
+      ArmModel & arm;
+      FollowerLaw law;
+      long dim;
+
+      BoundFollower(
+        ArmModel & arm_, const Array & stiffness, double K_df, double K_pf, double K_p,
+        double K_d, const py::object & rest)
+      : arm(arm_), law(arm_, -1, TaskSpace{stiffness.size() == 6}), dim(stiffness.size())
+      {
+        if (dim != 3 && dim != 6)
+          throw std::invalid_argument("stiffness: expected 3 (planar) or 6 (spatial) numbers");
+        law.stiffness = vector_of(stiffness);
+        law.compliance = law.stiffness.cwiseInverse();
+        law.K_df = K_df;
+        law.K_pf = K_pf;
+        law.posture_K_p = K_p;
+        law.posture_K_d = K_d;
+        if (law.redundant)
+        {
+          if (rest.is_none())
+            throw std::invalid_argument("rest: a redundant follower needs q_rest");
+          law.rest = sized(rest.cast<Array>(), arm.nv(), "rest");
+        }
+      }
+
+      void set_kinematics(
+        const Array & q, const Array & J, const Array & J_inv, const Array & J_dot,
+        const py::object & null)
+      {
+        const long n = arm.nv();
+        const MatX N = null.is_none() ? MatX() : shaped(null.cast<Array>(), n, n, "null");
+        law.set_kinematics(
+          sized(q, arm.nq(), "q"), shaped(J, dim, n, "J"), shaped(J_inv, n, dim, "J_inv"),
+          shaped(J_dot, dim, n, "J_dot"), null.is_none() ? nullptr : &N);
+      }
+    };
   } // namespace
 } // namespace coopctrl
 
@@ -657,6 +715,89 @@ PYBIND11_MODULE(_loop, m)
         arm.frame_jacobian(frame, J);
         return py::make_tuple(matrix_of(M.toHomogeneousMatrix()), matrix_of(J));
       });
+  // The laws one at a time, for the Python classes' default methods (control/*.py): the
+  // equations are the core's, written once.
+  m.def(
+    "leader_torque",
+    [](ArmModel & arm, double K_db, double K_pb, const Array & q, const Array & v,
+       const Array & qdd_d, const Array & E, const Array & E_dot, const Array & U) {
+      const long n = arm.nv();
+      LeaderLaw law{arm, K_db, K_pb, VecX()};
+      VecX tau;
+      law.torque(
+        sized(q, arm.nq(), "q"), sized(v, n, "v"), sized(qdd_d, n, "qdd_d"), sized(E, n, "E"),
+        sized(E_dot, n, "E_dot"), sized(U, n, "U"), tau);
+      return array_of(tau);
+    },
+    py::arg("arm"), py::arg("K_db"), py::arg("K_pb"), py::arg("q"), py::arg("v"),
+    py::arg("qdd_d"), py::arg("E"), py::arg("E_dot"), py::arg("U"),
+    "tau_b of eq 7 (core/leader_law.hpp) on the twin ``arm`` of the nominal leader");
+  py::class_<BoundFollower>(m, "FollowerLaw")
+    .def(
+      py::init<ArmModel &, const Array &, double, double, double, double, const py::object &>(),
+      py::arg("arm"), py::arg("stiffness"), py::arg("K_df"), py::arg("K_pf"), py::arg("K_p"),
+      py::arg("K_d"), py::arg("rest"), py::keep_alive<1, 2>())
+    .def(
+      "set_kinematics", &BoundFollower::set_kinematics, py::arg("q"), py::arg("J"),
+      py::arg("J_inv"), py::arg("J_dot"), py::arg("null") = py::none())
+    .def(
+      "joint_acceleration",
+      [](BoundFollower & f, const Array & force_acc, const Array & wrench_rate, const Array & v) {
+        VecX beta;
+        f.law.joint_acceleration(
+          sized(force_acc, f.dim, "force_acc"), sized(wrench_rate, f.dim, "wrench_rate"),
+          sized(v, f.arm.nv(), "v"), beta);
+        return array_of(beta);
+      },
+      py::arg("force_acc"), py::arg("wrench_rate"), py::arg("v"),
+      "beta of eq 18 (core/follower_law.hpp) at the kinematics set")
+    .def(
+      "torque",
+      [](BoundFollower & f, const Array & q, const Array & v, const Array & wrench,
+         const Array & wrench_rate, const Array & force_acc_d, const Array & E_f,
+         const Array & E_f_dot, const Array & U) {
+        const long m = f.dim;
+        VecX tau;
+        f.law.torque(
+          sized(q, f.arm.nq(), "q"), sized(v, f.arm.nv(), "v"), sized(wrench, m, "wrench"),
+          sized(wrench_rate, m, "wrench_rate"), sized(force_acc_d, m, "force_acc_d"),
+          sized(E_f, m, "E_f"), sized(E_f_dot, m, "E_f_dot"), sized(U, m, "U"), tau);
+        return array_of(tau);
+      },
+      py::arg("q"), py::arg("v"), py::arg("wrench"), py::arg("wrench_rate"),
+      py::arg("force_acc_d"), py::arg("E_f"), py::arg("E_f_dot"), py::arg("U"),
+      "tau_a of eq 18 (core/follower_law.hpp) at the kinematics set");
+  m.def(
+    "robust_term",
+    [](double eps, double b1, double b2, double b3, const Array & mu, const Array & X,
+       const Array & Y) {
+      const RobustGains gains{eps, b1, b2, b3};
+      VecX U;
+      gains.control(
+        sized(mu, mu.size(), "mu"), sized(X, mu.size(), "X"), sized(Y, mu.size(), "Y"), U);
+      return array_of(U);
+    },
+    py::arg("eps"), py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("mu"), py::arg("X"),
+    py::arg("Y"), "U of eq 31 with rho of eq 33 (core/robust.hpp) for one arm");
+  m.def(
+    "robust_bound",
+    [](double b1, double b2, double b3, const Array & X, const Array & Y) {
+      const RobustGains gains{1.0, b1, b2, b3};
+      return gains.bound(vector_of(X), sized(Y, X.size(), "Y"));
+    },
+    py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("X"), py::arg("Y"),
+    "rho of eq 33 (core/robust.hpp) for one arm's error X and its rate Y");
+  m.def(
+    "adaptive_step",
+    [](const Array & estimate, const Array & rates, const Array & projected, double dt) {
+      AdaptiveLaw law;
+      law.estimate = vector_of(estimate);
+      law.rates = sized(rates, estimate.size(), "rates");
+      law.advance(sized(projected, estimate.size(), "projected"), dt);
+      return array_of(law.estimate);
+    },
+    py::arg("estimate"), py::arg("rates"), py::arg("projected"), py::arg("dt"),
+    "Phat after one Euler step of eq 29 (core/adaptive.hpp) for a known W^T mu");
   m.def(
     "eq34",
     [](ArmModel & true_leader, ArmModel & nominal_leader, ArmModel & true_follower,

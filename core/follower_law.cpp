@@ -21,6 +21,20 @@ namespace coopctrl
       null = MatX::Identity(arm.nv(), arm.nv()) - J_inv * J;
   }
 
+  void FollowerLaw::set_kinematics(
+    const VecX & q, const MatX & J_, const MatX & J_inv_, const MatX & J_dot_,
+    const MatX * null_)
+  {
+    q_ = q;
+    J = J_;
+    J_inv = J_inv_;
+    J_dot = J_dot_;
+    if (null_ != nullptr)
+      null = *null_;
+    else if (redundant)
+      null = MatX::Identity(arm.nv(), arm.nv()) - J_inv * J;
+  }
+
   void FollowerLaw::joint_acceleration(
     const VecX & force_acc, const VecX & wrench_rate, const VecX & v, VecX & beta)
   {

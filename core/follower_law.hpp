@@ -35,6 +35,11 @@ namespace coopctrl
 
     /// J_a, its inverse and Jdot_a at (q, v).
     void kinematics(const VecX & q, const VecX & v);
+    /// The kinematics at ``q`` given instead (a caller that computed them): N = ``null``,
+    /// or I - J^+ J of the given ones when ``null`` is null (redundant arms).
+    void set_kinematics(
+      const VecX & q, const MatX & J, const MatX & J_inv, const MatX & J_dot,
+      const MatX * null = nullptr);
     /// beta for Fdd_a = ``force_acc``: J^-1 (K_pp^-1 force_acc - Jdot J^-1 K_pp^-1 Fd_a),
     /// and for a redundant arm the terms of the header, into ``beta``.
     void joint_acceleration(

@@ -11,17 +11,21 @@ The readable statement of one control period, as ``CooperativeController.step`` 
     tau += W (Phat - Pbar); Phat <- Phat - T Gamma^-1 W^T mu               (eq 24, 29)
 
 and ``extended``'s four terms (coopctrl.control.extended). :func:`oracle_step` works on
-a controller's public parts and calls the overridable single steps (``robust_term``,
-``LeaderPositionControl.torque``, ``FollowerForceControl.torque``, ``AdaptiveLaw.advance``)
-as the core calls them back, so oracle.py's loop drives it in place of the core.
+a controller's public parts with the single laws of oracle_laws.py; a single step that a
+subclass overrides (``robust_term``, ``LeaderPositionControl.torque``,
+``FollowerForceControl.torque``, ``AdaptiveLaw.advance``) it calls instead, as the core
+calls it back, so oracle.py's loop drives it in place of the core.
 test_oracle_control.py holds the core's single step to it term by term.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import oracle_laws as laws
 import pinocchio as pin
 
+from coopctrl.compiled import overridden
+from coopctrl.control.adaptive import AdaptiveLaw
 from coopctrl.control.cooperative import ControlOutput, CooperativeController
 from coopctrl.control.extended import (
     ExtendedController,
@@ -30,7 +34,8 @@ from coopctrl.control.extended import (
     coupling_torque,
     disturbance_gate,
 )
-from coopctrl.control.robust import robust_bound, robust_control
+from coopctrl.control.follower import FollowerForceControl
+from coopctrl.control.leader import LeaderPositionControl
 from coopctrl.plant import Measurement, check_measurement
 
 
@@ -40,6 +45,45 @@ def oracle_step(controller: CooperativeController, m: Measurement) -> ControlOut
     if isinstance(controller, ExtendedController):
         return extended_step(controller, m)
     return cooperative_step(controller, m)
+
+
+def robust(controller, arm: str, mu, X, Y):
+    """U_b2 or U_f2 (eq 31-33): the subclass's ``robust_term`` if it has one."""
+    if "robust_term" in overridden(controller, CooperativeController):
+        return controller.robust_term(arm, mu, X, Y)
+    gains = controller.robust_leader if arm == "leader" else controller.robust_follower
+    return laws.robust_term(gains, mu, X, Y)
+
+
+def leader_torque(controller, q, v, qdd_d, E, E_dot, U):
+    """tau_b of eq 7: the subclass's ``LeaderPositionControl.torque`` if it has one."""
+    if "torque" in overridden(controller.leader, LeaderPositionControl):
+        return controller.leader.torque(q, v, qdd_d, E, E_dot, U)
+    return laws.leader_torque(controller.leader, q, v, qdd_d, E, E_dot, U)
+
+
+def follower_torque(controller, *arguments):
+    """tau_a of eq 18: the subclass's ``FollowerForceControl.torque`` if it has one."""
+    if "torque" in overridden(controller.follower, FollowerForceControl):
+        return controller.follower.torque(*arguments)
+    return laws.follower_torque(controller.follower, *arguments)
+
+
+def advance(law, projected, dt: float) -> None:
+    """Eq 29's step of ``law``: the subclass's ``advance`` if it has one."""
+    if "advance" in overridden(law, AdaptiveLaw):
+        law.advance(projected, dt)
+    else:
+        law.estimate = laws.adaptive_step(law.estimate, law.rates, projected, dt)
+
+
+def follower_acceleration(controller, m: Measurement, kinematics, force_acc):
+    """beta of eq 18 at the follower's measured state (oracle_laws.joint_acceleration)."""
+    J, J_inv, J_dot = kinematics
+    return laws.joint_acceleration(
+        controller.follower, m.q_follower, J, J_inv, J_dot, force_acc, m.wrench_rate,
+        m.v_follower,
+    )  # fmt: skip
 
 
 def errors(controller, m: Measurement):
@@ -59,15 +103,15 @@ def cooperative_step(controller: CooperativeController, m: Measurement) -> Contr
     check_measurement(m)
     (q_d, qdd_d, F_d, Fdd_d), (E, E_dot, E_f, E_f_dot, mu_b, mu_f) = errors(controller, m)
     if controller.robust:
-        U_b = controller.robust_term("leader", mu_b, E, E_dot)
-        U_f = controller.robust_term("follower", mu_f, E_f, E_f_dot)
+        U_b = robust(controller, "leader", mu_b, E, E_dot)
+        U_f = robust(controller, "follower", mu_f, E_f, E_f_dot)
     else:
         U_b, U_f = np.zeros_like(E), np.zeros_like(E_f)
     J, J_inv, J_dot = controller.follower.kinematics(m.q_follower, m.v_follower)
-    tau_b = controller.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
-    tau_a = controller.follower.torque(
-        m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot, U_f,
-        J, J_inv, J_dot,
+    tau_b = leader_torque(controller, m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
+    tau_a = follower_torque(
+        controller, m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
+        U_f, J, J_inv, J_dot,
     )  # fmt: skip
     # The law replaces its estimate when it updates, so this one stays as it is now.
     law = controller.law
@@ -76,7 +120,7 @@ def cooperative_step(controller: CooperativeController, m: Measurement) -> Contr
         tau_b, tau_a, projected = adaptive_terms(
             controller, m, qdd_d, Fdd_d, mu_b, mu_f, (J, J_inv, J_dot), tau_b, tau_a
         )
-        law.advance(projected, controller.period)
+        advance(law, projected, controller.period)
     return output(tau_b, tau_a, q_d, F_d, (E, E_f), (E_dot, E_f_dot), (U_b, U_f), estimate)
 
 
@@ -95,7 +139,7 @@ def adaptive_terms(controller, m, qdd_d, Fdd_d, mu_b, mu_f, kinematics, tau_b, t
     W_f^T Hbar_a^-1 J_a^T K_pp mu_f: W itself is never formed. ``extra`` is added to the
     follower's alpha (``extended``'s contact feed-forward).
     """
-    J, J_inv, J_dot = kinematics
+    J = kinematics[0]
     parameters, system = controller.parameters, controller.system
     delta = controller.law.estimate - controller.nominal_values
     leader, follower = parameters.role_indices["leader"], parameters.role_indices["follower"]
@@ -107,9 +151,7 @@ def adaptive_terms(controller, m, qdd_d, Fdd_d, mu_b, mu_f, kinematics, tau_b, t
         inverse_mu = controller.leader.inverse_inertia(m.q_leader).dot(mu_b)
         projected[leader] = W_b.T.dot(inverse_mu)
     if len(follower):
-        alpha = controller.follower.joint_acceleration(
-            J_inv, J_dot, Fdd_d, m.wrench_rate, m.v_follower
-        )
+        alpha = follower_acceleration(controller, m, kinematics, Fdd_d)
         if extra is not None:
             alpha = alpha + extra
         W_f = parameters.regressor("follower", system.follower, m.q_follower, m.v_follower, alpha)
@@ -128,19 +170,17 @@ def extended_step(controller: ExtendedController, m: Measurement) -> ControlOutp
     gains = controller.gains
     (q_d, qdd_d, F_d, Fdd_d), (E, E_dot, E_f, E_f_dot, mu_b, mu_f) = errors(controller, m)
     robust_b, robust_f = controller.robust_leader, controller.robust_follower
-    U_b = robust_control(robust_b, mu_b, robust_bound(robust_b, E, E_dot))
-    U_f = robust_control(robust_f, mu_f, robust_bound(robust_f, E_f, E_f_dot))
+    U_b = laws.robust_term(robust_b, mu_b, E, E_dot)
+    U_f = laws.robust_term(robust_f, mu_f, E_f, E_f_dot)
     J, J_inv, J_dot = controller.follower.kinematics(m.q_follower, m.v_follower)
     _, J_c, J_c_dot = controller.system.contact_kinematics(m.q_leader, m.v_leader)
-    tau_b = controller.leader.torque(m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
+    tau_b = laws.leader_torque(controller.leader, m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
     if gains.coupling:
         tau_b = tau_b + coupling_torque(J_c, m.wrench, gains.coupling)
     # Eq 18 with term 2's acceleration added to the commanded one (one RNEA call).
     force_gains = controller.force_gains
     M = Fdd_d - force_gains.K_df * E_f_dot - force_gains.K_pf * E_f
-    beta = controller.follower.joint_acceleration(
-        J_inv, J_dot, M + U_f, m.wrench_rate, m.v_follower
-    )
+    beta = follower_acceleration(controller, m, (J, J_inv, J_dot), M + U_f)
     contact = None
     if gains.contact_feedforward:
         contact = contact_acceleration(
@@ -181,4 +221,17 @@ def extended_update(controller: ExtendedController, m, J, J_c, projected) -> Non
         else:
             projected[columns] = projected[columns] + weight * direction
         controller.gate_weights[role] = weight
-    law.advance(projected, controller.period)
+    projected_advance(law, projected, controller.period)
+
+
+def projected_advance(law, projected, dt: float) -> None:
+    """Eq 29's Euler step with term 3: projected onto the law's consistent set in Gamma's
+    metric when it leaves it (ProjectedCompositeLaw.advance)."""
+    previous = law.estimate
+    step = laws.adaptive_step(previous, law.rates, projected, dt)
+    if law.consistent is not None:
+        kept = law.consistent.project(step, previous, 1.0 / law.rates)
+        if kept is not step and not np.array_equal(kept, step):
+            law.projections += 1
+        step = kept
+    law.estimate = step

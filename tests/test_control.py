@@ -8,7 +8,7 @@ import pytest
 
 from coopctrl.build import build_run
 from coopctrl.control import RobustGains
-from coopctrl.control.robust import robust_bound, robust_control
+from coopctrl.control.robust import robust_bound, robust_term
 from coopctrl.errors import CoopCtrlError, GainError
 from coopctrl.plant import Measurement
 from coopctrl.scenario import Scenario, load_scenario
@@ -98,13 +98,15 @@ def test_adaptive_law_does_not_drift_when_errors_are_zero():
 def test_robust_term_is_continuous_at_eps():
     gains = RobustGains(eps=0.05, b1=2.0, b2=1.0, b3=0.5)
     direction = np.array([0.6, -0.8, 0.0])
-    rho = robust_bound(gains, np.ones(3), np.ones(3))
-    inside = robust_control(gains, direction * (gains.eps - 1e-12), rho)
-    outside = robust_control(gains, direction * (gains.eps + 1e-12), rho)
+    X, Y = np.ones(3), np.ones(3)
+    rho = robust_bound(gains, X, Y)
+    np.testing.assert_allclose(rho, 2.0 + np.sqrt(3.0) * 1.5, rtol=1e-15)  # eq 33
+    inside = robust_term(gains, direction * (gains.eps - 1e-12), X, Y)
+    outside = robust_term(gains, direction * (gains.eps + 1e-12), X, Y)
     np.testing.assert_allclose(inside, outside, atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(outside), rho, rtol=1e-9)
     # Inside the layer the term is linear in mu.
-    np.testing.assert_allclose(robust_control(gains, direction * 0.01, rho), -rho * direction * 0.2)
+    np.testing.assert_allclose(robust_term(gains, direction * 0.01, X, Y), -rho * direction * 0.2)
 
 
 @pytest.mark.parametrize("bad", [{"eps": 0.0, "b1": 1.0}, {"eps": 0.1, "b1": -1.0}])

@@ -21,6 +21,7 @@ import pinocchio as pin
 import pytest
 
 from coopctrl.build import Run, build_run, held_joints, system_from_scenario
+from coopctrl.control.gains import PostureGains
 from coopctrl.errors import GainError, JointLimitError, ReachabilityError, SingularityError
 from coopctrl.kinematics import solve_ik, spatial_frame_rates
 from coopctrl.model import (
@@ -656,11 +657,21 @@ def test_redundant_follower_posture_stays_in_the_null_space(panda_run: Run, seed
     )
     # Undamped here, else J J^+ != I and the null space would leak into the task.
     assert np.linalg.svd(J, compute_uv=False)[-1] > DAMPING_SIGMA
-    posture = follower.posture_acceleration(v)
-    assert np.linalg.norm(posture) > 0.1  # the posture term is active
-    np.testing.assert_allclose(J @ posture, ZERO6, atol=NULL_TOL)
     compliance = 1.0 / panda_run.plant.stiffness
     force_acc = rng.normal(0.0, 50.0, 6)  # [N/s^2, N m/s^2]
+    # N xi: what the posture gains add to the commanded joint acceleration.
+    gains = follower.posture
+    rate = 0.1 * force_acc
+    with_posture = follower.joint_acceleration(J_inv, J_dot, force_acc, rate, v)
+    follower.posture = PostureGains(K_p=0.0, K_d=0.0)
+    try:
+        posture = with_posture - follower.joint_acceleration(J_inv, J_dot, force_acc, rate, v)
+    finally:
+        follower.posture = gains
+    assert np.linalg.norm(posture) > 0.1  # the posture term is active
+    np.testing.assert_allclose(J @ posture, ZERO6, atol=NULL_TOL)
+    xi = -gains.K_p * (q - follower.rest) - gains.K_d * v
+    np.testing.assert_allclose(posture, follower.null @ xi, rtol=1e-9, atol=1e-12)
     # The contact at rest: Fd_a = K_pp J qd_a. Then the task acceleration is commanded.
     wrench_rate = panda_run.plant.stiffness * (J @ v)
     qdd = follower.joint_acceleration(J_inv, J_dot, force_acc, wrench_rate, v)

@@ -4,7 +4,8 @@
     Phat' = -Gamma^-1 W^T (2Y + CX)                                           (eq 29)
 
 Gamma^-1 is diagonal, one update rate per parameter (the paper's "adaptive gains").
-The controller integrates the law with explicit Euler at its own sample rate.
+The controller integrates the law with explicit Euler at its own sample rate; the step is
+the core's (core/adaptive.hpp), its Python statement the oracle (tests/oracle_laws.py).
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import DimensionError, GainError
+from .. import twins
+from ..errors import CoopCtrlError, DimensionError, GainError
 
 
 class AdaptiveLaw:
@@ -34,21 +36,21 @@ class AdaptiveLaw:
         """Back to the initial estimate."""
         self.estimate = self.initial.copy()
 
-    def rate(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        """Phat' = -Gamma^-1 W^T mu (eq 29)."""
-        return -self.rates * W.T.dot(mu)
-
     def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
         """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""
         return self.advance(W.T.dot(mu), dt)
 
     def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
-        """:meth:`update` for a known W^T mu (``projected``), without W itself.
+        """:meth:`update` for a known W^T mu (``projected``), without W itself: the core's
+        Euler step of eq 29 (core/adaptive.hpp).
 
         The estimate is replaced, never changed in place, so an earlier one stays valid.
-        The core integrates eq 29 itself (core/adaptive); a subclass that overrides this
-        method is called back by the core's controller each period (in a run's loop and in
-        :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat.
+        The core's controller integrates eq 29 itself; a subclass that overrides this
+        method is called back by it each period (in a run's loop and in
+        :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat,
+        and reaches the core's step through ``super().advance``.
         """
-        self.estimate = self.estimate + dt * (-self.rates * projected)
+        if twins.core is None:
+            raise CoopCtrlError(twins.IMPORT_ERROR)
+        self.estimate = twins.core.adaptive_step(self.estimate, self.rates, projected, dt)
         return self.estimate

@@ -30,7 +30,7 @@ from .follower import FollowerForceControl
 from .gains import ForceGains, PositionGains, PostureGains, RobustGains
 from .leader import LeaderPositionControl
 from .names import CONTROLLERS
-from .robust import robust_bound, robust_control
+from .robust import robust_term
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,7 @@ class CooperativeController:
         rest compiled.
         """
         gains = self.robust_leader if arm == "leader" else self.robust_follower
-        return robust_control(gains, mu, robust_bound(gains, X, Y))
+        return robust_term(gains, mu, X, Y)
 
 
 def make_controller(name: str, *, extended=None, **kwargs) -> CooperativeController:

@@ -294,7 +294,7 @@ class ProjectedCompositeLaw(AdaptiveLaw):
 
     def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
         previous = self.estimate
-        step = previous + dt * (-self.rates * projected)
+        step = super().advance(projected, dt)  # eq 29's Euler step (the core's)
         if self.consistent is not None:
             kept = self.consistent.project(step, previous, 1.0 / self.rates)
             if kept is not step and not np.array_equal(kept, step):

@@ -26,6 +26,10 @@ posture term,
 For a square J, N = 0 and this is eq 18 exactly. J N = 0, so the posture term does not
 enter the task-space force dynamics; the N qd_a term keeps the velocity of the arm's
 internal motion out of Jdot qd_a, which a square arm does not have.
+
+The law (beta and tau_a) is computed by the core (core/follower_law.cpp), the one statement
+of eq 18 in the package; its Python statement is the oracle it is tested against
+(tests/oracle_laws.py).
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .. import _linalg
+from .. import _linalg, twins
+from ..errors import CoopCtrlError
 from ..model import Arm, invert_jacobian
 from ..taskspace import TaskSpace
 from .gains import ForceGains, PostureGains
@@ -63,11 +68,12 @@ class FollowerForceControl:
         self.rest = None if rest is None else np.array(rest, dtype=float)
         #: N = I - J^+ J at the last :meth:`kinematics` call (redundant arms).
         self.null: np.ndarray | None = None
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # q, J of kinematics()
+        self._twin = twins.ArmTwin()
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
         model, data = self.arm.model, self.arm.data
-        self._q = q
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         frame = self.arm.tool_frame_id
         J = self.task.jacobian(model, data, frame)
@@ -75,7 +81,21 @@ class FollowerForceControl:
         J_inv = invert_jacobian(J, "follower tool")
         if self.redundant:
             self.null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
+        self._last = (np.array(q, dtype=float), J)
         return J, J_inv, J_dot
+
+    def _core_law(self):
+        """The core's eq 18 (``_loop.FollowerLaw``) on this arm's twin, with today's gains."""
+        K, posture = self.gains, self.posture
+        return twins.core.FollowerLaw(
+            self._twin.of(self.arm),
+            self.stiffness,
+            K.K_df,
+            K.K_pf,
+            posture.K_p,
+            posture.K_d,
+            self.rest if self.redundant else None,
+        )
 
     def joint_acceleration(
         self,
@@ -85,22 +105,22 @@ class FollowerForceControl:
         wrench_rate: np.ndarray,
         v: np.ndarray | None = None,
     ) -> np.ndarray:
-        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc.
+        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc,
+        at the state of the last :meth:`kinematics` call (the core's, core/follower_law.cpp).
 
         For a redundant arm (``v`` = qd_a needed) the task part of beta in the module
         docstring, and the posture term N xi on top.
         """
-        rate = J_inv.dot(self.compliance * wrench_rate)
-        if not self.redundant:
-            return J_inv.dot(self.compliance * force_acc - J_dot.dot(rate))
-        return J_inv.dot(
-            self.compliance * force_acc - J_dot.dot(rate + self.null.dot(v))
-        ) + self.posture_acceleration(v)
-
-    def posture_acceleration(self, v: np.ndarray) -> np.ndarray:
-        """N xi, xi = -K_p (q - q_rest) - K_d qd, at the last :meth:`kinematics` state."""
-        xi = -self.posture.K_p * (self._q - self.rest) - self.posture.K_d * v
-        return self.null.dot(xi)
+        if self._last is None:
+            raise CoopCtrlError("joint_acceleration needs the kinematics: call kinematics(q, v)")
+        if v is None:
+            if self.redundant:
+                raise CoopCtrlError("a redundant follower's joint_acceleration needs v = qd_a")
+            v = np.zeros(self.arm.nv)
+        q, J = self._last
+        law = self._core_law()
+        law.set_kinematics(q, J, J_inv, J_dot, self.null if self.redundant else None)
+        return law.joint_acceleration(force_acc, wrench_rate, v)
 
     def torque(
         self,
@@ -116,15 +136,17 @@ class FollowerForceControl:
         J_inv: np.ndarray,
         J_dot: np.ndarray,
     ) -> np.ndarray:
-        """tau_a of eq 18.
+        """tau_a of eq 18 at (q, v) with the kinematics J, J^-1 (J^+), Jdot given (for a
+        redundant arm N = I - J^+ J of those), computed by the core (core/follower_law.cpp).
 
-        The core computes this law itself (core/follower_law.cpp); a subclass that
-        overrides this method is called back by the core's controller each period (in a
-        run's loop and in :meth:`CooperativeController.step`), the rest staying compiled.
+        The core's controller computes this law itself; a subclass that overrides this
+        method is called back by it each period (in a run's loop and in
+        :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
+        core's eq 18 through ``super().torque``.
         """
-        M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
-        beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate, v)
-        return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T.dot(wrench)
+        law = self._core_law()
+        law.set_kinematics(q, J, J_inv, J_dot)
+        return law.torque(q, v, wrench, wrench_rate, force_acc_d, E_f, E_f_dot, U)
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_a(q), the known estimate of the inertia of arm a."""

@@ -7,6 +7,9 @@ term is compensated with +nbar_b* (the model is written H* qdd + n* = tau), and 
 with a plus sign, so that the closed loop reads Edd + K_db Edot + K_pb E = U_b + ... as
 in eq 8, 12 and 25. Hbar_b* and nbar_b* come from Pinocchio's RNEA on the controller's
 nominal model of arm b with the object, which is the "known estimate".
+
+The law is computed by the core (core/leader_law.hpp), the one statement of eq 7 in the
+package; its Python statement is the oracle it is tested against (tests/oracle_laws.py).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .. import twins
 from ..model import Arm
 from .gains import PositionGains
 
@@ -24,6 +28,7 @@ class LeaderPositionControl:
     def __init__(self, nominal: Arm, gains: PositionGains) -> None:
         self.arm = nominal
         self.gains = gains
+        self._twin = twins.ArmTwin()
 
     def errors(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray
@@ -40,14 +45,17 @@ class LeaderPositionControl:
         E_dot: np.ndarray,
         U: np.ndarray,
     ) -> np.ndarray:
-        """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration.
+        """tau_b of eq 7: RNEA of the nominal model at the commanded acceleration
+        qdd_d - K_db Edot - K_pb E + U, computed by the core (core/leader_law.hpp).
 
-        The core computes this law itself (core/leader_law.hpp); a subclass that overrides
-        this method is called back by the core's controller each period (in a run's loop
-        and in :meth:`CooperativeController.step`), the rest staying compiled.
+        The core's controller computes this law itself; a subclass that overrides this
+        method is called back by it each period (in a run's loop and in
+        :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
+        core's eq 7 through ``super().torque``.
         """
-        command = qdd_d - self.gains.K_db * E_dot - self.gains.K_pb * E + U
-        return pin.rnea(self.arm.model, self.arm.data, q, v, command)  # a new array
+        twin = self._twin.of(self.arm)
+        K = self.gains
+        return twins.core.leader_torque(twin, K.K_db, K.K_pb, q, v, qdd_d, E, E_dot, U)
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_b*(q), the known estimate of the inertia of arm b with the object."""

@@ -4,28 +4,32 @@
     U = -rho mu / eps    if |mu| <= eps                                      (eq 31)
     rho = b1 + b2 |X| + b3 |Y|                                               (eq 33)
 
-Both branches agree at |mu| = eps, so U is continuous.
+Both branches agree at |mu| = eps, so U is continuous. The core computes both
+(core/robust.hpp), the one statement of eq 31-33 in the package; their Python statement is
+the oracle they are tested against (tests/oracle_laws.py).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from .. import twins
+from ..errors import CoopCtrlError
 from .gains import RobustGains
 
 
-def _norm(x: np.ndarray) -> float:
-    # What numpy.linalg.norm computes for a float vector, sqrt(x.x), without its checks.
-    return math.sqrt(x.dot(x))
+def _core():
+    if twins.core is None:
+        raise CoopCtrlError(twins.IMPORT_ERROR)
+    return twins.core
 
 
 def robust_bound(gains: RobustGains, X: np.ndarray, Y: np.ndarray) -> float:
     """rho of eq 33 for one arm's error X and its rate Y."""
-    return gains.b1 + gains.b2 * _norm(X) + gains.b3 * _norm(Y)
+    return _core().robust_bound(gains.b1, gains.b2, gains.b3, X, Y)
 
 
-def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray:
-    """U of eq 31 for one arm: a unit vector against mu, scaled by rho, linear inside eps."""
-    return (-rho / max(_norm(mu), gains.eps)) * mu
+def robust_term(gains: RobustGains, mu: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """U of eq 31 with rho of eq 33 for one arm: a unit vector against mu, scaled by rho,
+    linear inside eps."""
+    return _core().robust_term(gains.eps, gains.b1, gains.b2, gains.b3, mu, X, Y)

@@ -1,0 +1,166 @@
+"""The package's single laws (computed by the core) against their Python statement.
+
+``LeaderPositionControl.torque`` (eq 7), ``FollowerForceControl.joint_acceleration`` and
+``torque`` (eq 18, square and redundant), ``robust_term`` and ``robust_bound`` (eq 31-33)
+and ``AdaptiveLaw.advance`` (eq 29) call the core's laws (core/leader_law.hpp,
+core/follower_law.cpp, core/robust.hpp, core/adaptive.hpp); tests/oracle_laws.py states
+them in Python. Each is compared on seeded random states of the planar (fig2), spatial
+(ur5_box) and redundant-follower (panda_box) controllers' nominal arms; a failure names
+the equation. Then: what a subclass reaches through ``super()``, the nominal arm's new
+inertias reaching the core, and inputs of the wrong size refused with the argument named.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import oracle_laws as laws
+import pinocchio as pin
+import pytest
+
+from coopctrl.build import build_run
+from coopctrl.control.adaptive import AdaptiveLaw
+from coopctrl.control.gains import RobustGains
+from coopctrl.control.leader import LeaderPositionControl
+from coopctrl.control.robust import robust_bound, robust_term
+from coopctrl.scenario import load_scenario
+
+RTOL = 1e-9  # relative, of each entry
+ATOL = 1e-9  # absolute, for entries near zero [the output's units]
+SEEDS = (0, 1, 2)
+CASES = ("fig2", "ur5_box", "panda_box")
+
+
+@pytest.fixture(scope="module", params=CASES)
+def controller(request):
+    return build_run(load_scenario(request.param), "adaptive-robust").controller
+
+
+def _close(actual, expected, equation: str) -> None:
+    message = f"{equation}: the core and the oracle differ"
+    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=ATOL, err_msg=message)
+
+
+def _state(arm, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A random configuration within the arm's limits (finite ones) and a velocity."""
+    model = arm.model
+    low = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)
+    high = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)
+    return rng.uniform(low, high), rng.normal(0.0, 0.5, model.nv)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_eq7_leader_torque(controller, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    leader = controller.leader
+    q, v = _state(leader.arm, rng)
+    qdd_d, E, E_dot, U = (rng.normal(size=leader.arm.nv) for _ in range(4))
+    _close(
+        leader.torque(q, v, qdd_d, E, E_dot, U),
+        laws.leader_torque(leader, q, v, qdd_d, E, E_dot, U),
+        "eq 7 (tau_b)",
+    )
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_eq18_follower_acceleration_and_torque(controller, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    follower = controller.follower
+    q, v = _state(follower.arm, rng)
+    J, J_inv, J_dot = follower.kinematics(q, v)
+    m = len(follower.stiffness)
+    force_acc, wrench, wrench_rate, F_dd, E_f, E_f_dot, U = (
+        rng.normal(0.0, 10.0, m) for _ in range(7)
+    )
+    _close(
+        follower.joint_acceleration(J_inv, J_dot, force_acc, wrench_rate, v),
+        laws.joint_acceleration(follower, q, J, J_inv, J_dot, force_acc, wrench_rate, v),
+        "eq 18 (beta" + (", with the null-space posture)" if follower.redundant else ")"),
+    )
+    arguments = (q, v, wrench, wrench_rate, F_dd, E_f, E_f_dot, U, J, J_inv, J_dot)
+    _close(
+        follower.torque(*arguments),
+        laws.follower_torque(follower, *arguments),
+        "eq 18 (tau_a)",
+    )
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_eq31_33_robust_term(controller, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for gains, size in (
+        (controller.robust_leader, controller.leader.arm.nv),
+        (controller.robust_follower, len(controller.follower.stiffness)),
+    ):
+        X, Y = rng.normal(size=size), rng.normal(size=size)
+        for scale in (1e-3 * gains.eps, 10.0 * gains.eps):  # inside and outside the layer
+            mu = scale * rng.normal(size=size)
+            _close(robust_term(gains, mu, X, Y), laws.robust_term(gains, mu, X, Y), "eq 31")
+        _close(robust_bound(gains, X, Y), laws.robust_bound(gains, X, Y), "eq 33 (rho)")
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_eq29_adaptive_step(controller, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    law = AdaptiveLaw(controller.nominal_values, controller.law.rates)
+    before = law.estimate
+    projected = rng.normal(0.0, 100.0, len(before))
+    after = law.advance(projected, controller.period)
+    _close(after, laws.adaptive_step(before, law.rates, projected, controller.period), "eq 29")
+    assert law.estimate is after and after is not before  # replaced, never changed in place
+
+
+def test_a_subclass_reaches_the_core_law_through_super() -> None:
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    base = run.controller.leader
+
+    class Damped(LeaderPositionControl):
+        def torque(self, q, v, qdd_d, E, E_dot, U):
+            return super().torque(q, v, qdd_d, E, E_dot, U) - 2.0 * v
+
+    damped = Damped(base.arm, base.gains)
+    rng = np.random.default_rng(5)
+    q, v = _state(base.arm, rng)
+    qdd_d, E, E_dot, U = (rng.normal(size=3) for _ in range(4))
+    expected = laws.leader_torque(base, q, v, qdd_d, E, E_dot, U) - 2.0 * v
+    _close(damped.torque(q, v, qdd_d, E, E_dot, U), expected, "eq 7 through super()")
+
+
+def test_new_nominal_inertias_reach_the_core() -> None:
+    # The twin the law hands to the core follows the arm's model (Arm.revision).
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    leader = run.controller.leader
+    arm = leader.arm
+    q, v, zero = np.full(3, 0.3), np.full(3, 0.2), np.zeros(3)
+    before = leader.torque(q, v, np.ones(3), zero, zero, zero)
+    body = arm.model.inertias[arm.model.njoints - 1]
+    arm.model.inertias[arm.model.njoints - 1] = pin.Inertia(
+        2.0 * body.mass, body.lever, 2.0 * body.inertia
+    )
+    arm.revision += 1
+    after = leader.torque(q, v, np.ones(3), zero, zero, zero)
+    assert np.linalg.norm(after - before) > 1e-3
+    _close(after, laws.leader_torque(leader, q, v, np.ones(3), zero, zero, zero), "eq 7")
+
+
+@pytest.mark.parametrize(
+    ("call", "named"),
+    [
+        (lambda c: c.leader.torque(np.zeros(3), np.zeros(2), *[np.zeros(3)] * 4), "v"),
+        (lambda c: robust_term(RobustGains(0.1, 1.0), np.zeros(3), np.zeros(2), np.zeros(3)), "X"),
+        (lambda c: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(3), 1e-3), "projected"),
+    ],
+    ids=["eq7-v", "eq31-X", "eq29-projected"],
+)
+def test_wrong_sizes_are_refused_with_the_argument_named(call, named: str) -> None:
+    controller = build_run(load_scenario("fig2"), "adaptive-robust").controller
+    with pytest.raises(ValueError, match=rf"^{named}: expected a vector of \d+ numbers"):
+        call(controller)
+
+
+def test_joint_acceleration_needs_the_kinematics_first() -> None:
+    from coopctrl.errors import CoopCtrlError
+
+    follower = build_run(load_scenario("fig2"), "adaptive-robust").controller.follower
+    eye = np.eye(3)
+    with pytest.raises(CoopCtrlError, match="call kinematics"):
+        follower.joint_acceleration(eye, eye, np.zeros(3), np.zeros(3), np.zeros(3))
