@@ -128,6 +128,32 @@ def test_an_overridden_step_runs_compiled_and_matches_the_python_loop(what):
     assert changed, f"overriding {what} changed nothing: the hook was not called"
 
 
+class CountingFollower(FollowerForceControl):
+    """Eq 18 as it is (super().torque), counting the calls."""
+
+    calls = 0
+
+    def torque(self, *arguments):
+        self.calls += 1
+        return super().torque(*arguments)
+
+
+def test_a_redundant_followers_torque_called_back_is_eq_18_with_its_null_space():
+    # panda_box: the core calls the override with its own J, J^+, Jdot; super().torque
+    # (the core's eq 18, with N = I - J^+ J of those) gives the run without the override.
+    plain = build_run(load_scenario("panda_box"), "adaptive-robust")
+    assert plain.controller.follower.redundant
+    expected = simulate(plain.plant, plain.controller, 0.05).arrays()
+    run = build_run(load_scenario("panda_box"), "adaptive-robust")
+    run.controller.follower = _as(run.controller.follower, CountingFollower)
+    hooked = simulate(run.plant, run.controller, 0.05)
+    assert run.controller.follower.calls >= 50 and not hooked.diverged
+    for name in COMPARED:
+        np.testing.assert_allclose(
+            hooked.arrays()[name], expected[name], rtol=0, atol=TOLERANCE, err_msg=name
+        )
+
+
 @pytest.mark.parametrize("what", HOOKED[:4])
 def test_an_overridden_step_is_called_back_by_the_cores_single_step(what):
     # controller.step from a user's own loop: the core's controller with the same hooks
