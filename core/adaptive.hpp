@@ -1,5 +1,5 @@
-// The adaptive law of eq 29 on the regressor W of eq 24 (control/adaptive.py,
-// parameters.py, control/cooperative.py _adapt):
+// The adaptive law of eq 29 on the regressor W of eq 24 (tests/oracle_laws.py,
+// parameters.py, tests/oracle_control.py adaptive_terms):
 //
 //     W = blockdiag(Hbar_b*^-1 W_b, K_pp J_a Hbar_a^-1 W_f)                   (eq 24)
 //     Phat' = -Gamma^-1 W^T (2Y + CX)                                          (eq 29)

@@ -1,5 +1,5 @@
 // The controller ``extended``: adaptive-robust (eq 7, 18, 29, 31-33) plus four terms beyond
-// the paper (control/extended.py states each; docs/extended.md derives them). Signs follow
+// the paper (tests/oracle_extended.py states each; docs/extended.md derives them). Signs follow
 // the sensor convention: F_a pushes on the object, the leader with the object receives
 // +J_c^T F_a, the follower -J_a^T F_a.
 //
@@ -42,7 +42,8 @@ namespace coopctrl
     MatX Y_p, Y_b;
   };
 
-  /// Term 4's prediction error of one arm (control/extended.py MomentumPrediction):
+  /// Term 4's prediction error of one arm (tests/oracle_extended.py prediction_update;
+  /// its state is control/extended.py MomentumPrediction):
   ///
   ///   Psi_k = (Y_p,k - Y_p,k-1) / T + (Y_b,k + Y_b,k-1) / 2
   ///   eps_k = (p_k - p_k-1) / T + (beta_k + beta_k-1) / 2 - tau_k-1 - (f_k + f_k-1) / 2
@@ -87,7 +88,7 @@ namespace coopctrl
   };
 
   /// Term 4's Phi^T K e into ``direction`` and r = nu y (the part of e outside Phi's range)
-  /// into ``unexplained`` (control/extended.py composite_direction).
+  /// into ``unexplained`` (tests/oracle_extended.py composite_direction).
   void composite_direction(
     const MatX & Phi, const VecX & error, const VecX & rates, double kappa, double delta,
     CompositeScratch & scratch, VecX & direction, VecX & unexplained);

@@ -1,4 +1,4 @@
-// Inverse-dynamics force control of the follower (arm a), eq 17-18 (control/follower.py):
+// Inverse-dynamics force control of the follower (arm a), eq 17-18 (tests/oracle_laws.py):
 //
 //     tau_a = rhobar_1 K_pp^-1 (M + U_f) + rhobar_2 K_pp^-1 Fd_a + J_a^T F_a + Cbar_a
 //     M = Fdd_da - K_df Edot_f - K_pf E_f,  E_f = F_a - F_da                    (eq 18)

@@ -1,4 +1,4 @@
-// Inverse-dynamics position control of the leader (arm b), eq 7 (control/leader.py):
+// Inverse-dynamics position control of the leader (arm b), eq 7 (tests/oracle_laws.py):
 //
 //     tau_b = Hbar_b* (qdd_db - K_db Edot - K_pb E + U_b) + nbar_b*             (eq 7)
 //

@@ -1,4 +1,4 @@
-// Robust control of eq 31-33, per arm on that arm's slice of mu = 2Y + CX (control/robust.py):
+// Robust control of eq 31-33, per arm on that arm's slice of mu = 2Y + CX (tests/oracle_laws.py):
 //
 //     U = -rho mu / max(|mu|, eps),   rho = b1 + b2 |X| + b3 |Y|             (eq 31, 33)
 #pragma once

@@ -10,7 +10,7 @@ The readable statement of one control period, as ``CooperativeController.step`` 
     U_b2, U_f2 = eq 31 with rho of eq 33                                   (eq 31-33)
     tau += W (Phat - Pbar); Phat <- Phat - T Gamma^-1 W^T mu               (eq 24, 29)
 
-and ``extended``'s four terms (coopctrl.control.extended). :func:`oracle_step` works on
+and ``extended``'s four terms (oracle_extended.py). :func:`oracle_step` works on
 a controller's public parts with the single laws of oracle_laws.py; a single step that a
 subclass overrides (``robust_term``, ``LeaderPositionControl.torque``,
 ``FollowerForceControl.torque``, ``AdaptiveLaw.advance``) it calls instead, as the core
@@ -23,17 +23,19 @@ from __future__ import annotations
 import numpy as np
 import oracle_laws as laws
 import pinocchio as pin
-
-from coopctrl.compiled import overridden
-from coopctrl.control.adaptive import AdaptiveLaw
-from coopctrl.control.cooperative import ControlOutput, CooperativeController
-from coopctrl.control.extended import (
-    ExtendedController,
+from oracle_extended import (
     composite_direction,
     contact_acceleration,
     coupling_torque,
     disturbance_gate,
+    prediction_error,
+    prediction_update,
 )
+
+from coopctrl.compiled import overridden
+from coopctrl.control.adaptive import AdaptiveLaw
+from coopctrl.control.cooperative import ControlOutput, CooperativeController
+from coopctrl.control.extended import ExtendedController
 from coopctrl.control.follower import FollowerForceControl
 from coopctrl.control.leader import LeaderPositionControl
 from coopctrl.plant import Measurement, check_measurement
@@ -210,8 +212,8 @@ def extended_update(controller: ExtendedController, m, J, J_c, projected) -> Non
     for role, prediction in controller.predictions.items():
         columns = prediction.columns
         torque = None if previous is None else previous[0 if role == "leader" else 1]
-        prediction.update(*states[role], external[role], torque)
-        error = prediction.error(law.estimate[columns])
+        prediction_update(prediction, *states[role], external[role], torque)
+        error = prediction_error(prediction, law.estimate[columns])
         direction, unexplained = composite_direction(
             prediction.Phi, error, law.rates[columns], gains.composite, gains.regularization
         )

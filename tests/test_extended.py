@@ -20,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from oracle import run_loop
+from oracle_extended import contact_acceleration, coupling_torque, prediction_error
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -28,12 +29,7 @@ from coopctrl.control.consistency import (
     consistency_violations,
     pseudo_inertia,
 )
-from coopctrl.control.extended import (
-    ExtendedController,
-    ExtendedGains,
-    contact_acceleration,
-    coupling_torque,
-)
+from coopctrl.control.extended import ExtendedController, ExtendedGains
 from coopctrl.errors import GainError, ParameterError, ScenarioError
 from coopctrl.parameters import ParameterSet
 from coopctrl.scenario import load_scenario
@@ -260,9 +256,9 @@ def test_prediction_error_vanishes_with_exact_parameters_and_no_disturbance():
         out = controller.step(plant.measure())
         plant.step(out.tau_leader, out.tau_follower, controller.period)
         if k >= 100:  # after the filter's start (1/lambda = 10 ms) and the first steps
-            worst = max(worst, np.abs(prediction.error(truth)).max())
+            worst = max(worst, np.abs(prediction_error(prediction, truth)).max())
             wrong = truth * np.array([1.01, 1.0])
-            signal = max(signal, np.abs(prediction.error(wrong)).max())
+            signal = max(signal, np.abs(prediction_error(prediction, wrong)).max())
     assert signal > 0.05  # [N m] a 1 % mass error is visible
     assert worst < 1e-3 * signal
 

@@ -1,15 +1,15 @@
 """The fifth controller, ``extended``: the paper's adaptive-robust law plus four terms.
 
-Beyond the paper (issue 14). Each term is one function or small class below; the
-derivation (what each does to the closed loops of eq 8, 12, 25 and to eq 27, and what is
-still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention of
-:mod:`coopctrl.plant`: F_a is the wrench the follower applies to the object, the leader
-(with the object) receives +J_c^T F_a, the follower -J_a^T F_a.
+Beyond the paper (issue 14). The derivation (what each term does to the closed loops of
+eq 8, 12, 25 and to eq 27, and what is still guaranteed) is in ``docs/extended.md``.
+Signs follow the sensor convention of :mod:`coopctrl.plant`: F_a is the wrench the
+follower applies to the object, the leader (with the object) receives +J_c^T F_a, the
+follower -J_a^T F_a.
 
-1. :func:`coupling_torque` (leader, eq 7): tau_b gains -J_c(q_b)^T F_a, the measured
-   wrench through the contact Jacobian of the leader's model, so that the coupling term
-   -gamma F_a of eq 8 cancels instead of being left to the robust term.
-2. :func:`contact_acceleration` (follower, eq 18): the commanded joint acceleration gains
+1. Coupling (leader, eq 7): tau_b gains -J_c(q_b)^T F_a, the measured wrench through the
+   contact Jacobian of the leader's model, so that the coupling term -gamma F_a of eq 8
+   cancels instead of being left to the robust term.
+2. Contact feed-forward (follower, eq 18): the commanded joint acceleration gains
    J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), i.e. tau_a gains Rbar = Hbar_a (J_a^-1 xdd_c +
    d(J_a^-1)/dt xd_c), the R of eq 17, with xd_c = J_c qd_b measured and xdd_c = J_c qdd_db
    + Jdot_c qd_b from the leader's *desired* acceleration.
@@ -17,20 +17,20 @@ still guaranteed) is in ``docs/extended.md``. Signs follow the sensor convention
    (eq 29): every update is projected, in Gamma's metric, onto the physically consistent
    estimates (mass above a floor, central second moment positive; the pseudo-inertia for
    bodies with first moments).
-4. :class:`MomentumPrediction` and :func:`composite_direction` (eq 29): the update gains a
-   term -Gamma^-1 Phi^T K e from the prediction error e = Phi Phat + c of each arm's
+4. Composite adaptation (eq 29), per arm a :class:`MomentumPrediction`: the update gains
+   a term -Gamma^-1 Phi^T K e from the prediction error e = Phi Phat + c of each arm's
    filtered generalised-momentum balance, which needs q, qd, the torques and the measured
-   wrench only (no joint acceleration, no force derivative at all), weighted by
-   :func:`disturbance_gate`: it stops learning while the prediction error has a part no
-   parameter error can produce (an unknown disturbance).
+   wrench only (no joint acceleration, no force derivative at all), weighted by a gate
+   w = 1 / (1 + (|r| / r0)^4): it stops learning while the prediction error has a part r
+   no parameter error can produce (an unknown disturbance).
 
 With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
-``adaptive-robust`` computes. A run goes through the core's twin of these terms
-(``core/extended.hpp``, which calls :meth:`ConsistentSet.project` back only when an
-estimate leaves the set), and so does :meth:`ExtendedController.step` (the core's single
-period, as for the paper's controllers); their Python statement is
-``tests/oracle_control.py``, the oracle tests/test_extended.py and
-tests/test_oracle_control.py hold the core to.
+``adaptive-robust`` computes. The terms are computed once, by the core
+(``core/extended.cpp``, which calls :meth:`ConsistentSet.project` back only when an
+estimate leaves the set), in a run and in :meth:`ExtendedController.step` (the core's
+single period, as for the paper's controllers); this module holds their gains and
+state. Their Python statement, one function per term, is ``tests/oracle_extended.py``,
+the oracle tests/test_extended.py and tests/test_oracle_control.py hold the core to.
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import GainError, require_nonnegative, require_positive
 from ..model import Arm
@@ -62,9 +61,9 @@ class ExtendedGains:
       [rad/s], the bandwidth of the prediction's low-pass filter; ``regularization``:
       delta, the excitation (relative to the strongest) below which a direction of the
       parameters is not identified; ``gate``: r0 [N m], the size of the part of the
-      prediction error no parameter can explain at which term 4's weight halves
-      (:func:`disturbance_gate`; 0: no gate); ``gate_adaptive``: whether the gate also
-      scales eq 29's own term (false: it gates term 4 only).
+      prediction error no parameter can explain at which term 4's weight halves (the
+      gate w of the module docstring; 0: no gate); ``gate_adaptive``: whether the gate
+      also scales eq 29's own term (false: it gates term 4 only).
     """
 
     coupling: float = 1.0
@@ -95,46 +94,6 @@ class ExtendedGains:
         return cls(coupling=0.0, contact_feedforward=0.0, projection=False, composite=0.0)
 
 
-# ---------------------------------------------------------------------- term 1 (eq 7)
-
-
-def coupling_torque(J_c: np.ndarray, wrench: np.ndarray, weight: float = 1.0) -> np.ndarray:
-    """Term 1: -J_c(q_b)^T F_a, added to tau_b of eq 7.
-
-    The leader with the object obeys H_b* qdd_b + n_b* = tau_b + D_b + J_c^T F_a
-    (:mod:`coopctrl.plant`); with this torque the coupling in eq 8 becomes
-    Hbar_b*^-1 (J_c - Jbar_c)^T F_a, zero since the kinematics are known exactly.
-    Changes the leader's closed loop (eq 8, 12) only.
-    """
-    return -weight * J_c.T.dot(wrench)
-
-
-# --------------------------------------------------------------------- term 2 (eq 18)
-
-
-def contact_acceleration(
-    J_inv: np.ndarray,
-    J_dot: np.ndarray,
-    J_c: np.ndarray,
-    J_c_dot: np.ndarray,
-    v_leader: np.ndarray,
-    qdd_desired: np.ndarray,
-    weight: float = 1.0,
-) -> np.ndarray:
-    """Term 2: J_a^-1 (xdd_c - Jdot_a J_a^-1 xd_c), added to the acceleration of eq 18.
-
-    xd_c = J_c qd_b is the contact point's measured twist, xdd_c = J_c qdd_db + Jdot_c qd_b
-    its acceleration with the leader's *desired* joint acceleration in place of the
-    unmeasured one. Through the follower's RNEA this adds Rbar = Hbar_a (J_a^-1 xdd_c +
-    d(J_a^-1)/dt xd_c), the R of eq 17, to tau_a (J_a^-1 is the damped pseudo-inverse J^+
-    of a redundant follower). Changes the follower's closed loop (eq 20): R there becomes
-    R - Rbar = H_a J_a^-1 J_c (qdd_b - qdd_db) + (H_a - Hbar_a)(...).
-    """
-    xd_c = J_c.dot(v_leader)
-    xdd_c = J_c.dot(qdd_desired) + J_c_dot.dot(v_leader)
-    return weight * J_inv.dot(xdd_c - J_dot.dot(J_inv.dot(xd_c)))
-
-
 # --------------------------------------------------------------------- term 4 (eq 29)
 
 
@@ -159,6 +118,9 @@ class MomentumPrediction:
     e_k = Phi_k theta + c_f. (In continuous time Phi = lambda (Y_p - LPF(Y_p)) +
     LPF(Y_g - Y_c), the filtered-regressor form of Slotine and Li; no joint acceleration
     and no force derivative enter.)
+
+    This object holds the filters' state (Phi, c_f and the last sample), which a run
+    hands to the core and takes back; the core updates it (core/extended.cpp).
     """
 
     def __init__(
@@ -188,82 +150,6 @@ class MomentumPrediction:
         self.Phi[:] = 0.0
         self.offset[:] = 0.0
         self.previous = None
-
-    def _sample(self, q: np.ndarray, v: np.ndarray, external: np.ndarray):
-        """p, beta of the nominal model and Y_p, Y_beta at one measurement."""
-        model, data = self.arm.model, self.arm.data
-        zero = np.zeros(self.arm.nv)
-        gravity = pin.computeGeneralizedGravity(model, data, q).copy()
-        momentum = pin.rnea(model, data, q, zero, v) - gravity  # Hbar(q) qd
-        coriolis = pin.computeCoriolisMatrix(model, data, q, v)
-        beta = gravity - coriolis.T.dot(v)
-        Y_g = self.parameters.regressor(self.role, self.arm, q, zero, zero)
-        Y_p, Y_c = self.parameters.momentum_regressors(self.role, self.arm, q, v)
-        return momentum, beta, Y_p, Y_g - Y_c, np.asarray(external, dtype=float)
-
-    def update(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        external: np.ndarray,
-        torque_previous: np.ndarray | None,
-    ) -> None:
-        """Take the measurement at t_k (and the torque held since t_{k-1}); filter."""
-        sample = self._sample(q, v, external)
-        previous, self.previous = self.previous, sample
-        if previous is None or torque_previous is None:
-            return
-        p, beta, Y_p, Y_b, f = sample
-        p0, beta0, Y_p0, Y_b0, f0 = previous
-        T = self.period
-        Psi = (Y_p - Y_p0) / T + 0.5 * (Y_b + Y_b0)
-        defect = (p - p0) / T + 0.5 * (beta + beta0) - torque_previous - 0.5 * (f + f0)
-        offset = defect - Psi.dot(self.nominal)
-        a = self.coefficient
-        self.Phi += a * (Psi - self.Phi)
-        self.offset += a * (offset - self.offset)
-
-    def error(self, estimate: np.ndarray) -> np.ndarray:
-        """e = Phi theta + c_f for this arm's parameters ``estimate``."""
-        return self.Phi.dot(estimate) + self.offset
-
-
-def composite_direction(
-    Phi: np.ndarray, error: np.ndarray, rates: np.ndarray, kappa: float, delta: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Term 4's contribution Phi^T K e to W^T mu in eq 29, and the unexplained error r.
-
-    K = kappa (S + nu 1)^-1 with S = Phi Gamma^-1 Phi^T and nu = delta tr(S): where Phi
-    has full column rank, Gamma^-1 Phi^T K Phi = kappa 1 for nu -> 0, so every excited
-    direction of the parameters converges at the rate kappa whatever the parameters'
-    scales, and a direction excited less than delta times the strongest is left alone;
-    K is positive semidefinite, which is what eq 27 needs. With y = (S + nu 1)^-1 e,
-    Phi^T K e = kappa Phi^T y, and r = e - S y = nu y is the part of e outside Phi's
-    range (to the same delta): what no parameter error can produce (one gives Phi P~).
-    """
-    if not Phi.size:
-        return np.zeros(Phi.shape[1]), np.zeros(len(error))
-    S = (Phi * rates).dot(Phi.T)
-    scale = float(np.trace(S))
-    if not scale > 0.0:
-        return np.zeros(Phi.shape[1]), np.zeros(len(error))
-    nu = (delta + 1e-12) * scale
-    y = np.linalg.solve(S + nu * np.eye(len(S)), error)
-    return kappa * Phi.T.dot(y), nu * y
-
-
-def disturbance_gate(unexplained: np.ndarray, r0: float) -> float:
-    """w = 1 / (1 + (|r| / r0)^4), the weight of term 4 (:func:`composite_direction`'s r).
-
-    An unknown disturbance shows in r, the part of the prediction error that no
-    parameter error can produce; while it acts term 4 (and with ``gate_adaptive`` eq 29's
-    term too) stops learning instead of fitting the disturbance. ``r0`` = 0 turns the
-    gate off (w = 1).
-    """
-    if not r0:
-        return 1.0
-    ratio = float(unexplained.dot(unexplained)) / (r0 * r0)
-    return 1.0 / (1.0 + ratio * ratio)
 
 
 # --------------------------------------------------------------------- term 3 (eq 29)
