@@ -3,6 +3,11 @@
 Used to turn the object's desired motion into q_db, qd_db, qdd_db of the leader (section
 6) and to place the follower's tool on the contact point. Velocity and acceleration are
 mapped exactly through the task Jacobian: qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd).
+
+The Newton iterations themselves are the core's (core/reference.hpp ``newton_ik``, which
+the leader's reference in a run iterates too), on the core's twin of the arm
+(:class:`~coopctrl.twins.ArmTwin`); their Python statement is the oracle
+(tests/oracle_kinematics.py).
 """
 
 from __future__ import annotations
@@ -15,8 +20,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from . import _linalg
-from .errors import ReachabilityError
+from . import twins
+from .errors import CoopCtrlError, ReachabilityError
 from .model import Arm, TwoArmSystem, invert_jacobian
 from .taskspace import TaskSpace
 
@@ -72,44 +77,51 @@ def newton_ik(
     target: np.ndarray,
     q: np.ndarray,
     *,
-    start: FrameState | None = None,
     jacobian: bool = False,
     tolerance: float = 1e-12,
     max_iterations: int = 100,
     what: Callable[[], str],
 ) -> FrameState:
-    """The iterations of :func:`solve_ik` from ``q``, returning the pose found.
+    """The iterations of :func:`solve_ik` from ``q`` for a planar ``task``, returning the
+    pose found: the core's damped Newton iterations on e = pose - target, the angle
+    wrapped to [-pi, pi).
 
-    ``start``, the frame state at ``q`` if the caller knows it (the previous solution of a
-    path), saves the first kinematics pass. With ``jacobian`` the returned state carries
-    the Jacobian at the solution (for :func:`frame_rates`), else ``None``; it always
-    carries the residual ``error`` (below ``tolerance`` in norm).
+    With ``jacobian`` the returned state carries the Jacobian at the solution (for
+    :func:`frame_rates`), else ``None``; it always carries the residual ``error`` (below
+    ``tolerance`` in norm).
     """
-    model, data = arm.model, arm.data
-    goal = (target if isinstance(target, np.ndarray) else np.asarray(target, dtype=float)).tolist()
-    pose, J = (start.pose, start.jacobian) if start is not None else (None, None)
-    for _ in range(max_iterations):
-        if pose is None:
-            pin.computeJointJacobians(model, data, q)
-            pose, J = task.pose(pin.updateFramePlacement(model, data, frame)), None
-        offsets = [value - aim for value, aim in zip(pose.tolist(), goal, strict=True)]
-        # The last task coordinate of the planar space is an angle: wrap it.
-        offsets[-1] = (offsets[-1] + math.pi) % _TWO_PI - math.pi
-        error = np.array(offsets)
-        squared = error.dot(error)
-        if math.sqrt(squared) < tolerance:
-            if jacobian and J is None:
-                J = task.jacobian(model, data, frame)
-            return FrameState(q, pose, J, error)
-        if J is None:
-            J = task.jacobian(model, data, frame)
-        damping = 1e-10 + 1e-3 * min(1.0, float(squared))
-        normal = J.T.dot(J) + damping * _linalg.identity(arm.nv)
-        q = q - _linalg.solve(normal, J.T.dot(error))
-        pose = None
-    raise ReachabilityError(
-        f"{what()}: inverse kinematics did not reach pose {np.round(target, 6).tolist()}"
-        f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
+    goal = np.asarray(target, dtype=float)
+    solved, q, _, pose, J, error = _iterate(
+        arm, frame, False, goal, _NO_PLACEMENT, q, None, tolerance, max_iterations, None
+    )
+    if not solved:
+        raise ReachabilityError(
+            f"{what()}: inverse kinematics did not reach pose {np.round(goal, 6).tolist()}"
+            f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
+        )
+    return FrameState(q, pose, J if jacobian else None, error)
+
+
+_NO_PLACEMENT = np.eye(4)
+
+
+def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_iterations, limits):
+    """The core's newton_ik on ``arm``'s twin: (solved, q, placement, pose, J, error)."""
+    if twins.core is None:
+        raise CoopCtrlError(twins.IMPORT_ERROR)
+    lower, upper = limits if limits is not None else (None, None)
+    return twins.core.newton_ik(
+        twins.ArmTwin.of(arm),
+        frame,
+        spatial,
+        goal,
+        target,
+        np.asarray(q, dtype=float),
+        None if free is None else [int(c) for c in free],
+        tolerance,
+        max_iterations,
+        lower,
+        upper,
     )
 
 
@@ -182,41 +194,27 @@ def newton_ik_spatial(
     what: Callable[[], str],
     clamped: bool = False,
 ) -> SpatialFrameState:
-    """Damped Newton iterations that put ``frame`` at the placement ``target``.
+    """Damped Newton iterations (the core's) that put ``frame`` at the placement ``target``.
 
     The error is :func:`pose_error` (the SO(3) log, no angle wrapping). Only the joints
     in ``free`` move (all by default): a redundant arm with some joints held is solved as
     the square arm of its free joints. With ``clamped`` each iterate is projected onto the
     joint limits, so a solution found lies within them. Returns the frame state there.
     """
-    lower, upper = arm.model.lowerPositionLimit, arm.model.upperPositionLimit
-    model, data = arm.model, arm.data
-    columns = np.arange(arm.nv) if free is None else np.asarray(free, dtype=np.intp)
-    identity = _linalg.identity(len(columns))
-    q = np.array(q, dtype=float)
-    error = np.full(6, np.inf)
-    for _ in range(max_iterations):
-        pin.computeJointJacobians(model, data, q)
-        placement = pin.updateFramePlacement(model, data, frame)
-        J = pin.getFrameJacobian(model, data, frame, _LWA)
-        error = pose_error(placement, target)
-        squared = error.dot(error)
-        if math.sqrt(squared) < tolerance:
-            return SpatialFrameState(q, placement.copy(), J)
-        Jf = J[:, columns]
-        damping = 1e-10 + 1e-3 * min(1.0, float(squared))
-        step = _linalg.solve(Jf.T.dot(Jf) + damping * identity, Jf.T.dot(error))
-        q = q.copy()
-        q[columns] -= step
-        if clamped:
-            np.clip(q, lower, upper, out=q)
-    raise ReachabilityError(
-        f"{what()}: inverse kinematics did not reach the placement p ="
-        f" {np.round(target.translation, 4).tolist()}, R ="
-        f" {np.round(target.rotation, 3).tolist()}"
-        f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations);"
-        f" {reach_hint(arm, frame, target.translation)}"
+    model = arm.model
+    limits = (model.lowerPositionLimit, model.upperPositionLimit) if clamped else None
+    solved, q, placement, _, J, error = _iterate(
+        arm, frame, True, None, target.homogeneous, q, free, tolerance, max_iterations, limits
     )
+    if not solved:
+        raise ReachabilityError(
+            f"{what()}: inverse kinematics did not reach the placement p ="
+            f" {np.round(target.translation, 4).tolist()}, R ="
+            f" {np.round(target.rotation, 3).tolist()}"
+            f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations);"
+            f" {reach_hint(arm, frame, target.translation)}"
+        )
+    return SpatialFrameState(q, pin.SE3(placement), J)
 
 
 def reach_hint(arm: Arm, frame: int, point: np.ndarray) -> str:

@@ -311,19 +311,18 @@ class LeaderReference:
         pose, rate, acc = motion
         leader = self.system.leader
         known = self._solution
-        guess, start = self.q_guess, None
+        guess = self.q_guess
         if known is None or known[0] != guess.tobytes():
             self._recent.clear()  # q_guess was replaced: the latest solutions lead elsewhere
         else:
             predicted = self._predict(t)
-            guess, start = (guess, known[1]) if predicted is None else (predicted, None)
+            guess = guess if predicted is None else predicted
         solution = newton_ik(
             leader,
             self.system.task,
             leader.tool_frame_id,
             pose,
             guess,
-            start=start,
             jacobian=True,
             what=lambda: f"leader at t = {t:.3f} s",
         )

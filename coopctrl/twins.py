@@ -7,6 +7,7 @@ A twin is rebuilt in C++ from a model's joints, placements, inertias, armature a
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -103,11 +104,14 @@ def arm_model(model: pin.Model, frames: Sequence[int]):
 
 
 class ArmTwin:
-    """The core's twin of one :class:`~coopctrl.model.Arm`, kept current: rebuilt when the
-    arm's model is another or :attr:`Arm.revision` moved (new inertias or gravity).
+    """The core's twin of one :class:`~coopctrl.model.Arm` with every frame of its model
+    (``frame_index(k)`` is the twin's index of Pinocchio's frame k), kept current: rebuilt
+    when the arm's model is another or :attr:`Arm.revision` moved (new inertias or
+    gravity).
 
-    What the laws' default methods (:mod:`coopctrl.control`) hand to the core's single
-    laws (``_loop.leader_torque``, ``_loop.FollowerLaw``).
+    What the laws' default methods (:mod:`coopctrl.control`) and the inverse kinematics
+    (:mod:`coopctrl.kinematics`) hand to the core's single steps (``_loop.leader_torque``,
+    ``_loop.FollowerLaw``, ``_loop.newton_ik``). :meth:`of` keeps one twin per arm.
     """
 
     def __init__(self) -> None:
@@ -115,9 +119,23 @@ class ArmTwin:
         self._revision = -1
         self._twin = None
 
-    def of(self, arm) -> core.ArmModel:
-        """The twin of ``arm`` (with its tool frame as frame 0)."""
+    def twin(self, arm):
+        """The twin of ``arm``: the one kept, or a new one if ``arm`` changed."""
         if arm.model is not self._model or arm.revision != self._revision:
-            self._twin = arm_model(arm.model, [arm.tool_frame_id])
+            self._twin = arm_model(arm.model, range(arm.model.nframes))
             self._model, self._revision = arm.model, arm.revision
         return self._twin
+
+    @staticmethod
+    def of(arm):
+        """The twin of ``arm``, kept with the arm (one per :class:`~coopctrl.model.Arm`)."""
+        key = id(arm)
+        kept = _KEPT.get(key)
+        if kept is None or kept[0]() is not arm:
+            kept = (weakref.ref(arm, lambda _: _KEPT.pop(key, None)), ArmTwin())
+            _KEPT[key] = kept
+        return kept[1].twin(arm)
+
+
+#: ArmTwin.of's twins, by the arm's id (an entry goes with its arm).
+_KEPT: dict[int, tuple[weakref.ref, ArmTwin]] = {}

@@ -799,6 +799,49 @@ PYBIND11_MODULE(_loop, m)
     py::arg("estimate"), py::arg("rates"), py::arg("projected"), py::arg("dt"),
     "Phat after one Euler step of eq 29 (core/adaptive.hpp) for a known W^T mu");
   m.def(
+    "newton_ik",
+    [](ArmModel & arm, int k, bool spatial, const Array & goal, const Array & target,
+       const Array & q0, const py::object & free, double tolerance, int max_iterations,
+       const py::object & lower, const py::object & upper) {
+      const TaskSpace task{spatial};
+      const int frame = arm.frame_index(k);
+      std::vector<int> columns;
+      if (free.is_none())
+        for (int i = 0; i < arm.nv(); ++i)
+          columns.push_back(i);
+      else
+        columns = free.cast<std::vector<int>>();
+      for (const int c : columns)
+        if (c < 0 || c >= arm.nv())
+          throw std::invalid_argument(format("free: joint %d is not one of %d", c, arm.nv()));
+      const VecX aim = spatial ? VecX() : sized(goal, 3, "goal");
+      const SE3 placed = spatial ? se3(data_of(target, 16, "target")) : SE3::Identity();
+      VecX q = sized(q0, arm.nq(), "q");
+      VecX low, high;
+      const bool clamped = !lower.is_none() && !upper.is_none();
+      if (clamped)
+      {
+        low = sized(lower.cast<Array>(), arm.nq(), "lower");
+        high = sized(upper.cast<Array>(), arm.nq(), "upper");
+      }
+      SE3 placement;
+      MatX J;
+      VecX error;
+      NewtonScratch scratch;
+      const bool solved = newton_ik(
+        arm, frame, task, columns, aim, placed, tolerance, max_iterations,
+        clamped ? &low : nullptr, clamped ? &high : nullptr, q, placement, J, error, false,
+        scratch);
+      return py::make_tuple(
+        solved, array_of(q), matrix_of(placement.toHomogeneousMatrix()), array_of(task.pose(placement)),
+        matrix_of(J), array_of(error));
+    },
+    py::arg("arm"), py::arg("k"), py::arg("spatial"), py::arg("goal"), py::arg("target"),
+    py::arg("q"), py::arg("free"), py::arg("tolerance"), py::arg("max_iterations"),
+    py::arg("lower"), py::arg("upper"),
+    "Damped Newton IK of frame k (core/reference.hpp newton_ik): (solved, q, placement, task"
+    " pose, task Jacobian, error) at the solution or the last iterate");
+  m.def(
     "eq34",
     [](ArmModel & true_leader, ArmModel & nominal_leader, ArmModel & true_follower,
        ArmModel & nominal_follower, int tool_k, bool spatial, const Array & stiffness,

@@ -49,7 +49,7 @@ namespace coopctrl
     return true;
   }
 
-  const MatX & LeaderReference::free_columns(const MatX & J)
+  const MatX & free_columns(const MatX & J, const std::vector<int> & free, MatX & scratch)
   {
     const int m = (int)free.size();
     bool all = m == (int)J.cols();
@@ -57,10 +57,47 @@ namespace coopctrl
       all = free[c] == c;
     if (all)
       return J;
-    J_free_.resize(J.rows(), m);
+    scratch.resize(J.rows(), m);
     for (int c = 0; c < m; ++c)
-      J_free_.col(c) = J.col(free[c]);
-    return J_free_;
+      scratch.col(c) = J.col(free[c]);
+    return scratch;
+  }
+
+  bool newton_ik(
+    ArmModel & arm, int frame, const TaskSpace & task, const std::vector<int> & free,
+    const VecX & goal, const SE3 & target, double tolerance, int max_iterations,
+    const VecX * lower, const VecX * upper, VecX & q, SE3 & placement, MatX & J, VecX & error,
+    bool have_pose, NewtonScratch & s)
+  {
+    const int m = (int)free.size();
+    s.full.resize(6, arm.nv());
+    for (int iteration = 0; iteration < max_iterations; ++iteration)
+    {
+      if (!have_pose)
+      {
+        arm.jacobians(q);
+        placement = arm.frame_placement(frame);
+        arm.frame_jacobian(frame, s.full);
+        task.rows(s.full, J);
+        have_pose = true;
+      }
+      task.ik_error(placement, goal, target, error);
+      const double squared = error.dot(error);
+      if (std::sqrt(squared) < tolerance)
+        return true;
+      const MatX & J_free = free_columns(J, free, s.J_free);
+      const double damping = 1e-10 + 1e-3 * std::min(1.0, squared);
+      s.normal.noalias() = J_free.transpose() * J_free;
+      s.normal.diagonal().array() += damping;
+      s.rhs.noalias() = J_free.transpose() * error;
+      solve_small(s.normal, s.rhs, s.step);
+      for (int c = 0; c < m; ++c)
+        q[free[c]] -= s.step[c];
+      if (lower != nullptr && upper != nullptr)
+        q = q.cwiseMax(*lower).cwiseMin(*upper);
+      have_pose = false;
+    }
+    return false;
   }
 
   void LeaderReference::scatter(const VecX & part, VecX & out) const
@@ -73,7 +110,6 @@ namespace coopctrl
   void LeaderReference::solve(
     double t, const FrameMotion & target, VecX & q, MatX & J, VecX & error)
   {
-    const int m = (int)free.size();
     bool have_pose = false;
     SE3 placement;
     if (!known)
@@ -84,34 +120,14 @@ namespace coopctrl
       J = known_jacobian;
       have_pose = true;
     }
-    for (int iteration = 0; iteration < max_iterations; ++iteration)
+    if (newton_ik(
+          arm, tool, task, free, target.pose, target.placement, tolerance, max_iterations,
+          nullptr, nullptr, q, placement, J, error, have_pose, newton_))
     {
-      if (!have_pose)
-      {
-        arm.jacobians(q);
-        placement = arm.frame_placement(tool);
-        arm.frame_jacobian(tool, full_);
-        task.rows(full_, J);
-        have_pose = true;
-      }
-      task.ik_error(placement, target.pose, target.placement, error);
-      const double squared = error.dot(error);
-      if (std::sqrt(squared) < tolerance)
-      {
-        known = true;
-        known_placement = placement;
-        known_jacobian = J;
-        return;
-      }
-      const MatX & J_free = free_columns(J);
-      const double damping = 1e-10 + 1e-3 * std::min(1.0, squared);
-      normal_.noalias() = J_free.transpose() * J_free;
-      normal_.diagonal().array() += damping;
-      rhs_.noalias() = J_free.transpose() * error;
-      solve_small(normal_, rhs_, step_);
-      for (int c = 0; c < m; ++c)
-        q[free[c]] -= step_[c];
-      have_pose = false;
+      known = true;
+      known_placement = placement;
+      known_jacobian = J;
+      return;
     }
     const std::string goal = task.spatial
                                ? format(
@@ -134,7 +150,8 @@ namespace coopctrl
     q_ = q_guess;
     solve(t, target_, q_, J_, error_);
     q_guess = q_;
-    J_inv_ = invert_jacobian(free_columns(J_), [t] { return format("leader at t = %.3f s", t); });
+    J_inv_ = invert_jacobian(
+      free_columns(J_, free, J_free_), [t] { return format("leader at t = %.3f s", t); });
     // qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd) on the free joints.
     free_part_.noalias() = J_inv_ * target_.rate;
     scatter(free_part_, qd_);

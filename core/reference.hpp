@@ -16,6 +16,34 @@
 
 namespace coopctrl
 {
+  /// Scratch of newton_ik, kept between calls so that a call allocates nothing once sized.
+  struct NewtonScratch
+  {
+    Mat6X full;
+    MatX J_free, normal;
+    VecX rhs, step;
+  };
+
+  /// J's columns of the joints ``free`` (``scratch`` holds them): J itself when every
+  /// joint is free, in order.
+  const MatX & free_columns(const MatX & J, const std::vector<int> & free, MatX & scratch);
+
+  /// Damped Newton iterations that put ``frame`` of ``arm`` at a task pose (the planar
+  /// ``goal``) or placement (the spatial ``target``), TaskSpace::ik_error's e:
+  ///
+  ///     q_F -= (J_F^T J_F + (1e-10 + 1e-3 min(1, |e|^2)) 1)^-1 J_F^T e
+  ///
+  /// on the joints F = ``free``, each iterate clamped into [lower, upper] when both are
+  /// given. With ``have_pose``, ``placement`` and ``J`` are those at ``q`` already. Returns
+  /// true when |e| < ``tolerance``: q, placement, J (task rows, all columns) and error are
+  /// then the solution's; false after ``max_iterations``, error the last iterate's. The
+  /// leader's reference and coopctrl.kinematics (through the bindings) both iterate here.
+  bool newton_ik(
+    ArmModel & arm, int frame, const TaskSpace & task, const std::vector<int> & free,
+    const VecX & goal, const SE3 & target, double tolerance, int max_iterations,
+    const VecX * lower, const VecX * upper, VecX & q, SE3 & placement, MatX & J, VecX & error,
+    bool have_pose, NewtonScratch & scratch);
+
   struct Recent
   {
     double t;
@@ -52,12 +80,11 @@ namespace coopctrl
     Mat6X full_;
     // One call's vectors, kept so that a call allocates nothing once they are sized.
     FrameMotion target_;
-    VecX q_, error_, qd_, qdd_, free_part_, task_, rhs_, step_;
-    MatX J_, J_free_, J_inv_, J_dot_, normal_;
+    VecX q_, error_, qd_, qdd_, free_part_, task_;
+    MatX J_, J_free_, J_inv_, J_dot_;
+    NewtonScratch newton_;
     bool predict(double t, VecX & q) const;
     void solve(double t, const FrameMotion & target, VecX & q, MatX & J, VecX & error);
-    /// J's columns of the free joints: J itself when every joint is free.
-    const MatX & free_columns(const MatX & J);
     /// out[free[c]] = part[c], the held joints' entries zero.
     void scatter(const VecX & part, VecX & out) const;
   };

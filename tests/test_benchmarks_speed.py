@@ -15,6 +15,8 @@ import pytest
 from oracle_control import oracle_step
 from oracle_plant import OraclePlant
 
+from coopctrl import twins
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "speed.py"
 STATS = {"median_ns", "p95_ns", "mean_ns", "n"}
 TIMINGS = {"measure", "controller_step", "plant_step", "full_step", "floor"}
@@ -141,7 +143,14 @@ def test_floor_makes_the_pinocchio_calls_of_one_loop_period(monkeypatch) -> None
             plant.step(out.tau_leader, out.tau_follower, controller.period)
 
     floor = speed.floor_calls(build_run(config, speed.CONTROLLER))
+    # The references' IK iterates in the core (coopctrl.kinematics): its twins count them.
+    arms = [twins.ArmTwin.of(arm) for arm in (controller.system.leader, controller.system.follower)]
+    before = [twin.calls() for twin in arms]
     in_loop = _count_pinocchio_calls(monkeypatch, loop)
+    for twin, start in zip(arms, before, strict=True):
+        for name, count in twin.calls().items():
+            if count > start[name]:
+                in_loop[name] = in_loop.get(name, 0) + count - start[name]
     in_floor = _count_pinocchio_calls(monkeypatch, floor)
     assert set(in_loop) == set(in_floor)
     for name, count in in_floor.items():

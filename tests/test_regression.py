@@ -26,6 +26,15 @@ period), so the result is held to the old code in three ways:
 
 A relative change of 1e-7 in one term (K_pb of eq 7, the plant's J^T F_a, the adaptive
 rates) fails the one-period test; 1e-2 of K_pb also fails the metrics of fig2.
+
+panda_box's follower is redundant (7 joints, a 6-D task): its start pose, an IK solution,
+is unique only up to the Jacobian's null space, and there the damped Newton iterations'
+round-off moves it (their normal matrix J^T J + lambda 1 has an eigenvalue lambda = 1e-10
+along the null space: since the iterations run in the core, not in numpy, they end
+2.1e-10 rad from the recorded start, with J dq at 5e-16). Its whole
+trajectory therefore starts from the recorded start pose (the IK seed, which the IK
+returns as it is: already a solution); that the IK's own start pose is the recorded one
+up to the null space is a test of its own.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from oracle import run_loop
 from oracle_control import oracle_step
@@ -46,6 +56,13 @@ from coopctrl.scenario import load_scenario
 
 DATA = Path(__file__).parent / "data"
 SPATIAL = ("ur5_box", "panda_box")
+#: Cases with a redundant follower (the module docstring): started from the recording.
+REDUNDANT = ("panda_box",)
+NULL_SPACE_DRIFT = 1e-8  # [rad] allowed between the IK's start pose and the recorded one
+#: Relative, on a redundant follower's path-check metrics: the check's IK solutions along
+#: the path drift in the null space as the start pose does (panda_box, measured: 2.3e-9 on
+#: the smallest joint margin, 3e-11 on the smallest manipulability).
+PATH_CHECK_DRIFT = 1e-8
 #: The spatial cases' checks take most of this file's time: marked slow.
 CASES = ("fig2", "fig3", *(pytest.param(case, marks=pytest.mark.slow) for case in SPATIAL))
 CONTROLLER = "adaptive-robust"
@@ -108,13 +125,27 @@ def _data(case: str, part: str) -> Path:
     return DATA / f"regression{'_spatial' if case in SPATIAL else ''}_{part}"
 
 
+def _recorded_start(case: str) -> np.ndarray:
+    """The follower's start pose of the recording (its first sample)."""
+    return np.load(_data(case, "samples.npz"))[f"{case}/q_follower"][0]
+
+
+def _scenario(case: str):
+    """The shipped case; a redundant follower's started from the recorded start pose (its
+    IK seed, which the IK returns as it is: the module docstring)."""
+    scenario = load_scenario(case)
+    if case not in REDUNDANT:
+        return scenario
+    return scenario.override({"system.follower_guess": _recorded_start(case).tolist()})
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("case", CASES)
 def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
     recorded = np.load(_data(case, "samples.npz"))
     t = recorded[f"{case}/t"]
     kept = t <= (SPATIAL_HORIZON if case in SPATIAL else HORIZON) + 1e-9
-    run = build_run(load_scenario(case), CONTROLLER)
+    run = build_run(_scenario(case), CONTROLLER)
     every = round((t[1] - t[0]) / run.controller.period)
     log = run_loop(engine, run.plant, run.controller, float(t[kept][-1]) + run.controller.period)
     assert log.engine == engine
@@ -131,6 +162,21 @@ def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
             atol=TOLERANCE,
             err_msg=f"{case}: {name}",
         )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", REDUNDANT)
+def test_a_redundant_followers_start_pose_is_the_recorded_one_up_to_its_null_space(case):
+    recorded = np.load(_data(case, "samples.npz"))[f"{case}/q_follower"][0]
+    run = build_run(_scenario(case), CONTROLLER)
+    drift = run.plant.q_follower - recorded
+    assert np.abs(drift).max() < NULL_SPACE_DRIFT
+    arm = run.controller.system.follower
+    pin.computeJointJacobians(arm.model, arm.data, recorded)
+    pin.updateFramePlacements(arm.model, arm.data)
+    J = pin.getFrameJacobian(arm.model, arm.data, arm.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+    # Along the null space: the tool's pose moves by no more than the IK's tolerance.
+    assert np.abs(J @ drift).max() < 2e-12
 
 
 def _replay_plant(template: SimulatedPlant, truth, steps, index: int) -> SimulatedPlant:
@@ -202,7 +248,7 @@ def test_one_period_from_every_recorded_state_matches(case, warmed, engine):
     count = len(steps["k"])
     assert count > 500
     assert steps["in/t"][-1] > 9.9  # the whole 10 s run
-    run = build_run(load_scenario(case), CONTROLLER)
+    run = build_run(_scenario(case), CONTROLLER)
     truth = run.plant.system.copy()  # before any parameter change
     controller, period = run.controller, run.controller.period
     parameters = controller.parameters
@@ -297,6 +343,8 @@ def _flatten(metrics: dict, prefix: str = "") -> dict[str, float]:
 def _tolerance(case: str, name: str) -> float:
     """Relative tolerance of metric ``name`` (see :data:`METRIC_SPREAD`)."""
     parts = name.split(".")
+    if case in REDUNDANT and parts[0] == "path_check" and parts[-1] == "follower":
+        return PATH_CHECK_DRIFT
     spreads = SPATIAL_METRIC_SPREAD if case in SPATIAL else METRIC_SPREAD
     for key, spread in spreads.items():
         if key in parts or name == key:
@@ -309,7 +357,7 @@ def _tolerance(case: str, name: str) -> float:
 def test_ten_second_metrics_match_the_recorded_ones(case):
     # The core's metrics (the oracle is held to the recording by the two tests above).
     recorded = _flatten(json.loads(_data(case, "metrics.json").read_text())[case])
-    metrics = execute(load_scenario(case), CONTROLLER, figures=False).metrics
+    metrics = execute(_scenario(case), CONTROLLER, figures=False).metrics
     assert metrics["engine"] == "compiled"
     got = _flatten(metrics)
     # Metrics added since the recording (the path check of issue 6) are not compared.

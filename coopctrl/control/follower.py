@@ -69,7 +69,6 @@ class FollowerForceControl:
         #: N = I - J^+ J at the last :meth:`kinematics` call (redundant arms).
         self.null: np.ndarray | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # q, J of kinematics()
-        self._twin = twins.ArmTwin()
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
@@ -88,7 +87,7 @@ class FollowerForceControl:
         """The core's eq 18 (``_loop.FollowerLaw``) on this arm's twin, with today's gains."""
         K, posture = self.gains, self.posture
         return twins.core.FollowerLaw(
-            self._twin.of(self.arm),
+            twins.ArmTwin.of(self.arm),
             self.stiffness,
             K.K_df,
             K.K_pf,

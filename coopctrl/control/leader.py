@@ -28,7 +28,6 @@ class LeaderPositionControl:
     def __init__(self, nominal: Arm, gains: PositionGains) -> None:
         self.arm = nominal
         self.gains = gains
-        self._twin = twins.ArmTwin()
 
     def errors(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray
@@ -53,7 +52,7 @@ class LeaderPositionControl:
         :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
         core's eq 7 through ``super().torque``.
         """
-        twin = self._twin.of(self.arm)
+        twin = twins.ArmTwin.of(self.arm)
         K = self.gains
         return twins.core.leader_torque(twin, K.K_db, K.K_pb, q, v, qdd_d, E, E_dot, U)
 

@@ -1,0 +1,144 @@
+"""The inverse kinematics (coopctrl.kinematics, computed by the core: core/reference.hpp
+``newton_ik``) against its Python statement (tests/oracle_kinematics.py).
+
+Seeded random targets, reached from a perturbed configuration, for a planar arm (fig2),
+a square spatial one (ur5_box), a redundant one with some joints held (panda_box's
+leader, as its reference holds them) and a redundant one clamped into its limits (the
+start pose's second try): the core and the oracle take the same iterations, so their
+solutions agree to 1e-9 where the solution is unique (square, or held to square); a
+redundant arm's solution is unique only up to the Jacobian's null space, where the
+iterations' round-off moves it (an eigenvalue 1e-10 of the normal matrix there), so
+there both reach the target and agree to 1e-6. A target out of reach fails in both.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import oracle_kinematics as oracle
+import pinocchio as pin
+import pytest
+
+from coopctrl.build import build_run
+from coopctrl.errors import ReachabilityError
+from coopctrl.kinematics import newton_ik, newton_ik_spatial
+from coopctrl.scenario import load_scenario
+
+SEEDS = (0, 1, 2)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {
+        case: build_run(load_scenario(case), "adaptive-robust")
+        for case in ("fig2", "ur5_box", "panda_box")
+    }
+
+
+def _target(arm, q, rng, spatial):
+    """The tool's pose at ``q`` moved a little: reachable from nearby."""
+    q_goal = q + rng.normal(0.0, 0.1, len(q))
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q_goal)
+    placement = data.oMf[arm.tool_frame_id]
+    if spatial:
+        return placement.copy()
+    R = placement.rotation
+    return np.array(
+        [placement.translation[0], placement.translation[1], np.arctan2(R[1, 0], R[0, 0])]
+    )
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_planar_ik_is_the_oracles(runs, seed):
+    rng = np.random.default_rng(seed)
+    arm = runs["fig2"].controller.system.leader
+    q0 = runs["fig2"].plant.q_leader
+    target = _target(arm, q0, rng, spatial=False)
+    mine = newton_ik(
+        arm, runs["fig2"].controller.system.task, arm.tool_frame_id, target, q0, what=str
+    )
+    solved, q, error = oracle.newton_ik(arm, arm.tool_frame_id, target, q0, spatial=False)
+    assert solved
+    np.testing.assert_allclose(mine.q, q, rtol=0, atol=1e-9, err_msg="planar IK: q")
+    assert np.linalg.norm(mine.error) < 1e-12 and np.linalg.norm(error) < 1e-12
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize(
+    ("case", "role", "held"),
+    [("ur5_box", "leader", False), ("panda_box", "leader", True), ("panda_box", "follower", False)],
+    ids=["ur5-square", "panda-held-joints", "panda-redundant-clamped"],
+)
+def test_spatial_ik_is_the_oracles(runs, case, role, held, seed):
+    rng = np.random.default_rng(seed)
+    run = runs[case]
+    arm = run.controller.system.arm(role)
+    q0 = getattr(run.plant, f"q_{role}")
+    free = run.controller.leader_reference.free if held else None
+    clamped = case == "panda_box" and role == "follower"
+    if free is None:
+        target = _target(arm, q0, rng, spatial=True)
+    else:  # a target the free joints alone reach: move only those
+        moved = q0.copy()
+        moved[free] += rng.normal(0.0, 0.1, len(free))
+        data = arm.model.createData()
+        pin.framesForwardKinematics(arm.model, data, moved)
+        target = data.oMf[arm.tool_frame_id].copy()
+    mine = newton_ik_spatial(
+        arm, arm.tool_frame_id, target, q0, free=free, clamped=clamped, what=str
+    )
+    theirs = oracle.newton_ik(
+        arm, arm.tool_frame_id, target, q0, spatial=True, free=free, clamped=clamped
+    )
+    assert theirs[0], "the oracle did not reach the target"
+    q = theirs[1]
+    unique = free is not None or arm.nv == 6
+    np.testing.assert_allclose(
+        mine.q, q, rtol=0, atol=1e-9 if unique else 1e-6, err_msg=f"{case} {role}: q"
+    )
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, mine.q)
+    reached = oracle._error(data.oMf[arm.tool_frame_id], target, spatial=True)
+    assert np.linalg.norm(reached) < 1e-12
+    if clamped:
+        assert np.all(mine.q >= arm.model.lowerPositionLimit) and np.all(
+            mine.q <= arm.model.upperPositionLimit
+        )
+
+
+def test_a_target_out_of_reach_fails_in_both(runs):
+    run = runs["ur5_box"]
+    arm = run.controller.system.leader
+    q0 = run.plant.q_leader
+    far = pin.SE3(np.eye(3), np.array([5.0, 0.0, 0.0]))
+    with pytest.raises(ReachabilityError, match="did not reach the placement"):
+        newton_ik_spatial(arm, arm.tool_frame_id, far, q0, what=lambda: "test")
+    assert not oracle.newton_ik(arm, arm.tool_frame_id, far, q0, spatial=True)[0]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("case", ["fig2", "ur5_box", "panda_box"])
+def test_each_iterate_is_the_oracles(runs, case, seed):
+    # Three iterations from a start far from the target: the core's iterate and error
+    # (through the binding coopctrl.kinematics calls) are the oracle's, step by step.
+    from coopctrl import twins
+
+    rng = np.random.default_rng(seed)
+    run = runs[case]
+    arm = run.controller.system.leader
+    spatial = case != "fig2"
+    q0 = run.plant.q_leader
+    target = _target(arm, q0, rng, spatial)
+    start = q0 + rng.normal(0.0, 0.3, len(q0))
+    for iterations in (1, 2, 3):
+        solved, q, error = oracle.newton_ik(
+            arm, arm.tool_frame_id, target, start, spatial=spatial, max_iterations=iterations
+        )
+        core = twins.core.newton_ik(
+            twins.ArmTwin.of(arm), arm.tool_frame_id, spatial,
+            None if spatial else target, target.homogeneous if spatial else np.eye(4),
+            start, None, 1e-12, iterations, None, None,
+        )  # fmt: skip
+        assert not solved and not core[0]
+        np.testing.assert_allclose(core[1], q, rtol=0, atol=1e-9, err_msg=f"iterate {iterations}")
+        np.testing.assert_allclose(core[5], error, rtol=0, atol=1e-9, err_msg=f"error {iterations}")
