@@ -77,8 +77,10 @@ def shipped_urdf(name: str) -> Path:
     return path
 
 
+@functools.cache
 def example_robot_data_dir() -> Path:
-    """The ``robots`` folder of the installed example-robot-data distribution."""
+    """The ``robots`` folder of the installed example-robot-data distribution (looked up
+    once a process: its file list has some 4,000 entries)."""
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError as error:
