@@ -73,7 +73,19 @@ def measure(cases, repeats: int, against: Path | None) -> dict:
                 ratio = entry["this"]["median_build_s"] / entry["against"]["median_build_s"]
                 entry["build_ratio"] = ratio
             results[case] = entry
-    return {"modules": modules, "cases": results}
+    return {"commits": {name: _commit(path) for name, path in sides.items()}, "cases": results}
+
+
+def _commit(checkout: Path) -> str:
+    """The checkout's commit (and "+changes" when its tree differs), for the record."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(checkout), *args], capture_output=True, text=True, check=False
+        ).stdout.strip()
+
+    sha = git("rev-parse", "--short", "HEAD") or "unknown"
+    return sha + ("+changes" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
 def main(argv=None) -> int:

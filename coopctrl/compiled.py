@@ -4,8 +4,10 @@
 redundant arms. ``core/*.cpp`` holds one unit per concept (plant, task space, reference,
 leader law, follower law, adaptive law, robust term, uncertainty, loop); the Python
 statements of the same equations (``tests/oracle_plant.py`` for the plant,
-``tests/oracle_control.py`` for the controller's period, :mod:`coopctrl.reference`) are
-checked against it to 1e-9 by the oracle loop of ``tests/oracle.py``.
+``tests/oracle_control.py`` for the controller's period, with ``tests/oracle_laws.py``,
+``tests/oracle_extended.py`` and ``tests/oracle_kinematics.py`` for its single steps, and
+:mod:`coopctrl.reference` for the leader reference's warm start) are checked against it
+to 1e-9 by the oracle loop of ``tests/oracle.py``.
 :class:`CoreController` runs the core's controller one period at a time for
 :meth:`CooperativeController.step` (a user's own loop). Pinocchio supplies every model
 quantity: the models are rebuilt in C++ from the Python models' joints, placements and
@@ -308,7 +310,13 @@ def part_hooks(controller: CooperativeController) -> dict[str, Callable]:
     if "torque" in overridden(controller.leader, LeaderPositionControl):
         out["leader_torque"] = controller.leader.torque
     if "torque" in overridden(controller.follower, FollowerForceControl):
-        out["follower_torque"] = controller.follower.torque
+        follower = controller.follower
+
+        def follower_torque(q, v, F, F_dot, Fdd_d, E_f, E_f_dot, U, J, J_inv, J_dot):
+            follower.take_kinematics(q, J, J_inv)  # what joint_acceleration then works at
+            return follower.torque(q, v, F, F_dot, Fdd_d, E_f, E_f_dot, U, J, J_inv, J_dot)
+
+        out["follower_torque"] = follower_torque
     return out
 
 

@@ -90,6 +90,11 @@ def newton_ik(
     :func:`frame_rates`), else ``None``; it always carries the residual ``error`` (below
     ``tolerance`` in norm).
     """
+    if task.nonlinear_rate or task.dim != 3:
+        raise CoopCtrlError(
+            f"newton_ik solves the planar task (x, y, phi); a {task.dim}-D task's placements"
+            " are solved by newton_ik_spatial"
+        )
     goal = np.asarray(target, dtype=float)
     solved, q, _, pose, J, error = _iterate(
         arm, frame, False, goal, _NO_PLACEMENT, q, None, tolerance, max_iterations, None
@@ -107,10 +112,8 @@ _NO_PLACEMENT = np.eye(4)
 
 def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_iterations, limits):
     """The core's newton_ik on ``arm``'s twin: (solved, q, placement, pose, J, error)."""
-    if twins.core is None:
-        raise CoopCtrlError(twins.IMPORT_ERROR)
     lower, upper = limits if limits is not None else (None, None)
-    return twins.core.newton_ik(
+    return twins.require_core().newton_ik(
         twins.ArmTwin.of(arm),
         frame,
         spatial,

@@ -58,8 +58,11 @@ class Arm:
     tool_frame_id: int
     bodies: dict[str, Body]
     data: pin.Data = field(init=False)
-    #: Bumped by every change of the model's inertias or gravity, so that copies of them
-    #: (the plant's :class:`CombinedArms`) know when to refresh.
+    #: Bumped by every change of the model's inertias or gravity (set_inertia,
+    #: TwoArmSystem.set_gravity), so that copies of the model (the plant's
+    #: :class:`CombinedArms`, the core's twins: :class:`coopctrl.twins.ArmTwin`) know when
+    #: to refresh. Code that edits ``model`` in place (inertias, armature, gravity, joint
+    #: placements) must bump it too.
     revision: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:

@@ -1,8 +1,10 @@
-"""The core's twins of Pinocchio models: what :mod:`coopctrl.compiled` (the loop) and
-:mod:`coopctrl.plant` (the plant) hand to the C++ core, ``coopctrl._loop``.
+"""The core's twins of Pinocchio models: what :mod:`coopctrl.compiled` (the loop),
+:mod:`coopctrl.plant` (the plant), the laws' methods (:mod:`coopctrl.control`) and the
+inverse kinematics (:mod:`coopctrl.kinematics`) hand to the C++ core, ``coopctrl._loop``.
 
 A twin is rebuilt in C++ from a model's joints, placements, inertias, armature and gravity
 (:func:`arm_model`); new inertias go in with ``set_inertias(joint_inertias(model))``.
+:class:`ArmTwin` keeps one per :class:`~coopctrl.model.Arm`, current with its revision.
 """
 
 from __future__ import annotations
@@ -48,8 +50,9 @@ def model_unsupported(model: pin.Model) -> str | None:
         name = model.joints[index].shortname()
         if name not in JOINT_TYPES:
             return (
-                f"joint '{model.names[index]}' is a {name}; the compiled loop takes revolute"
-                " and prismatic joints"
+                f"joint '{model.names[index]}' is a {name}; coopctrl's core takes revolute"
+                " and prismatic joints (a URDF's continuous joints as angles:"
+                " coopctrl.robots.load_model)"
             )
     if model.nq != model.nv:  # pragma: no cover - one-DOF joints have nq = nv
         return f"nq = {model.nq} differs from nv = {model.nv}"
@@ -66,6 +69,13 @@ def joint_inertias(model: pin.Model) -> np.ndarray:
         rows[index - 1, 1:4] = inertia.lever
         rows[index - 1, 4:] = rotational[(0, 0, 1, 0, 1, 2), (0, 1, 1, 2, 2, 2)]
     return rows
+
+
+def require_core():
+    """``coopctrl._loop``, or :class:`~coopctrl.errors.CoopCtrlError` saying why it is missing."""
+    if core is None:
+        raise CoopCtrlError(IMPORT_ERROR)
+    return core
 
 
 def arm_model(model: pin.Model, frames: Sequence[int]):
@@ -111,7 +121,9 @@ class ArmTwin:
 
     What the laws' default methods (:mod:`coopctrl.control`) and the inverse kinematics
     (:mod:`coopctrl.kinematics`) hand to the core's single steps (``_loop.leader_torque``,
-    ``_loop.FollowerLaw``, ``_loop.newton_ik``). :meth:`of` keeps one twin per arm.
+    ``_loop.FollowerLaw``, ``_loop.newton_ik``). :meth:`of` keeps one twin per arm. A
+    model edited in place is seen once :attr:`Arm.revision` is bumped (as coopctrl's own
+    setters do); until then the twin keeps the model as it was.
     """
 
     def __init__(self) -> None:
@@ -132,10 +144,16 @@ class ArmTwin:
         key = id(arm)
         kept = _KEPT.get(key)
         if kept is None or kept[0]() is not arm:
-            kept = (weakref.ref(arm, lambda _: _KEPT.pop(key, None)), ArmTwin())
+            kept = (weakref.ref(arm, lambda ref: _forget(key, ref)), ArmTwin())
             _KEPT[key] = kept
         return kept[1].twin(arm)
 
 
 #: ArmTwin.of's twins, by the arm's id (an entry goes with its arm).
 _KEPT: dict[int, tuple[weakref.ref, ArmTwin]] = {}
+
+
+def _forget(key: int, ref: weakref.ref) -> None:
+    """Drop the twin of an arm that is gone (unless its id was taken again since)."""
+    if _KEPT.get(key, (None,))[0] is ref:
+        del _KEPT[key]

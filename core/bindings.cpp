@@ -576,12 +576,30 @@ namespace coopctrl
       return out;
     }
 
+    /// "an array of shape (2, 3)" for the error messages.
+    std::string shape_text(const Array & a)
+    {
+      std::string out = "an array of shape (";
+      for (py::ssize_t d = 0; d < a.ndim(); ++d)
+        out += (d ? ", " : "") + std::to_string(a.shape(d));
+      return out + (a.ndim() == 1 ? ",)" : ")");
+    }
+
     /// ``a`` as a vector of ``n`` numbers, else std::invalid_argument naming ``what``.
     VecX sized(const Array & a, long n, const char * what)
     {
       if (a.ndim() != 1 || a.size() != n)
         throw std::invalid_argument(
-          format("%s: expected a vector of %ld numbers, got %zd", what, n, a.size()));
+          format("%s: expected a vector of %ld numbers, got %s", what, n, shape_text(a).c_str()));
+      return vector_of(a);
+    }
+
+    /// ``a`` as a vector of any length (at least one number), else std::invalid_argument.
+    VecX vector_arg(const Array & a, const char * what)
+    {
+      if (a.ndim() != 1 || a.size() < 1)
+        throw std::invalid_argument(
+          format("%s: expected a vector of numbers, got %s", what, shape_text(a).c_str()));
       return vector_of(a);
     }
 
@@ -589,7 +607,8 @@ namespace coopctrl
     MatX shaped(const Array & a, long rows, long columns, const char * what)
     {
       if (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != columns)
-        throw std::invalid_argument(format("%s: expected a %ld x %ld matrix", what, rows, columns));
+        throw std::invalid_argument(format(
+          "%s: expected a %ld x %ld matrix, got %s", what, rows, columns, shape_text(a).c_str()));
       return rows_of(a, (int)columns, what);
     }
 
@@ -600,14 +619,17 @@ namespace coopctrl
       ArmModel & arm;
       FollowerLaw law;
       long dim;
+      bool kinematics = false; // set_kinematics called
 
       BoundFollower(
         ArmModel & arm_, const Array & stiffness, double K_df, double K_pf, double K_p,
         double K_d, const py::object & rest)
       : arm(arm_), law(arm_, -1, TaskSpace{stiffness.size() == 6}), dim(stiffness.size())
       {
-        if (dim != 3 && dim != 6)
-          throw std::invalid_argument("stiffness: expected 3 (planar) or 6 (spatial) numbers");
+        if (stiffness.ndim() != 1 || (dim != 3 && dim != 6))
+          throw std::invalid_argument(format(
+            "stiffness: expected 3 (planar) or 6 (spatial) numbers, got %s",
+            shape_text(stiffness).c_str()));
         law.stiffness = vector_of(stiffness);
         law.compliance = law.stiffness.cwiseInverse();
         law.K_df = K_df;
@@ -622,17 +644,175 @@ namespace coopctrl
         }
       }
 
+      /// J may be None for a square arm (only torque reads it, for J^T F_a).
       void set_kinematics(
-        const Array & q, const Array & J, const Array & J_inv, const Array & J_dot,
+        const Array & q, const py::object & J, const Array & J_inv, const Array & J_dot,
         const py::object & null)
       {
         const long n = arm.nv();
+        if (J.is_none() && law.redundant && null.is_none())
+          throw std::invalid_argument("J: a redundant follower's N = I - J^+ J needs J (or null)");
+        const MatX jacobian =
+          J.is_none() ? MatX::Zero(dim, n) : shaped(J.cast<Array>(), dim, n, "J");
         const MatX N = null.is_none() ? MatX() : shaped(null.cast<Array>(), n, n, "null");
         law.set_kinematics(
-          sized(q, arm.nq(), "q"), shaped(J, dim, n, "J"), shaped(J_inv, n, dim, "J_inv"),
+          sized(q, arm.nq(), "q"), jacobian, shaped(J_inv, n, dim, "J_inv"),
           shaped(J_dot, dim, n, "J_dot"), null.is_none() ? nullptr : &N);
+        kinematics = true;
+      }
+
+      void require_kinematics() const
+      {
+        if (!kinematics)
+          throw std::invalid_argument("FollowerLaw: call set_kinematics first");
       }
     };
+
+    /// The laws one at a time, for the Python classes' default methods (control/*.py)
+    /// and the inverse kinematics (kinematics.py): the equations are the core's, written
+    /// once.
+    void bind_single_steps(py::module_ & m)
+    {
+      m.def(
+        "leader_torque",
+        [](ArmModel & arm, double K_db, double K_pb, const Array & q, const Array & v,
+           const Array & qdd_d, const Array & E, const Array & E_dot, const Array & U) {
+          const long n = arm.nv();
+          LeaderLaw law{arm, K_db, K_pb, VecX()};
+          VecX tau;
+          law.torque(
+            sized(q, arm.nq(), "q"), sized(v, n, "v"), sized(qdd_d, n, "qdd_d"), sized(E, n, "E"),
+            sized(E_dot, n, "E_dot"), sized(U, n, "U"), tau);
+          return array_of(tau);
+        },
+        py::arg("arm"), py::arg("K_db"), py::arg("K_pb"), py::arg("q"), py::arg("v"),
+        py::arg("qdd_d"), py::arg("E"), py::arg("E_dot"), py::arg("U"),
+        "tau_b of eq 7 (core/leader_law.hpp) on the twin ``arm`` of the nominal leader");
+      py::class_<BoundFollower>(m, "FollowerLaw")
+        .def(
+          py::init<ArmModel &, const Array &, double, double, double, double, const py::object &>(),
+          py::arg("arm"), py::arg("stiffness"), py::arg("K_df"), py::arg("K_pf"), py::arg("K_p"),
+          py::arg("K_d"), py::arg("rest"), py::keep_alive<1, 2>())
+        .def(
+          "set_kinematics", &BoundFollower::set_kinematics, py::arg("q"), py::arg("J"),
+          py::arg("J_inv"), py::arg("J_dot"), py::arg("null") = py::none())
+        .def(
+          "joint_acceleration",
+          [](BoundFollower & f, const Array & force_acc, const Array & wrench_rate,
+             const Array & v) {
+            f.require_kinematics();
+            VecX beta;
+            f.law.joint_acceleration(
+              sized(force_acc, f.dim, "force_acc"), sized(wrench_rate, f.dim, "wrench_rate"),
+              sized(v, f.arm.nv(), "v"), beta);
+            return array_of(beta);
+          },
+          py::arg("force_acc"), py::arg("wrench_rate"), py::arg("v"),
+          "beta of eq 18 (core/follower_law.hpp) at the kinematics set")
+        .def(
+          "torque",
+          [](BoundFollower & f, const Array & q, const Array & v, const Array & wrench,
+             const Array & wrench_rate, const Array & force_acc_d, const Array & E_f,
+             const Array & E_f_dot, const Array & U) {
+            f.require_kinematics();
+            const long m = f.dim;
+            VecX tau;
+            f.law.torque(
+              sized(q, f.arm.nq(), "q"), sized(v, f.arm.nv(), "v"), sized(wrench, m, "wrench"),
+              sized(wrench_rate, m, "wrench_rate"), sized(force_acc_d, m, "force_acc_d"),
+              sized(E_f, m, "E_f"), sized(E_f_dot, m, "E_f_dot"), sized(U, m, "U"), tau);
+            return array_of(tau);
+          },
+          py::arg("q"), py::arg("v"), py::arg("wrench"), py::arg("wrench_rate"),
+          py::arg("force_acc_d"), py::arg("E_f"), py::arg("E_f_dot"), py::arg("U"),
+          "tau_a of eq 18 (core/follower_law.hpp) at the kinematics set");
+      m.def(
+        "robust_term",
+        [](double eps, double b1, double b2, double b3, const Array & mu, const Array & X,
+           const Array & Y) {
+          const RobustGains gains{eps, b1, b2, b3};
+          VecX U;
+          gains.control(
+            vector_arg(mu, "mu"), sized(X, mu.size(), "X"), sized(Y, mu.size(), "Y"), U);
+          return array_of(U);
+        },
+        py::arg("eps"), py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("mu"), py::arg("X"),
+        py::arg("Y"), "U of eq 31 with rho of eq 33 (core/robust.hpp) for one arm");
+      m.def(
+        "robust_bound",
+        [](double b1, double b2, double b3, const Array & X, const Array & Y) {
+          const RobustGains gains{1.0, b1, b2, b3};
+          return gains.bound(vector_arg(X, "X"), sized(Y, X.size(), "Y"));
+        },
+        py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("X"), py::arg("Y"),
+        "rho of eq 33 (core/robust.hpp) for one arm's error X and its rate Y");
+      m.def(
+        "adaptive_step",
+        [](const Array & estimate, const Array & rates, const Array & projected, double dt) {
+          AdaptiveLaw law;
+          law.estimate = vector_arg(estimate, "estimate");
+          law.rates = sized(rates, estimate.size(), "rates");
+          law.advance(sized(projected, estimate.size(), "projected"), dt);
+          return array_of(law.estimate);
+        },
+        py::arg("estimate"), py::arg("rates"), py::arg("projected"), py::arg("dt"),
+        "Phat after one Euler step of eq 29 (core/adaptive.hpp) for a known W^T mu");
+      m.def(
+        "newton_ik",
+        [](ArmModel & arm, int k, bool spatial, const Array & goal, const Array & target,
+           const Array & q0, const py::object & free, double tolerance, int max_iterations,
+           const py::object & lower, const py::object & upper) {
+          const TaskSpace task{spatial};
+          const int frame = arm.frame_index(k);
+          if (max_iterations < 1)
+            throw std::invalid_argument(
+              format("max_iterations: expected at least 1, got %d", max_iterations));
+          std::vector<int> columns;
+          if (free.is_none())
+            for (int i = 0; i < arm.nv(); ++i)
+              columns.push_back(i);
+          else
+            columns = free.cast<std::vector<int>>();
+          std::vector<bool> seen(arm.nv(), false);
+          for (const int c : columns)
+          {
+            if (c < 0 || c >= arm.nv() || seen[c])
+              throw std::invalid_argument(format(
+                "free: joint %d is not one of the %d joints, or named twice", c, arm.nv()));
+            seen[c] = true;
+          }
+          if (columns.empty())
+            throw std::invalid_argument("free: no joint to move");
+          if (lower.is_none() != upper.is_none())
+            throw std::invalid_argument("lower, upper: give both limits or neither");
+          const VecX aim = spatial ? VecX() : sized(goal, 3, "goal");
+          const SE3 placed = spatial ? se3(data_of(target, 16, "target")) : SE3::Identity();
+          VecX q = sized(q0, arm.nq(), "q");
+          VecX low, high;
+          const bool clamped = !lower.is_none() && !upper.is_none();
+          if (clamped)
+          {
+            low = sized(lower.cast<Array>(), arm.nq(), "lower");
+            high = sized(upper.cast<Array>(), arm.nq(), "upper");
+          }
+          SE3 placement;
+          MatX J;
+          VecX error;
+          NewtonScratch scratch;
+          const bool solved = newton_ik(
+            arm, frame, task, columns, aim, placed, tolerance, max_iterations,
+            clamped ? &low : nullptr, clamped ? &high : nullptr, q, placement, J, error, false,
+            scratch);
+          return py::make_tuple(
+            solved, array_of(q), matrix_of(placement.toHomogeneousMatrix()),
+            array_of(task.pose(placement)), matrix_of(J), array_of(error));
+        },
+        py::arg("arm"), py::arg("k"), py::arg("spatial"), py::arg("goal"), py::arg("target"),
+        py::arg("q"), py::arg("free"), py::arg("tolerance"), py::arg("max_iterations"),
+        py::arg("lower"), py::arg("upper"),
+        "Damped Newton IK of frame k (core/reference.hpp newton_ik): (solved, q, placement, task"
+        " pose, task Jacobian, error) at the solution or the last iterate");
+    }
   } // namespace
 } // namespace coopctrl
 
@@ -715,132 +895,7 @@ PYBIND11_MODULE(_loop, m)
         arm.frame_jacobian(frame, J);
         return py::make_tuple(matrix_of(M.toHomogeneousMatrix()), matrix_of(J));
       });
-  // The laws one at a time, for the Python classes' default methods (control/*.py): the
-  // equations are the core's, written once.
-  m.def(
-    "leader_torque",
-    [](ArmModel & arm, double K_db, double K_pb, const Array & q, const Array & v,
-       const Array & qdd_d, const Array & E, const Array & E_dot, const Array & U) {
-      const long n = arm.nv();
-      LeaderLaw law{arm, K_db, K_pb, VecX()};
-      VecX tau;
-      law.torque(
-        sized(q, arm.nq(), "q"), sized(v, n, "v"), sized(qdd_d, n, "qdd_d"), sized(E, n, "E"),
-        sized(E_dot, n, "E_dot"), sized(U, n, "U"), tau);
-      return array_of(tau);
-    },
-    py::arg("arm"), py::arg("K_db"), py::arg("K_pb"), py::arg("q"), py::arg("v"),
-    py::arg("qdd_d"), py::arg("E"), py::arg("E_dot"), py::arg("U"),
-    "tau_b of eq 7 (core/leader_law.hpp) on the twin ``arm`` of the nominal leader");
-  py::class_<BoundFollower>(m, "FollowerLaw")
-    .def(
-      py::init<ArmModel &, const Array &, double, double, double, double, const py::object &>(),
-      py::arg("arm"), py::arg("stiffness"), py::arg("K_df"), py::arg("K_pf"), py::arg("K_p"),
-      py::arg("K_d"), py::arg("rest"), py::keep_alive<1, 2>())
-    .def(
-      "set_kinematics", &BoundFollower::set_kinematics, py::arg("q"), py::arg("J"),
-      py::arg("J_inv"), py::arg("J_dot"), py::arg("null") = py::none())
-    .def(
-      "joint_acceleration",
-      [](BoundFollower & f, const Array & force_acc, const Array & wrench_rate, const Array & v) {
-        VecX beta;
-        f.law.joint_acceleration(
-          sized(force_acc, f.dim, "force_acc"), sized(wrench_rate, f.dim, "wrench_rate"),
-          sized(v, f.arm.nv(), "v"), beta);
-        return array_of(beta);
-      },
-      py::arg("force_acc"), py::arg("wrench_rate"), py::arg("v"),
-      "beta of eq 18 (core/follower_law.hpp) at the kinematics set")
-    .def(
-      "torque",
-      [](BoundFollower & f, const Array & q, const Array & v, const Array & wrench,
-         const Array & wrench_rate, const Array & force_acc_d, const Array & E_f,
-         const Array & E_f_dot, const Array & U) {
-        const long m = f.dim;
-        VecX tau;
-        f.law.torque(
-          sized(q, f.arm.nq(), "q"), sized(v, f.arm.nv(), "v"), sized(wrench, m, "wrench"),
-          sized(wrench_rate, m, "wrench_rate"), sized(force_acc_d, m, "force_acc_d"),
-          sized(E_f, m, "E_f"), sized(E_f_dot, m, "E_f_dot"), sized(U, m, "U"), tau);
-        return array_of(tau);
-      },
-      py::arg("q"), py::arg("v"), py::arg("wrench"), py::arg("wrench_rate"),
-      py::arg("force_acc_d"), py::arg("E_f"), py::arg("E_f_dot"), py::arg("U"),
-      "tau_a of eq 18 (core/follower_law.hpp) at the kinematics set");
-  m.def(
-    "robust_term",
-    [](double eps, double b1, double b2, double b3, const Array & mu, const Array & X,
-       const Array & Y) {
-      const RobustGains gains{eps, b1, b2, b3};
-      VecX U;
-      gains.control(
-        sized(mu, mu.size(), "mu"), sized(X, mu.size(), "X"), sized(Y, mu.size(), "Y"), U);
-      return array_of(U);
-    },
-    py::arg("eps"), py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("mu"), py::arg("X"),
-    py::arg("Y"), "U of eq 31 with rho of eq 33 (core/robust.hpp) for one arm");
-  m.def(
-    "robust_bound",
-    [](double b1, double b2, double b3, const Array & X, const Array & Y) {
-      const RobustGains gains{1.0, b1, b2, b3};
-      return gains.bound(vector_of(X), sized(Y, X.size(), "Y"));
-    },
-    py::arg("b1"), py::arg("b2"), py::arg("b3"), py::arg("X"), py::arg("Y"),
-    "rho of eq 33 (core/robust.hpp) for one arm's error X and its rate Y");
-  m.def(
-    "adaptive_step",
-    [](const Array & estimate, const Array & rates, const Array & projected, double dt) {
-      AdaptiveLaw law;
-      law.estimate = vector_of(estimate);
-      law.rates = sized(rates, estimate.size(), "rates");
-      law.advance(sized(projected, estimate.size(), "projected"), dt);
-      return array_of(law.estimate);
-    },
-    py::arg("estimate"), py::arg("rates"), py::arg("projected"), py::arg("dt"),
-    "Phat after one Euler step of eq 29 (core/adaptive.hpp) for a known W^T mu");
-  m.def(
-    "newton_ik",
-    [](ArmModel & arm, int k, bool spatial, const Array & goal, const Array & target,
-       const Array & q0, const py::object & free, double tolerance, int max_iterations,
-       const py::object & lower, const py::object & upper) {
-      const TaskSpace task{spatial};
-      const int frame = arm.frame_index(k);
-      std::vector<int> columns;
-      if (free.is_none())
-        for (int i = 0; i < arm.nv(); ++i)
-          columns.push_back(i);
-      else
-        columns = free.cast<std::vector<int>>();
-      for (const int c : columns)
-        if (c < 0 || c >= arm.nv())
-          throw std::invalid_argument(format("free: joint %d is not one of %d", c, arm.nv()));
-      const VecX aim = spatial ? VecX() : sized(goal, 3, "goal");
-      const SE3 placed = spatial ? se3(data_of(target, 16, "target")) : SE3::Identity();
-      VecX q = sized(q0, arm.nq(), "q");
-      VecX low, high;
-      const bool clamped = !lower.is_none() && !upper.is_none();
-      if (clamped)
-      {
-        low = sized(lower.cast<Array>(), arm.nq(), "lower");
-        high = sized(upper.cast<Array>(), arm.nq(), "upper");
-      }
-      SE3 placement;
-      MatX J;
-      VecX error;
-      NewtonScratch scratch;
-      const bool solved = newton_ik(
-        arm, frame, task, columns, aim, placed, tolerance, max_iterations,
-        clamped ? &low : nullptr, clamped ? &high : nullptr, q, placement, J, error, false,
-        scratch);
-      return py::make_tuple(
-        solved, array_of(q), matrix_of(placement.toHomogeneousMatrix()), array_of(task.pose(placement)),
-        matrix_of(J), array_of(error));
-    },
-    py::arg("arm"), py::arg("k"), py::arg("spatial"), py::arg("goal"), py::arg("target"),
-    py::arg("q"), py::arg("free"), py::arg("tolerance"), py::arg("max_iterations"),
-    py::arg("lower"), py::arg("upper"),
-    "Damped Newton IK of frame k (core/reference.hpp newton_ik): (solved, q, placement, task"
-    " pose, task Jacobian, error) at the solution or the last iterate");
+  bind_single_steps(m);
   m.def(
     "eq34",
     [](ArmModel & true_leader, ArmModel & nominal_leader, ArmModel & true_follower,

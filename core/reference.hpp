@@ -1,6 +1,7 @@
 // The leader's joint reference q_db, qd_db, qdd_db (coopctrl/reference.py: LeaderReference,
-// SpatialLeaderReference; coopctrl/kinematics.py: newton_ik, newton_ik_spatial,
-// frame_rates, spatial_frame_rates).
+// SpatialLeaderReference; coopctrl/kinematics.py: frame_rates, spatial_frame_rates), and
+// the damped Newton IK that coopctrl/kinematics.py's newton_ik, newton_ik_spatial call
+// (its Python statement: tests/oracle_kinematics.py).
 //
 // The object's desired motion gives the tool's (tool_motion); damped Newton iterations put
 // the tool there, started from the last solution, or, after four calls on an even time

@@ -59,9 +59,6 @@ def contact_acceleration(
 # --------------------------------------------------------------------- term 4 (eq 29)
 
 
-# --------------------------------------------------------------------- term 4 (eq 29)
-
-
 def prediction_sample(prediction, q: np.ndarray, v: np.ndarray, external: np.ndarray):
     """p, beta of the nominal model and Y_p, Y_beta at one measurement, for ``prediction``
     (a MomentumPrediction: its arm, role and parameters)."""

@@ -22,7 +22,7 @@ import pinocchio as pin
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def _error(placement: pin.SE3, target, spatial: bool) -> np.ndarray:
+def pose_error(placement: pin.SE3, target, spatial: bool) -> np.ndarray:
     if spatial:
         return np.concatenate(
             [
@@ -51,7 +51,7 @@ def newton_ik(arm, frame, target, q, *, spatial, free=None, clamped=False, toler
         pin.computeJointJacobians(model, data, q)
         placement = pin.updateFramePlacement(model, data, frame)
         J = pin.getFrameJacobian(model, data, frame, _LWA)[rows]
-        error = _error(placement, target, spatial)
+        error = pose_error(placement, target, spatial)
         squared = error.dot(error)
         if math.sqrt(squared) < tolerance:
             return True, q, error

@@ -10,6 +10,7 @@ that is never called would fail).
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from oracle import run_loop
 from oracle_control import oracle_step
@@ -136,6 +137,31 @@ class CountingFollower(FollowerForceControl):
     def torque(self, *arguments):
         self.calls += 1
         return super().torque(*arguments)
+
+
+class ComposedFollower(FollowerForceControl):
+    """Eq 18 composed from joint_acceleration (beta at the kinematics the core gave)."""
+
+    def torque(self, q, v, wrench, wrench_rate, force_acc_d, E_f, E_f_dot, U, J, J_inv, J_dot):
+        M = force_acc_d - self.gains.K_df * E_f_dot - self.gains.K_pf * E_f
+        beta = self.joint_acceleration(J_inv, J_dot, M + U, wrench_rate, v)
+        return pin.rnea(self.arm.model, self.arm.data, q, v, beta) + J.T @ wrench
+
+
+@pytest.mark.parametrize("case", ["fig2", "panda_box"])
+def test_a_torque_override_built_on_joint_acceleration_is_eq_18(case):
+    # joint_acceleration inside a called-back torque works at the state the core passed
+    # (square: J^-1, Jdot; redundant: its q and N too, FollowerForceControl.take_kinematics).
+    plain = build_run(load_scenario(case), "adaptive-robust")
+    expected = simulate(plain.plant, plain.controller, 0.05).arrays()
+    run = build_run(load_scenario(case), "adaptive-robust")
+    run.controller.follower = _as(run.controller.follower, ComposedFollower)
+    hooked = simulate(run.plant, run.controller, 0.05)
+    assert not hooked.diverged
+    for name in COMPARED:
+        np.testing.assert_allclose(
+            hooked.arrays()[name], expected[name], rtol=0, atol=TOLERANCE, err_msg=name
+        )
 
 
 def test_a_redundant_followers_torque_called_back_is_eq_18_with_its_null_space():

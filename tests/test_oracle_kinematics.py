@@ -98,7 +98,7 @@ def test_spatial_ik_is_the_oracles(runs, case, role, held, seed):
     )
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, mine.q)
-    reached = oracle._error(data.oMf[arm.tool_frame_id], target, spatial=True)
+    reached = oracle.pose_error(data.oMf[arm.tool_frame_id], target, spatial=True)
     assert np.linalg.norm(reached) < 1e-12
     if clamped:
         assert np.all(mine.q >= arm.model.lowerPositionLimit) and np.all(
@@ -142,3 +142,67 @@ def test_each_iterate_is_the_oracles(runs, case, seed):
         assert not solved and not core[0]
         np.testing.assert_allclose(core[1], q, rtol=0, atol=1e-9, err_msg=f"iterate {iterations}")
         np.testing.assert_allclose(core[5], error, rtol=0, atol=1e-9, err_msg=f"error {iterations}")
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_clamped_iterate_is_the_oracles(runs, seed):
+    # panda_box's follower from a start beyond its upper limits: each clamped iterate (the
+    # start pose's second try) is the oracle's, and lies within the limits.
+    from coopctrl import twins
+
+    rng = np.random.default_rng(seed)
+    run = runs["panda_box"]
+    arm = run.controller.system.follower
+    low, high = arm.model.lowerPositionLimit, arm.model.upperPositionLimit
+    q0 = run.plant.q_follower
+    target = _target(arm, q0, rng, spatial=True)
+    start = q0 + rng.normal(0.0, 0.1, 7)
+    beyond = rng.choice(7, 2, replace=False)
+    start[beyond] = high[beyond] + 0.2
+    for iterations in (1, 2, 3):
+        _, q, _ = oracle.newton_ik(
+            arm, arm.tool_frame_id, target, start, spatial=True, clamped=True,
+            max_iterations=iterations,
+        )  # fmt: skip
+        core = twins.core.newton_ik(
+            twins.ArmTwin.of(arm), arm.tool_frame_id, True, None, target.homogeneous, start,
+            None, 1e-12, iterations, low, high,
+        )  # fmt: skip
+        np.testing.assert_allclose(core[1], q, rtol=0, atol=1e-9, err_msg=f"iterate {iterations}")
+        assert np.all(core[1] >= low) and np.all(core[1] <= high)
+    assert np.any(np.isclose(core[1], high, rtol=0, atol=1e-15))  # a joint held at its limit
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"max_iterations": 0}, "max_iterations: expected at least 1"),
+        ({"free": []}, "free: no joint to move"),
+        ({"free": [0, 0]}, "free: joint 0 is not one of the 6 joints, or named twice"),
+        ({"free": [9]}, "free: joint 9 is not one of the 6 joints"),
+        ({"lower": np.zeros(6)}, "lower, upper: give both limits or neither"),
+        ({"q": np.zeros(5)}, "q: expected a vector of 6 numbers, got an array of shape"),
+    ],
+)
+def test_the_ik_binding_refuses_bad_arguments(runs, change, message):
+    from coopctrl import twins
+
+    arm = runs["ur5_box"].controller.system.leader
+    arguments = {
+        "arm": twins.ArmTwin.of(arm), "k": arm.tool_frame_id, "spatial": True, "goal": None,
+        "target": np.eye(4), "q": np.zeros(6), "free": None, "tolerance": 1e-12,
+        "max_iterations": 10, "lower": None, "upper": None,
+    }  # fmt: skip
+    with pytest.raises(ValueError, match=f"^{message}"):
+        twins.core.newton_ik(**(arguments | change))
+
+
+def test_the_planar_ik_refuses_a_spatial_task(runs):
+    from coopctrl.errors import CoopCtrlError
+
+    run = runs["ur5_box"]
+    arm = run.controller.system.leader
+    with pytest.raises(CoopCtrlError, match="newton_ik solves the planar task"):
+        newton_ik(
+            arm, run.controller.system.task, arm.tool_frame_id, np.zeros(6), np.zeros(6), what=str
+        )

@@ -19,7 +19,7 @@ import pytest
 
 from coopctrl.build import build_run
 from coopctrl.control.adaptive import AdaptiveLaw
-from coopctrl.control.gains import RobustGains
+from coopctrl.control.gains import ForceGains, PositionGains, PostureGains, RobustGains
 from coopctrl.control.leader import LeaderPositionControl
 from coopctrl.control.robust import robust_bound, robust_term
 from coopctrl.scenario import load_scenario
@@ -32,7 +32,16 @@ CASES = ("fig2", "ur5_box", "panda_box")
 
 @pytest.fixture(scope="module", params=CASES)
 def controller(request):
-    return build_run(load_scenario(request.param), "adaptive-robust").controller
+    """The case's controller with gains of its own, every one distinct (a law that read
+    one gain for another would not be caught with the shipped ones, several equal 10)."""
+    controller = build_run(load_scenario(request.param), "adaptive-robust").controller
+    rng = np.random.default_rng(len(request.param))
+    K = rng.uniform(1.0, 20.0, 6)
+    controller.leader.gains = PositionGains(K_db=K[0], K_pb=K[1])
+    controller.follower.gains = ForceGains(K_df=K[2], K_pf=K[3])
+    controller.follower.posture = PostureGains(K_p=K[4], K_d=K[5])
+    controller.follower.stiffness = controller.follower.stiffness * rng.uniform(0.5, 2.0, 1)
+    return controller
 
 
 def _close(actual, expected, equation: str) -> None:
@@ -148,19 +157,47 @@ def test_new_nominal_inertias_reach_the_core() -> None:
         (lambda c: c.leader.torque(np.zeros(3), np.zeros(2), *[np.zeros(3)] * 4), "v"),
         (lambda c: robust_term(RobustGains(0.1, 1.0), np.zeros(3), np.zeros(2), np.zeros(3)), "X"),
         (lambda c: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(3), 1e-3), "projected"),
+        (lambda c: robust_bound(RobustGains(0.1, 1.0), np.zeros((2, 2)), np.zeros(4)), "X"),
     ],
-    ids=["eq7-v", "eq31-X", "eq29-projected"],
+    ids=["eq7-v", "eq31-X", "eq29-projected", "eq33-X-matrix"],
 )
 def test_wrong_sizes_are_refused_with_the_argument_named(call, named: str) -> None:
     controller = build_run(load_scenario("fig2"), "adaptive-robust").controller
-    with pytest.raises(ValueError, match=rf"^{named}: expected a vector of \d+ numbers"):
+    with pytest.raises(ValueError, match=rf"^{named}: expected a vector of (\d+ )?numbers, got"):
         call(controller)
 
 
-def test_joint_acceleration_needs_the_kinematics_first() -> None:
+def test_a_redundant_joint_acceleration_needs_the_kinematics_first() -> None:
     from coopctrl.errors import CoopCtrlError
 
-    follower = build_run(load_scenario("fig2"), "adaptive-robust").controller.follower
-    eye = np.eye(3)
+    follower = build_run(load_scenario("panda_box"), "adaptive-robust").controller.follower
+    J_inv, J_dot = np.zeros((7, 6)), np.zeros((6, 7))
     with pytest.raises(CoopCtrlError, match="call kinematics"):
-        follower.joint_acceleration(eye, eye, np.zeros(3), np.zeros(3), np.zeros(3))
+        follower.joint_acceleration(J_inv, J_dot, np.zeros(6), np.zeros(6), np.zeros(7))
+
+
+def test_a_square_joint_acceleration_needs_no_kinematics_call() -> None:
+    # beta of a square arm reads J^-1 and Jdot only (a torque override may build eq 18
+    # from it without kinematics()).
+    follower = build_run(load_scenario("fig2"), "adaptive-robust").controller.follower
+    rng = np.random.default_rng(9)
+    J_inv, J_dot = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    F_dd, F_dot = rng.normal(size=3), rng.normal(size=3)
+    expected = laws.joint_acceleration(follower, None, None, J_inv, J_dot, F_dd, F_dot, None)
+    _close(follower.joint_acceleration(J_inv, J_dot, F_dd, F_dot), expected, "eq 18 (beta)")
+
+
+def test_the_follower_binding_refuses_to_run_without_kinematics() -> None:
+    # Used directly, the binding raises (it must never read the empty matrices).
+    from coopctrl import twins
+
+    follower = build_run(load_scenario("panda_box"), "adaptive-robust").controller.follower
+    law = twins.core.FollowerLaw(
+        twins.ArmTwin.of(follower.arm), follower.stiffness, 1.0, 1.0, 1.0, 1.0, follower.rest
+    )
+    with pytest.raises(ValueError, match="call set_kinematics first"):
+        law.joint_acceleration(np.zeros(6), np.zeros(6), np.zeros(7))
+    with pytest.raises(ValueError, match="call set_kinematics first"):
+        law.torque(*[np.zeros(7)] * 2, *[np.zeros(6)] * 6)
+    with pytest.raises(ValueError, match=r"^J_inv: expected a 7 x 6 matrix, got an array"):
+        law.set_kinematics(np.zeros(7), np.zeros((6, 7)), np.zeros((6, 6)), np.zeros((6, 7)))

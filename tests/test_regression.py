@@ -167,10 +167,12 @@ def test_trajectory_matches_recorded_samples_up_to_the_horizon(case, engine):
 @pytest.mark.slow
 @pytest.mark.parametrize("case", REDUNDANT)
 def test_a_redundant_followers_start_pose_is_the_recorded_one_up_to_its_null_space(case):
-    recorded = np.load(_data(case, "samples.npz"))[f"{case}/q_follower"][0]
-    run = build_run(_scenario(case), CONTROLLER)
+    recorded = _recorded_start(case)
+    # _scenario's seed is returned as it is, so the other tests start from the recording.
+    np.testing.assert_array_equal(build_run(_scenario(case), CONTROLLER).plant.q_follower, recorded)
+    run = build_run(load_scenario(case), CONTROLLER)  # the shipped case: the IK's own start
     drift = run.plant.q_follower - recorded
-    assert np.abs(drift).max() < NULL_SPACE_DRIFT
+    assert 0.0 < np.abs(drift).max() < NULL_SPACE_DRIFT  # (0: the IK ran, not the seed)
     arm = run.controller.system.follower
     pin.computeJointJacobians(arm.model, arm.data, recorded)
     pin.updateFramePlacements(arm.model, arm.data)
@@ -360,7 +362,7 @@ def test_ten_second_metrics_match_the_recorded_ones(case):
     metrics = execute(_scenario(case), CONTROLLER, figures=False).metrics
     assert metrics["engine"] == "compiled"
     got = _flatten(metrics)
-    # Metrics added since the recording (the path check of issue 6) are not compared.
+    # Metrics added since the recording are not compared (the path check's are compared).
     assert set(recorded) <= set(got)
     for name, expected in recorded.items():
         if name.split(".")[-1] in DERIVED:

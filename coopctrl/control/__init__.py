@@ -7,8 +7,9 @@
 - :mod:`.lyapunov`: the Lyapunov function eq 26 and the ellipsoid of eq 36-37.
 - :mod:`.cooperative`: the four controllers a user picks from (panels a and b), and
   ``extended``;
-- :mod:`.extended`, :mod:`.consistency`: the terms beyond the paper (``extended``) and
-  the physically consistent parameter set they keep the estimates in.
+- :mod:`.extended`, :mod:`.consistency`: the controller beyond the paper (``extended``:
+  its terms' gains and state; the core computes them) and the physically consistent
+  parameter set it keeps the estimates in.
 """
 
 from .._lazy import lazy_names

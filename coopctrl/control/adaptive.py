@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import twins
-from ..errors import CoopCtrlError, DimensionError, GainError
+from ..errors import DimensionError, GainError
 
 
 class AdaptiveLaw:
@@ -36,6 +36,13 @@ class AdaptiveLaw:
         """Back to the initial estimate."""
         self.estimate = self.initial.copy()
 
+    def rate(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """Phat' = -Gamma^-1 W^T mu (eq 29): the core's Euler step of length 1 from zero."""
+        projected = W.T.dot(mu)
+        return twins.require_core().adaptive_step(
+            np.zeros_like(projected), self.rates, projected, 1.0
+        )
+
     def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
         """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""
         return self.advance(W.T.dot(mu), dt)
@@ -50,7 +57,5 @@ class AdaptiveLaw:
         :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat,
         and reaches the core's step through ``super().advance``.
         """
-        if twins.core is None:
-            raise CoopCtrlError(twins.IMPORT_ERROR)
-        self.estimate = twins.core.adaptive_step(self.estimate, self.rates, projected, dt)
+        self.estimate = twins.require_core().adaptive_step(self.estimate, self.rates, projected, dt)
         return self.estimate

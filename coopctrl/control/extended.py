@@ -181,6 +181,7 @@ class ProjectedCompositeLaw(AdaptiveLaw):
     def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
         previous = self.estimate
         step = super().advance(projected, dt)  # eq 29's Euler step (the core's)
+        self.estimate = previous  # until the step is projected: a failed projection keeps it
         if self.consistent is not None:
             kept = self.consistent.project(step, previous, 1.0 / self.rates)
             if kept is not step and not np.array_equal(kept, step):
@@ -194,7 +195,7 @@ class ProjectedCompositeLaw(AdaptiveLaw):
 
 
 class ExtendedController(CooperativeController):
-    """``adaptive-robust`` (eq 7, 18, 29, 31-33) with the four terms of this module.
+    """``adaptive-robust`` (eq 7, 18, 29, 31-33) with the four terms of the module docstring.
 
     Takes :class:`CooperativeController`'s arguments (adaptive and robust always on) and
     ``gains`` (:class:`ExtendedGains`). Sees :class:`~coopctrl.plant.Measurement` only.

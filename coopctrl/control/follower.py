@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _linalg, twins
-from ..errors import CoopCtrlError
+from ..errors import CoopCtrlError, DimensionError
 from ..model import Arm, invert_jacobian
 from ..taskspace import TaskSpace
 from .gains import ForceGains, PostureGains
@@ -58,17 +58,22 @@ class FollowerForceControl:
     ):
         self.arm = nominal
         self.task = task
-        self.compliance = 1.0 / np.asarray(stiffness, dtype=float)  # K_pp^-1
-        self.stiffness = np.asarray(stiffness, dtype=float)
+        #: K_pp: one stiffness per task coordinate (a scalar: the same for every one).
+        self.stiffness = _per_coordinate(stiffness, task.dim)
         self.gains = gains
         #: Whether the arm has more joints than task coordinates.
         self.redundant = nominal.nv > task.dim
         self.posture = posture or PostureGains()
         #: q_rest of the posture term (redundant arms); set before the run.
         self.rest = None if rest is None else np.array(rest, dtype=float)
-        #: N = I - J^+ J at the last :meth:`kinematics` call (redundant arms).
+        #: N = I - J^+ J at the last kinematics (redundant arms).
         self.null: np.ndarray | None = None
-        self._last: tuple[np.ndarray, np.ndarray] | None = None  # q, J of kinematics()
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # q, J of the last kinematics
+
+    @property
+    def compliance(self) -> np.ndarray:
+        """K_pp^-1."""
+        return 1.0 / self.stiffness
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
@@ -78,15 +83,21 @@ class FollowerForceControl:
         J = self.task.jacobian(model, data, frame)
         J_dot = self.task.jacobian_dot(model, data, frame)
         J_inv = invert_jacobian(J, "follower tool")
+        self.take_kinematics(q, J, J_inv)
+        return J, J_inv, J_dot
+
+    def take_kinematics(self, q: np.ndarray, J: np.ndarray, J_inv: np.ndarray) -> None:
+        """Make (q, J, J^-1) the state :meth:`joint_acceleration` works at (and N of a
+        redundant arm): :meth:`kinematics` does, and so does the core before it calls a
+        subclass's :meth:`torque` back with the kinematics it computed."""
         if self.redundant:
             self.null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
         self._last = (np.array(q, dtype=float), J)
-        return J, J_inv, J_dot
 
     def _core_law(self):
         """The core's eq 18 (``_loop.FollowerLaw``) on this arm's twin, with today's gains."""
         K, posture = self.gains, self.posture
-        return twins.core.FollowerLaw(
+        return twins.require_core().FollowerLaw(
             twins.ArmTwin.of(self.arm),
             self.stiffness,
             K.K_df,
@@ -104,21 +115,27 @@ class FollowerForceControl:
         wrench_rate: np.ndarray,
         v: np.ndarray | None = None,
     ) -> np.ndarray:
-        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc,
-        at the state of the last :meth:`kinematics` call (the core's, core/follower_law.cpp).
+        """qdd_a = J_a^-1 K_pp^-1 force_acc + d(J_a^-1)/dt K_pp^-1 Fd_a: Fdd_a = force_acc
+        (the core's, core/follower_law.cpp).
 
         For a redundant arm (``v`` = qd_a needed) the task part of beta in the module
-        docstring, and the posture term N xi on top.
+        docstring, and the posture term N xi on top, at the state of the last
+        :meth:`kinematics` (or :meth:`take_kinematics`).
         """
-        if self._last is None:
-            raise CoopCtrlError("joint_acceleration needs the kinematics: call kinematics(q, v)")
+        if self.redundant and self._last is None:
+            raise CoopCtrlError(
+                "a redundant follower's joint_acceleration needs q and N: call kinematics(q, v)"
+            )
         if v is None:
             if self.redundant:
                 raise CoopCtrlError("a redundant follower's joint_acceleration needs v = qd_a")
             v = np.zeros(self.arm.nv)
-        q, J = self._last
         law = self._core_law()
-        law.set_kinematics(q, J, J_inv, J_dot, self.null if self.redundant else None)
+        if self.redundant:
+            q, J = self._last
+            law.set_kinematics(q, J, J_inv, J_dot, self.null)
+        else:  # the square law reads neither q nor N
+            law.set_kinematics(np.zeros(self.arm.model.nq), None, J_inv, J_dot)
         return law.joint_acceleration(force_acc, wrench_rate, v)
 
     def torque(
@@ -143,6 +160,7 @@ class FollowerForceControl:
         :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
         core's eq 18 through ``super().torque``.
         """
+        self.take_kinematics(q, J, J_inv)
         law = self._core_law()
         law.set_kinematics(q, J, J_inv, J_dot)
         return law.torque(q, v, wrench, wrench_rate, force_acc_d, E_f, E_f_dot, U)
@@ -154,3 +172,16 @@ class FollowerForceControl:
     def inverse_inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_a(q)^-1, by Pinocchio's inverse-inertia algorithm (symmetric)."""
         return pin.computeMinverse(self.arm.model, self.arm.data, q)
+
+
+def _per_coordinate(stiffness, dim: int) -> np.ndarray:
+    """K_pp as ``dim`` numbers (a scalar for every one), or DimensionError."""
+    values = np.asarray(stiffness, dtype=float)
+    if values.ndim == 0:
+        return np.full(dim, float(values))
+    if values.shape != (dim,):
+        raise DimensionError(
+            f"the sensor stiffness K_pp has shape {values.shape}; expected {dim} numbers"
+            " (one per task coordinate) or one"
+        )
+    return values.copy()

@@ -50,11 +50,13 @@ class LeaderPositionControl:
         The core's controller computes this law itself; a subclass that overrides this
         method is called back by it each period (in a run's loop and in
         :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
-        core's eq 7 through ``super().torque``.
+        core's eq 7 through ``super().torque``. The core's twin of the nominal arm follows
+        the model through :attr:`~coopctrl.model.Arm.revision`.
         """
-        twin = twins.ArmTwin.of(self.arm)
-        K = self.gains
-        return twins.core.leader_torque(twin, K.K_db, K.K_pb, q, v, qdd_d, E, E_dot, U)
+        core, K = twins.require_core(), self.gains
+        return core.leader_torque(
+            twins.ArmTwin.of(self.arm), K.K_db, K.K_pb, q, v, qdd_d, E, E_dot, U
+        )
 
     def inertia(self, q: np.ndarray) -> np.ndarray:
         """Hbar_b*(q), the known estimate of the inertia of arm b with the object."""

@@ -14,14 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from .. import twins
-from ..errors import CoopCtrlError
 from .gains import RobustGains
 
 
 def _core():
-    if twins.core is None:
-        raise CoopCtrlError(twins.IMPORT_ERROR)
-    return twins.core
+    return twins.require_core()
 
 
 def robust_bound(gains: RobustGains, X: np.ndarray, Y: np.ndarray) -> float:
@@ -33,3 +30,10 @@ def robust_term(gains: RobustGains, mu: np.ndarray, X: np.ndarray, Y: np.ndarray
     """U of eq 31 with rho of eq 33 for one arm: a unit vector against mu, scaled by rho,
     linear inside eps."""
     return _core().robust_term(gains.eps, gains.b1, gains.b2, gains.b3, mu, X, Y)
+
+
+def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray:
+    """U of eq 31 for a given rho (eq 33 evaluated by the caller): :func:`robust_term` with
+    b1 = rho and b2 = b3 = 0."""
+    zero = np.zeros(len(mu))
+    return _core().robust_term(gains.eps, float(rho), 0.0, 0.0, mu, zero, zero)
