@@ -87,10 +87,23 @@ namespace coopctrl
         return true;
       const MatX & J_free = free_columns(J, free, s.J_free);
       const double damping = 1e-10 + 1e-3 * std::min(1.0, squared);
-      s.normal.noalias() = J_free.transpose() * J_free;
-      s.normal.diagonal().array() += damping;
-      s.rhs.noalias() = J_free.transpose() * error;
-      solve_small(s.normal, s.rhs, s.step);
+      if (J_free.rows() < J_free.cols())
+      {
+        // More free joints than task coordinates: the same step as J^T (J J^T + lambda 1)^-1
+        // e, which lies in J's row space, where (J^T J + lambda 1)^-1 would amplify the
+        // round-off along the null space by 1 / lambda.
+        s.normal.noalias() = J_free * J_free.transpose();
+        s.normal.diagonal().array() += damping;
+        solve_small(s.normal, error, s.rhs);
+        s.step.noalias() = J_free.transpose() * s.rhs;
+      }
+      else
+      {
+        s.normal.noalias() = J_free.transpose() * J_free;
+        s.normal.diagonal().array() += damping;
+        s.rhs.noalias() = J_free.transpose() * error;
+        solve_small(s.normal, s.rhs, s.step);
+      }
       for (int c = 0; c < m; ++c)
         q[free[c]] -= s.step[c];
       if (lower != nullptr && upper != nullptr)

@@ -34,6 +34,7 @@ namespace coopctrl
   ///
   ///     q_F -= (J_F^T J_F + (1e-10 + 1e-3 min(1, |e|^2)) 1)^-1 J_F^T e
   ///
+  /// (computed as J_F^T (J_F J_F^T + lambda 1)^-1 e, the same step, when J_F is wide);
   /// on the joints F = ``free``, each iterate clamped into [lower, upper] when both are
   /// given. With ``have_pose``, ``placement`` and ``J`` are those at ``q`` already. Returns
   /// true when |e| < ``tolerance``: q, placement, J (task rows, all columns) and error are

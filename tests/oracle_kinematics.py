@@ -6,6 +6,7 @@ As coopctrl.kinematics computed them before the core took them over:
     e = pose(q) - target (the planar angle wrapped to [-pi, pi)), or
     e = [p - p_t; log3(R R_t^T)] in space,
     q_F -= (J_F^T J_F + (1e-10 + 1e-3 min(1, |e|^2)) 1)^-1 J_F^T e,
+           (= J_F^T (J_F J_F^T + lambda 1)^-1 e, computed so when J_F is wide)
 
 on the free joints F, each iterate clamped into the limits when asked; until |e| < the
 tolerance. Returns (solved, q, e): at the solution, or at the last iterate after
@@ -57,7 +58,10 @@ def newton_ik(arm, frame, target, q, *, spatial, free=None, clamped=False, toler
             return True, q, error
         Jf = J[:, columns]
         damping = 1e-10 + 1e-3 * min(1.0, float(squared))
-        step = np.linalg.solve(Jf.T @ Jf + damping * np.eye(len(columns)), Jf.T @ error)
+        if Jf.shape[0] < Jf.shape[1]:  # wide: the same step, in J's row space
+            step = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping * np.eye(len(Jf)), error)
+        else:
+            step = np.linalg.solve(Jf.T @ Jf + damping * np.eye(len(columns)), Jf.T @ error)
         q = q.copy()
         q[columns] -= step
         if clamped:

@@ -5,10 +5,10 @@ Seeded random targets, reached from a perturbed configuration, for a planar arm 
 a square spatial one (ur5_box), a redundant one with some joints held (panda_box's
 leader, as its reference holds them) and a redundant one clamped into its limits (the
 start pose's second try): the core and the oracle take the same iterations, so their
-solutions agree to 1e-9 where the solution is unique (square, or held to square); a
-redundant arm's solution is unique only up to the Jacobian's null space, where the
-iterations' round-off moves it (an eigenvalue 1e-10 of the normal matrix there), so
-there both reach the target and agree to 1e-6. A target out of reach fails in both.
+solutions agree to 1e-9, a redundant arm's too (its steps are solved in J's row space,
+where round-off is not amplified along the null space: 6e-15 apart over 20 targets).
+Then each iterate, clamped ones too, and the binding's refusals. A target out of reach
+fails in both.
 """
 
 from __future__ import annotations
@@ -92,10 +92,7 @@ def test_spatial_ik_is_the_oracles(runs, case, role, held, seed):
     )
     assert theirs[0], "the oracle did not reach the target"
     q = theirs[1]
-    unique = free is not None or arm.nv == 6
-    np.testing.assert_allclose(
-        mine.q, q, rtol=0, atol=1e-9 if unique else 1e-6, err_msg=f"{case} {role}: q"
-    )
+    np.testing.assert_allclose(mine.q, q, rtol=0, atol=1e-9, err_msg=f"{case} {role}: q")
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, mine.q)
     reached = oracle.pose_error(data.oMf[arm.tool_frame_id], target, spatial=True)

@@ -28,10 +28,11 @@ A relative change of 1e-7 in one term (K_pb of eq 7, the plant's J^T F_a, the ad
 rates) fails the one-period test; 1e-2 of K_pb also fails the metrics of fig2.
 
 panda_box's follower is redundant (7 joints, a 6-D task): its start pose, an IK solution,
-is unique only up to the Jacobian's null space, and there the damped Newton iterations'
-round-off moves it (their normal matrix J^T J + lambda 1 has an eigenvalue lambda = 1e-10
-along the null space: since the iterations run in the core, not in numpy, they end
-2.1e-10 rad from the recorded start, with J dq at 5e-16). Its whole
+is unique only up to the Jacobian's null space. The recording's came from iterations on
+the normal matrix J^T J + lambda 1, whose eigenvalue lambda = 1e-10 along the null space
+amplified their round-off there; the iterations now solve in J's row space (the same
+steps, J^T (J J^T + lambda 1)^-1 e, round-off no longer amplified: the core and numpy
+agree to 6e-15) and end 5.9e-11 rad from the recorded start, with J dq at 3e-16. Its whole
 trajectory therefore starts from the recorded start pose (the IK seed, which the IK
 returns as it is: already a solution); that the IK's own start pose is the recorded one
 up to the null space is a test of its own.
@@ -60,8 +61,8 @@ SPATIAL = ("ur5_box", "panda_box")
 REDUNDANT = ("panda_box",)
 NULL_SPACE_DRIFT = 1e-8  # [rad] allowed between the IK's start pose and the recorded one
 #: Relative, on a redundant follower's path-check metrics: the check's IK solutions along
-#: the path drift in the null space as the start pose does (panda_box, measured: 2.3e-9 on
-#: the smallest joint margin, 3e-11 on the smallest manipulability).
+#: the path drift in the null space as the start pose does (panda_box, measured: 1.2e-9 on
+#: the smallest joint margin, 1.4e-11 on the smallest manipulability).
 PATH_CHECK_DRIFT = 1e-8
 #: The spatial cases' checks take most of this file's time: marked slow.
 CASES = ("fig2", "fig3", *(pytest.param(case, marks=pytest.mark.slow) for case in SPATIAL))
