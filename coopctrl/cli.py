@@ -121,7 +121,12 @@ def _parser() -> argparse.ArgumentParser:
 def _add_run(commands) -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="simulate one scenario with one controller")
     run.add_argument("scenario", help="shipped scenario name (fig2, fig3, ...) or a TOML file")
-    run.add_argument("--controller", default="adaptive-robust", choices=list(CONTROLLERS))
+    run.add_argument(
+        "--controller",
+        default="adaptive-robust",
+        choices=list(CONTROLLERS),
+        help="the controller to run (default: adaptive-robust)",
+    )
     run.add_argument(
         "--set",
         dest="overrides",

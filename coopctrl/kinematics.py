@@ -21,7 +21,15 @@ import numpy as np
 import pinocchio as pin
 
 from . import twins
-from .errors import CoopCtrlError, ReachabilityError
+from .errors import (
+    CoopCtrlError,
+    DimensionError,
+    GainError,
+    ModelError,
+    ReachabilityError,
+    StateError,
+    require_positive,
+)
 from .model import Arm, TwoArmSystem, invert_jacobian
 from .taskspace import TaskSpace
 
@@ -80,7 +88,7 @@ def newton_ik(
     jacobian: bool = False,
     tolerance: float = 1e-12,
     max_iterations: int = 100,
-    what: Callable[[], str],
+    what: Callable[[], str] | str = "inverse kinematics",
 ) -> FrameState:
     """The iterations of :func:`solve_ik` from ``q`` for a planar ``task``, returning the
     pose found: the core's damped Newton iterations on e = pose - target, the angle
@@ -101,7 +109,7 @@ def newton_ik(
     )
     if not solved:
         raise ReachabilityError(
-            f"{what()}: inverse kinematics did not reach pose {np.round(goal, 6).tolist()}"
+            f"{_named(what)}: inverse kinematics did not reach pose {np.round(goal, 6).tolist()}"
             f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
         )
     return FrameState(q, pose, J if jacobian else None, error)
@@ -111,7 +119,16 @@ _NO_PLACEMENT = np.eye(4)
 
 
 def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_iterations, limits):
-    """The core's newton_ik on ``arm``'s twin: (solved, q, placement, pose, J, error)."""
+    """The core's newton_ik on ``arm``'s twin: (solved, q, placement, pose, J, error),
+    after the arguments are checked (typed errors naming the value)."""
+    q = _checked_ik_arguments(arm, frame, goal if goal is not None else target, q)
+    require_positive("tolerance", tolerance, owner="inverse kinematics")
+    whole = isinstance(max_iterations, (int, np.integer)) and not isinstance(max_iterations, bool)
+    if not whole or max_iterations < 1:
+        raise GainError(
+            "inverse kinematics: max_iterations must be a whole number >= 1,"
+            f" got {max_iterations!r}"
+        )
     lower, upper = limits if limits is not None else (None, None)
     return twins.require_core().newton_ik(
         twins.ArmTwin.of(arm),
@@ -119,13 +136,41 @@ def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_ite
         spatial,
         goal,
         target,
-        np.asarray(q, dtype=float),
+        q,
         None if free is None else [int(c) for c in free],
         tolerance,
         max_iterations,
         lower,
         upper,
     )
+
+
+def _named(what: Callable[[], str] | str) -> str:
+    """The caller's name of the solve: ``what`` itself, or what it returns."""
+    return what if isinstance(what, str) else what()
+
+
+def _checked_ik_arguments(arm: Arm, frame, target, q) -> np.ndarray:
+    """q as nq finite numbers, ``frame`` one of the model's, ``target`` finite."""
+    q = np.asarray(q, dtype=float)
+    if q.shape != (arm.model.nq,):
+        raise DimensionError(
+            f"inverse kinematics of {arm.name}: q has shape {q.shape}; expected"
+            f" {arm.model.nq} joint positions"
+        )
+    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(np.asarray(target, dtype=float))):
+        raise StateError(
+            f"inverse kinematics of {arm.name}: q {np.round(q, 6).tolist()} and the target"
+            " must be finite"
+        )
+    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
+        raise ModelError(f"inverse kinematics of {arm.name}: frame {frame!r} is no index")
+    if not 0 <= frame < arm.model.nframes:
+        raise ModelError(
+            f"inverse kinematics of {arm.name}: frame {frame} is not one of the model's"
+            f" {arm.model.nframes}"
+        )
+    return q
 
 
 def joint_rates(
@@ -194,7 +239,7 @@ def newton_ik_spatial(
     free: np.ndarray | None = None,
     tolerance: float = 1e-12,
     max_iterations: int = 100,
-    what: Callable[[], str],
+    what: Callable[[], str] | str = "inverse kinematics",
     clamped: bool = False,
 ) -> SpatialFrameState:
     """Damped Newton iterations (the core's) that put ``frame`` at the placement ``target``.
@@ -211,7 +256,7 @@ def newton_ik_spatial(
     )
     if not solved:
         raise ReachabilityError(
-            f"{what()}: inverse kinematics did not reach the placement p ="
+            f"{_named(what)}: inverse kinematics did not reach the placement p ="
             f" {np.round(target.translation, 4).tolist()}, R ="
             f" {np.round(target.rotation, 3).tolist()}"
             f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations);"

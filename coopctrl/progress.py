@@ -91,21 +91,31 @@ class TimeProgress:
         self._start = time.perf_counter()
         self._last: float | None = None
         self._written = False
+        self._latest: tuple[float, float] | None = None  # (t, wall clock) of the last report
+        self._printed: float | None = None  # t of the last plain line
 
     def __call__(self, t: float) -> None:
         now = time.perf_counter()
-        text = f"{self.label}: t = {t:6.2f} s ({now - self._start:5.1f} s wall)"
+        self._latest = (t, now)
         if self.terminal:
-            self.stream.write(f"\r{text}")
+            self.stream.write(f"\r{self._text(t, now)}")
         elif self._last is None or now - self._last >= EVERY_S:
-            self.stream.write(f"{text}\n")
+            self.stream.write(f"{self._text(t, now)}\n")
+            self._printed = t
         else:
             return
         self._last, self._written = now, True
         self.stream.flush()
 
+    def _text(self, t: float, now: float) -> str:
+        return f"{self.label}: t = {t:6.2f} s ({now - self._start:5.1f} s wall)"
+
     def close(self) -> None:
-        """End the rewritten line (on a terminal, if anything was written)."""
+        """End the rewritten line (on a terminal, if anything was written); in a log, the
+        last time reached, if the plain lines stopped short of it."""
         if self.terminal and self._written:
             self.stream.write("\n")
+            self.stream.flush()
+        elif self._written and self._latest is not None and self._latest[0] != self._printed:
+            self.stream.write(f"{self._text(*self._latest)}\n")
             self.stream.flush()

@@ -203,3 +203,25 @@ def test_the_planar_ik_refuses_a_spatial_task(runs):
         newton_ik(
             arm, run.controller.system.task, arm.tool_frame_id, np.zeros(6), np.zeros(6), what=str
         )
+
+
+@pytest.mark.parametrize(
+    ("change", "error", "message"),
+    [
+        ({"q": np.zeros(5)}, "DimensionError", r"q has shape \(5,\); expected 6 joint positions"),
+        ({"q": np.full(6, np.nan)}, "StateError", "must be finite"),
+        ({"frame": 10**6}, "ModelError", "frame 1000000 is not one of the model's"),
+        ({"tolerance": -1.0}, "GainError", "tolerance must be a finite number > 0"),
+        ({"max_iterations": 2.5}, "GainError", "max_iterations must be a whole number >= 1"),
+        ({"max_iterations": 0}, "GainError", "max_iterations must be a whole number >= 1"),
+    ],
+)
+def test_the_ik_refuses_bad_input_with_typed_errors(runs, change, error, message):
+    from coopctrl import errors
+
+    run = runs["ur5_box"]
+    arm = run.controller.system.leader
+    target = _target(arm, run.plant.q_leader, np.random.default_rng(0), spatial=True)
+    arguments = {"frame": arm.tool_frame_id, "q": run.plant.q_leader} | change
+    with pytest.raises(getattr(errors, error), match=message):
+        newton_ik_spatial(arm, arguments.pop("frame"), target, arguments.pop("q"), **arguments)

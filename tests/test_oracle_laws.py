@@ -21,7 +21,8 @@ from coopctrl.build import build_run
 from coopctrl.control.adaptive import AdaptiveLaw
 from coopctrl.control.gains import ForceGains, PositionGains, PostureGains, RobustGains
 from coopctrl.control.leader import LeaderPositionControl
-from coopctrl.control.robust import robust_bound, robust_term
+from coopctrl.control.robust import robust_bound, robust_control, robust_term
+from coopctrl.errors import DimensionError, GainError, StateError
 from coopctrl.scenario import load_scenario
 
 RTOL = 1e-9  # relative, of each entry
@@ -156,10 +157,9 @@ def test_new_nominal_inertias_reach_the_core() -> None:
     [
         (lambda c: c.leader.torque(np.zeros(3), np.zeros(2), *[np.zeros(3)] * 4), "v"),
         (lambda c: robust_term(RobustGains(0.1, 1.0), np.zeros(3), np.zeros(2), np.zeros(3)), "X"),
-        (lambda c: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(3), 1e-3), "projected"),
         (lambda c: robust_bound(RobustGains(0.1, 1.0), np.zeros((2, 2)), np.zeros(4)), "X"),
     ],
-    ids=["eq7-v", "eq31-X", "eq29-projected", "eq33-X-matrix"],
+    ids=["eq7-v", "eq31-X", "eq33-X-matrix"],
 )
 def test_wrong_sizes_are_refused_with_the_argument_named(call, named: str) -> None:
     controller = build_run(load_scenario("fig2"), "adaptive-robust").controller
@@ -201,3 +201,24 @@ def test_the_follower_binding_refuses_to_run_without_kinematics() -> None:
         law.torque(*[np.zeros(7)] * 2, *[np.zeros(6)] * 6)
     with pytest.raises(ValueError, match=r"^J_inv: expected a 7 x 6 matrix, got an array"):
         law.set_kinematics(np.zeros(7), np.zeros((6, 7)), np.zeros((6, 6)), np.zeros((6, 7)))
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "message"),
+    [
+        (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(3), 1e-3),
+         DimensionError, "W.T mu has shape .3,.; expected 2 numbers"),
+        (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(2), -1e-3),
+         GainError, "dt must be a finite number > 0, got -0.001"),
+        (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.array([np.nan, 0.0]), 1e-3),
+         StateError, "W.T mu is not finite"),
+        (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).rate(np.zeros((3, 3)), np.zeros(3)),
+         DimensionError, "W has shape .3, 3. and mu .3,.; expected W of one column per"),
+        (lambda: robust_control(RobustGains(0.1, 1.0), np.ones(3), -1.0),
+         GainError, "rho must be a finite number >= 0, got -1.0"),
+    ],
+    ids=["eq29-size", "eq29-dt", "eq29-nan", "eq29-W", "eq31-rho"],
+)  # fmt: skip
+def test_bad_inputs_get_typed_errors(call, error, message) -> None:
+    with pytest.raises(error, match=message):
+        call()

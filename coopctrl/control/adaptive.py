@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .. import twins
-from ..errors import DimensionError, GainError
+from ..errors import DimensionError, GainError, StateError, require_positive
 
 
 class AdaptiveLaw:
@@ -38,14 +38,24 @@ class AdaptiveLaw:
 
     def rate(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """Phat' = -Gamma^-1 W^T mu (eq 29): the core's Euler step of length 1 from zero."""
-        projected = W.T.dot(mu)
+        projected = self._projected(W, mu)
         return twins.require_core().adaptive_step(
             np.zeros_like(projected), self.rates, projected, 1.0
         )
 
     def update(self, W: np.ndarray, mu: np.ndarray, dt: float) -> np.ndarray:
         """Advance the estimate by one control period ``dt`` [s]; returns the new estimate."""
-        return self.advance(W.T.dot(mu), dt)
+        return self.advance(self._projected(W, mu), dt)
+
+    def _projected(self, W: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """W^T mu, once W is (len(mu), one column per parameter)."""
+        W, mu = np.asarray(W, dtype=float), np.asarray(mu, dtype=float)
+        if W.ndim != 2 or W.shape[1] != len(self.rates) or mu.shape != (W.shape[0],):
+            raise DimensionError(
+                f"eq 29: W has shape {W.shape} and mu {mu.shape}; expected W of one column"
+                f" per parameter ({len(self.rates)}) and one row per entry of mu"
+            )
+        return W.T.dot(mu)
 
     def advance(self, projected: np.ndarray, dt: float) -> np.ndarray:
         """:meth:`update` for a known W^T mu (``projected``), without W itself: the core's
@@ -57,5 +67,14 @@ class AdaptiveLaw:
         :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat,
         and reaches the core's step through ``super().advance``.
         """
+        dt = require_positive("dt", dt, owner="AdaptiveLaw.advance")
+        projected = np.asarray(projected, dtype=float)
+        if projected.shape != self.rates.shape:
+            raise DimensionError(
+                f"AdaptiveLaw.advance: W^T mu has shape {projected.shape}; expected"
+                f" {len(self.rates)} numbers, one per parameter"
+            )
+        if not np.all(np.isfinite(projected)):
+            raise StateError(f"AdaptiveLaw.advance: W^T mu is not finite: {projected.tolist()}")
         self.estimate = twins.require_core().adaptive_step(self.estimate, self.rates, projected, dt)
         return self.estimate

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import twins
+from ..errors import require_nonnegative
 from .gains import RobustGains
 
 
@@ -35,5 +36,6 @@ def robust_term(gains: RobustGains, mu: np.ndarray, X: np.ndarray, Y: np.ndarray
 def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray:
     """U of eq 31 for a given rho (eq 33 evaluated by the caller): :func:`robust_term` with
     b1 = rho and b2 = b3 = 0."""
+    rho = require_nonnegative("rho", rho, owner="robust_control")
     zero = np.zeros(len(mu))
-    return _core().robust_term(gains.eps, float(rho), 0.0, 0.0, mu, zero, zero)
+    return _core().robust_term(gains.eps, rho, 0.0, 0.0, mu, zero, zero)
