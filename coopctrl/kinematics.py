@@ -103,14 +103,18 @@ def newton_ik(
             f"newton_ik solves the planar task (x, y, phi); a {task.dim}-D task's placements"
             " are solved by newton_ik_spatial"
         )
-    goal = np.asarray(target, dtype=float)
+    goal, start = np.asarray(target, dtype=float), q
     solved, q, _, pose, J, error = _iterate(
         arm, frame, False, goal, _NO_PLACEMENT, q, None, tolerance, max_iterations, None
     )
     if not solved:
-        raise ReachabilityError(
+        raise _unreached(
+            arm,
+            start,
+            goal,
+            error,
             f"{_named(what)}: inverse kinematics did not reach pose {np.round(goal, 6).tolist()}"
-            f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)"
+            f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)",
         )
     return FrameState(q, pose, J if jacobian else None, error)
 
@@ -121,7 +125,7 @@ _NO_PLACEMENT = np.eye(4)
 def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_iterations, limits):
     """The core's newton_ik on ``arm``'s twin: (solved, q, placement, pose, J, error),
     after the arguments are checked (typed errors naming the value)."""
-    q = _checked_ik_arguments(arm, frame, goal if goal is not None else target, q)
+    q = _checked_ik_arguments(arm, frame, q)
     require_positive("tolerance", tolerance, owner="inverse kinematics")
     whole = isinstance(max_iterations, (int, np.integer)) and not isinstance(max_iterations, bool)
     if not whole or max_iterations < 1:
@@ -150,18 +154,14 @@ def _named(what: Callable[[], str] | str) -> str:
     return what if isinstance(what, str) else what()
 
 
-def _checked_ik_arguments(arm: Arm, frame, target, q) -> np.ndarray:
-    """q as nq finite numbers, ``frame`` one of the model's, ``target`` finite."""
+def _checked_ik_arguments(arm: Arm, frame, q) -> np.ndarray:
+    """q as nq numbers and ``frame`` one of the model's (a NaN is found by the iterations:
+    :func:`_unreached`)."""
     q = np.asarray(q, dtype=float)
     if q.shape != (arm.model.nq,):
         raise DimensionError(
             f"inverse kinematics of {arm.name}: q has shape {q.shape}; expected"
             f" {arm.model.nq} joint positions"
-        )
-    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(np.asarray(target, dtype=float))):
-        raise StateError(
-            f"inverse kinematics of {arm.name}: q {np.round(q, 6).tolist()} and the target"
-            " must be finite"
         )
     if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
         raise ModelError(f"inverse kinematics of {arm.name}: frame {frame!r} is no index")
@@ -171,6 +171,17 @@ def _checked_ik_arguments(arm: Arm, frame, target, q) -> np.ndarray:
             f" {arm.model.nframes}"
         )
     return q
+
+
+def _unreached(arm: Arm, q0, target, error, message: str) -> CoopCtrlError:
+    """The error of iterations that did not converge: StateError when the start or the
+    target was not finite (the residual then is not), else ReachabilityError(message)."""
+    if np.all(np.isfinite(error)):
+        return ReachabilityError(message)
+    return StateError(
+        f"inverse kinematics of {arm.name}: the start q {np.round(q0, 6).tolist()} and the"
+        f" target {np.round(np.asarray(target, dtype=float), 6).tolist()} must be finite"
+    )
 
 
 def joint_rates(
@@ -251,16 +262,21 @@ def newton_ik_spatial(
     """
     model = arm.model
     limits = (model.lowerPositionLimit, model.upperPositionLimit) if clamped else None
+    start = q
     solved, q, placement, _, J, error = _iterate(
         arm, frame, True, None, target.homogeneous, q, free, tolerance, max_iterations, limits
     )
     if not solved:
-        raise ReachabilityError(
+        raise _unreached(
+            arm,
+            start,
+            target.homogeneous,
+            error,
             f"{_named(what)}: inverse kinematics did not reach the placement p ="
             f" {np.round(target.translation, 4).tolist()}, R ="
             f" {np.round(target.rotation, 3).tolist()}"
             f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations);"
-            f" {reach_hint(arm, frame, target.translation)}"
+            f" {reach_hint(arm, frame, target.translation)}",
         )
     return SpatialFrameState(q, pin.SE3(placement), J)
 

@@ -209,7 +209,7 @@ def test_the_planar_ik_refuses_a_spatial_task(runs):
     ("change", "error", "message"),
     [
         ({"q": np.zeros(5)}, "DimensionError", r"q has shape \(5,\); expected 6 joint positions"),
-        ({"q": np.full(6, np.nan)}, "StateError", "must be finite"),
+        ({"q": np.full(6, np.nan)}, "StateError", "the start q .* must be finite"),
         ({"frame": 10**6}, "ModelError", "frame 1000000 is not one of the model's"),
         ({"tolerance": -1.0}, "GainError", "tolerance must be a finite number > 0"),
         ({"max_iterations": 2.5}, "GainError", "max_iterations must be a whole number >= 1"),
