@@ -160,7 +160,6 @@ class FollowerForceControl:
         :meth:`CooperativeController.step`), the rest staying compiled, and reaches the
         core's eq 18 through ``super().torque``.
         """
-        self.take_kinematics(q, J, J_inv)
         law = self._core_law()
         law.set_kinematics(q, J, J_inv, J_dot)
         return law.torque(q, v, wrench, wrench_rate, force_acc_d, E_f, E_f_dot, U)
