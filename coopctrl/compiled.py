@@ -4,10 +4,10 @@
 redundant arms. ``core/*.cpp`` holds one unit per concept (plant, task space, reference,
 leader law, follower law, adaptive law, robust term, uncertainty, loop); the Python
 statements of the same equations (``tests/oracle_plant.py`` for the plant,
-``tests/oracle_control.py`` for the controller's period, with ``tests/oracle_laws.py``,
-``tests/oracle_extended.py`` and ``tests/oracle_kinematics.py`` for its single steps, and
-:mod:`coopctrl.reference` for the leader reference's warm start) are checked against it
-to 1e-9 by the oracle loop of ``tests/oracle.py``.
+``tests/oracle_control.py`` for the controller's period, :mod:`coopctrl.reference` for
+the leader reference's warm start) are checked against it to 1e-9 by the oracle loop of
+``tests/oracle.py``; the single steps' (``tests/oracle_laws.py``, ``oracle_extended.py``,
+``oracle_kinematics.py``) by their own tests.
 :class:`CoreController` runs the core's controller one period at a time for
 :meth:`CooperativeController.step` (a user's own loop). Pinocchio supplies every model
 quantity: the models are rebuilt in C++ from the Python models' joints, placements and

@@ -109,10 +109,9 @@ def newton_ik(
     )
     if not solved:
         raise _unreached(
-            arm,
+            what,
             start,
             goal,
-            error,
             f"{_named(what)}: inverse kinematics did not reach pose {np.round(goal, 6).tolist()}"
             f" (residual {np.linalg.norm(error):.3g} after {max_iterations} iterations)",
         )
@@ -128,11 +127,12 @@ def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_ite
     q = _checked_ik_arguments(arm, frame, q)
     require_positive("tolerance", tolerance, owner="inverse kinematics")
     whole = isinstance(max_iterations, (int, np.integer)) and not isinstance(max_iterations, bool)
-    if not whole or max_iterations < 1:
+    if not whole or not 1 <= max_iterations <= MAX_ITERATIONS:
         raise GainError(
-            "inverse kinematics: max_iterations must be a whole number >= 1,"
-            f" got {max_iterations!r}"
+            f"inverse kinematics: max_iterations must be a whole number from 1 to"
+            f" {MAX_ITERATIONS}, got {max_iterations!r}"
         )
+    free = None if free is None else _free_joints(arm, free)
     lower, upper = limits if limits is not None else (None, None)
     return twins.require_core().newton_ik(
         twins.ArmTwin.of(arm),
@@ -141,12 +141,31 @@ def _iterate(arm: Arm, frame, spatial, goal, target, q, free, tolerance, max_ite
         goal,
         target,
         q,
-        None if free is None else [int(c) for c in free],
+        free,
         tolerance,
         max_iterations,
         lower,
         upper,
     )
+
+
+#: The most Newton iterations one solve may be asked for.
+MAX_ITERATIONS = 1_000_000
+
+
+def _free_joints(arm: Arm, free) -> list[int]:
+    """``free`` as distinct joint indices of ``arm``, at least one, or DimensionError."""
+    joints = np.asarray(free)
+    valid = joints.ndim == 1 and joints.size > 0 and np.issubdtype(joints.dtype, np.integer)
+    if valid:
+        joints = joints.tolist()
+        valid = len(set(joints)) == len(joints) and all(0 <= j < arm.nv for j in joints)
+    if not valid:
+        raise DimensionError(
+            f"inverse kinematics of {arm.name}: free joints {np.asarray(free).tolist()} must be"
+            f" distinct indices from 0 to {arm.nv - 1}, at least one"
+        )
+    return joints
 
 
 def _named(what: Callable[[], str] | str) -> str:
@@ -173,14 +192,15 @@ def _checked_ik_arguments(arm: Arm, frame, q) -> np.ndarray:
     return q
 
 
-def _unreached(arm: Arm, q0, target, error, message: str) -> CoopCtrlError:
+def _unreached(what, q0, target, message: str) -> CoopCtrlError:
     """The error of iterations that did not converge: StateError when the start or the
-    target was not finite (the residual then is not), else ReachabilityError(message)."""
-    if np.all(np.isfinite(error)):
+    target is not finite (checked only then), else ReachabilityError(message)."""
+    target = np.asarray(target, dtype=float)
+    if np.all(np.isfinite(q0)) and np.all(np.isfinite(target)):
         return ReachabilityError(message)
     return StateError(
-        f"inverse kinematics of {arm.name}: the start q {np.round(q0, 6).tolist()} and the"
-        f" target {np.round(np.asarray(target, dtype=float), 6).tolist()} must be finite"
+        f"{_named(what)}: inverse kinematics from q {np.round(q0, 6).tolist()} to"
+        f" {np.round(target, 6).tolist()}: the start and the target must be finite"
     )
 
 
@@ -268,10 +288,9 @@ def newton_ik_spatial(
     )
     if not solved:
         raise _unreached(
-            arm,
+            what,
             start,
             target.homogeneous,
-            error,
             f"{_named(what)}: inverse kinematics did not reach the placement p ="
             f" {np.round(target.translation, 4).tolist()}, R ="
             f" {np.round(target.rotation, 3).tolist()}"

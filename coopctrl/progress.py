@@ -119,3 +119,4 @@ class TimeProgress:
         elif self._written and self._latest is not None and self._latest[0] != self._printed:
             self.stream.write(f"{self._text(*self._latest)}\n")
             self.stream.flush()
+            self._printed = self._latest[0]

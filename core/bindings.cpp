@@ -620,6 +620,7 @@ namespace coopctrl
       FollowerLaw law;
       long dim;
       bool kinematics = false; // set_kinematics called
+      bool has_jacobian = false; // ... with J (torque needs it, for J^T F_a)
 
       BoundFollower(
         ArmModel & arm_, const Array & stiffness, double K_df, double K_pf, double K_p,
@@ -659,6 +660,7 @@ namespace coopctrl
           sized(q, arm.nq(), "q"), jacobian, shaped(J_inv, n, dim, "J_inv"),
           shaped(J_dot, dim, n, "J_dot"), null.is_none() ? nullptr : &N);
         kinematics = true;
+        has_jacobian = !J.is_none();
       }
 
       void require_kinematics() const
@@ -715,6 +717,8 @@ namespace coopctrl
              const Array & wrench_rate, const Array & force_acc_d, const Array & E_f,
              const Array & E_f_dot, const Array & U) {
             f.require_kinematics();
+            if (!f.has_jacobian)
+              throw std::invalid_argument("FollowerLaw.torque: set_kinematics was given no J");
             const long m = f.dim;
             VecX tau;
             f.law.torque(

@@ -5,8 +5,9 @@ Seeded random targets, reached from a perturbed configuration, for a planar arm 
 a square spatial one (ur5_box), a redundant one with some joints held (panda_box's
 leader, as its reference holds them) and a redundant one clamped into its limits (the
 start pose's second try): the core and the oracle take the same iterations, so their
-solutions agree to 1e-9, a redundant arm's too (its steps are solved in J's row space,
-where round-off is not amplified along the null space: 6e-15 apart over 20 targets).
+solutions agree to 1e-12, a redundant arm's too (its steps are solved in J's row space,
+where round-off is not amplified along the null space: 6e-15 apart over 20 targets;
+1e-10 with the normal equations).
 Then each iterate, clamped ones too, and the binding's refusals. A target out of reach
 fails in both.
 """
@@ -92,7 +93,7 @@ def test_spatial_ik_is_the_oracles(runs, case, role, held, seed):
     )
     assert theirs[0], "the oracle did not reach the target"
     q = theirs[1]
-    np.testing.assert_allclose(mine.q, q, rtol=0, atol=1e-9, err_msg=f"{case} {role}: q")
+    np.testing.assert_allclose(mine.q, q, rtol=0, atol=1e-12, err_msg=f"{case} {role}: q")
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, mine.q)
     reached = oracle.pose_error(data.oMf[arm.tool_frame_id], target, spatial=True)
@@ -209,11 +210,14 @@ def test_the_planar_ik_refuses_a_spatial_task(runs):
     ("change", "error", "message"),
     [
         ({"q": np.zeros(5)}, "DimensionError", r"q has shape \(5,\); expected 6 joint positions"),
-        ({"q": np.full(6, np.nan)}, "StateError", "the start q .* must be finite"),
+        ({"q": np.full(6, np.nan)}, "StateError", "the start and the target must be finite"),
+        ({"free": [0.5, 1.2]}, "DimensionError", "free joints .* must be distinct indices"),
+        ({"free": [1, 1]}, "DimensionError", "free joints .1, 1. must be distinct indices"),
         ({"frame": 10**6}, "ModelError", "frame 1000000 is not one of the model's"),
         ({"tolerance": -1.0}, "GainError", "tolerance must be a finite number > 0"),
-        ({"max_iterations": 2.5}, "GainError", "max_iterations must be a whole number >= 1"),
-        ({"max_iterations": 0}, "GainError", "max_iterations must be a whole number >= 1"),
+        ({"max_iterations": 2.5}, "GainError", "max_iterations must be a whole number from 1"),
+        ({"max_iterations": 0}, "GainError", "max_iterations must be a whole number from 1"),
+        ({"max_iterations": 2**40}, "GainError", "max_iterations must be a whole number from 1"),
     ],
 )
 def test_the_ik_refuses_bad_input_with_typed_errors(runs, change, error, message):

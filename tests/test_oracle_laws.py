@@ -22,7 +22,7 @@ from coopctrl.control.adaptive import AdaptiveLaw
 from coopctrl.control.gains import ForceGains, PositionGains, PostureGains, RobustGains
 from coopctrl.control.leader import LeaderPositionControl
 from coopctrl.control.robust import robust_bound, robust_control, robust_term
-from coopctrl.errors import DimensionError, GainError, StateError
+from coopctrl.errors import DimensionError, GainError
 from coopctrl.scenario import load_scenario
 
 RTOL = 1e-9  # relative, of each entry
@@ -41,7 +41,8 @@ def controller(request):
     controller.leader.gains = PositionGains(K_db=K[0], K_pb=K[1])
     controller.follower.gains = ForceGains(K_df=K[2], K_pf=K[3])
     controller.follower.posture = PostureGains(K_p=K[4], K_d=K[5])
-    controller.follower.stiffness = controller.follower.stiffness * rng.uniform(0.5, 2.0, 1)
+    follower = controller.follower
+    follower.stiffness = follower.stiffness * rng.uniform(0.5, 2.0, len(follower.stiffness))
     return controller
 
 
@@ -210,15 +211,67 @@ def test_the_follower_binding_refuses_to_run_without_kinematics() -> None:
          DimensionError, "W.T mu has shape .3,.; expected 2 numbers"),
         (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.zeros(2), -1e-3),
          GainError, "dt must be a finite number > 0, got -0.001"),
-        (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).advance(np.array([np.nan, 0.0]), 1e-3),
-         StateError, "W.T mu is not finite"),
         (lambda: AdaptiveLaw([1.0, 2.0], [1.0, 1.0]).rate(np.zeros((3, 3)), np.zeros(3)),
          DimensionError, "W has shape .3, 3. and mu .3,.; expected W of one column per"),
         (lambda: robust_control(RobustGains(0.1, 1.0), np.ones(3), -1.0),
          GainError, "rho must be a finite number >= 0, got -1.0"),
     ],
-    ids=["eq29-size", "eq29-dt", "eq29-nan", "eq29-W", "eq31-rho"],
+    ids=["eq29-size", "eq29-dt", "eq29-W", "eq31-rho"],
 )  # fmt: skip
 def test_bad_inputs_get_typed_errors(call, error, message) -> None:
     with pytest.raises(error, match=message):
         call()
+
+
+def test_robust_control_and_the_rate_are_the_oracles() -> None:
+    rng = np.random.default_rng(4)
+    gains = RobustGains(eps=0.2, b1=3.0, b2=1.5, b3=0.5)
+    X, Y = rng.normal(size=3), rng.normal(size=3)
+    rho = laws.robust_bound(gains, X, Y)
+    for mu in (0.01 * rng.normal(size=3), 5.0 * rng.normal(size=3)):  # inside, outside eps
+        _close(robust_control(gains, mu, rho), laws.robust_term(gains, mu, X, Y), "eq 31")
+    law = AdaptiveLaw([1.0, 2.0, 3.0], [0.5, 2.0, 7.0])
+    W, mu = rng.normal(size=(4, 3)), rng.normal(size=4)
+    _close(law.rate(W, mu), -law.rates * (W.T @ mu), "eq 29 (the rate)")
+
+
+def test_the_stiffness_is_one_positive_number_per_coordinate() -> None:
+    follower = build_run(load_scenario("fig2"), "adaptive-robust").controller.follower
+    follower.stiffness = 500.0
+    np.testing.assert_array_equal(follower.stiffness, [500.0] * 3)
+    np.testing.assert_array_equal(follower.compliance, [1 / 500.0] * 3)
+    with pytest.raises(DimensionError, match=r"shape \(2,\); expected 3 numbers"):
+        follower.stiffness = [1.0, 2.0]
+    with pytest.raises(GainError, match="must be finite and > 0"):
+        follower.stiffness = [1.0, 0.0, 2.0]
+
+
+def test_the_follower_binding_needs_J_for_the_torque() -> None:
+    from coopctrl import twins
+
+    follower = build_run(load_scenario("fig2"), "adaptive-robust").controller.follower
+    law = twins.core.FollowerLaw(
+        twins.ArmTwin.of(follower.arm), follower.stiffness, 1, 1, 1, 1, None
+    )
+    law.set_kinematics(np.zeros(3), None, np.eye(3), np.eye(3))
+    law.joint_acceleration(np.zeros(3), np.zeros(3), np.zeros(3))  # beta needs no J
+    with pytest.raises(ValueError, match="set_kinematics was given no J"):
+        law.torque(*[np.zeros(3)] * 8)
+
+
+def test_a_pass_through_law_ends_a_non_finite_run_as_the_plain_loop_does() -> None:
+    # A NaN W^T mu is stepped as it is: the run stops as diverged, it does not raise.
+    class Poisoned(AdaptiveLaw):
+        calls = 0
+
+        def advance(self, projected, dt):
+            self.calls += 1
+            return super().advance(projected * (np.nan if self.calls > 100 else 1.0), dt)
+
+    from coopctrl.simulate import simulate
+
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    law = run.controller.law
+    run.controller.law = Poisoned(law.initial, law.rates)
+    trajectory = simulate(run.plant, run.controller, 0.5)
+    assert trajectory.diverged and 0.09 < trajectory.arrays()["t"][-1] < 0.12

@@ -363,3 +363,23 @@ def test_progress_prints_plain_lines_with_an_eta_off_a_terminal():
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("demo: 1/4 runs (0 not ok, 1 done before)")
     assert lines[-1].startswith("demo: 3/4 runs (2 not ok, 1 done before)") and "ETA" in lines[-1]
+
+
+def test_a_logs_time_progress_ends_with_the_last_time_reached():
+    # Not a terminal: plain lines every EVERY_S seconds, then the time the run reached
+    # (a log that stopped at its first line read as a run stopped at 0.5 s).
+    import io
+
+    from coopctrl.progress import TimeProgress
+
+    stream = io.StringIO()
+    progress = TimeProgress("case", stream)
+    for t in (0.5, 1.0, 5.0, 10.0):
+        progress(t)
+    progress.close()
+    progress.close()  # once only
+    lines = stream.getvalue().splitlines()
+    assert [line.split("(")[0].strip() for line in lines] == [
+        "case: t =   0.50 s",
+        "case: t =  10.00 s",
+    ]

@@ -10,12 +10,13 @@ the core's (core/adaptive.hpp), its Python statement the oracle (tests/oracle_la
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from .. import twins
-from ..errors import DimensionError, GainError, StateError, require_positive
+from ..errors import DimensionError, GainError, require_positive
 
 
 class AdaptiveLaw:
@@ -65,16 +66,17 @@ class AdaptiveLaw:
         The core's controller integrates eq 29 itself; a subclass that overrides this
         method is called back by it each period (in a run's loop and in
         :meth:`CooperativeController.step`), with ``self.estimate`` set to the core's Phat,
-        and reaches the core's step through ``super().advance``.
+        and reaches the core's step through ``super().advance``. (A non-finite W^T mu is
+        stepped as it is: the run stops on the torques it gives, as without the override.)
         """
-        dt = require_positive("dt", dt, owner="AdaptiveLaw.advance")
-        projected = np.asarray(projected, dtype=float)
-        if projected.shape != self.rates.shape:
-            raise DimensionError(
-                f"AdaptiveLaw.advance: W^T mu has shape {projected.shape}; expected"
-                f" {len(self.rates)} numbers, one per parameter"
-            )
-        if not np.all(np.isfinite(projected)):
-            raise StateError(f"AdaptiveLaw.advance: W^T mu is not finite: {projected.tolist()}")
+        if not 0.0 < dt < math.inf:
+            require_positive("dt", dt, owner="AdaptiveLaw.advance")  # raises, naming dt
+        if getattr(projected, "shape", None) != self.rates.shape:
+            projected = np.asarray(projected, dtype=float)
+            if projected.shape != self.rates.shape:
+                raise DimensionError(
+                    f"AdaptiveLaw.advance: W^T mu has shape {projected.shape}; expected"
+                    f" {len(self.rates)} numbers, one per parameter"
+                )
         self.estimate = twins.require_core().adaptive_step(self.estimate, self.rates, projected, dt)
         return self.estimate

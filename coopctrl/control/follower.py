@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _linalg, twins
-from ..errors import CoopCtrlError, DimensionError
+from ..errors import CoopCtrlError, DimensionError, GainError
 from ..model import Arm, invert_jacobian
 from ..taskspace import TaskSpace
 from .gains import ForceGains, PostureGains
@@ -58,22 +58,38 @@ class FollowerForceControl:
     ):
         self.arm = nominal
         self.task = task
-        #: K_pp: one stiffness per task coordinate (a scalar: the same for every one).
-        self.stiffness = _per_coordinate(stiffness, task.dim)
+        self.stiffness = stiffness
         self.gains = gains
         #: Whether the arm has more joints than task coordinates.
         self.redundant = nominal.nv > task.dim
         self.posture = posture or PostureGains()
         #: q_rest of the posture term (redundant arms); set before the run.
         self.rest = None if rest is None else np.array(rest, dtype=float)
-        #: N = I - J^+ J at the last kinematics (redundant arms).
-        self.null: np.ndarray | None = None
-        self._last: tuple[np.ndarray, np.ndarray] | None = None  # q, J of the last kinematics
+        # (q, J, J^-1) of the last kinematics, and N = I - J^+ J of them once asked for.
+        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._null: np.ndarray | None = None
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """K_pp: one stiffness > 0 per task coordinate (set a scalar for the same in all)."""
+        return self._stiffness
+
+    @stiffness.setter
+    def stiffness(self, value) -> None:
+        self._stiffness = _per_coordinate(value, self.task.dim)
 
     @property
     def compliance(self) -> np.ndarray:
         """K_pp^-1."""
-        return 1.0 / self.stiffness
+        return 1.0 / self._stiffness
+
+    @property
+    def null(self) -> np.ndarray | None:
+        """N = I - J^+ J at the last kinematics (a redundant arm's; None before any)."""
+        if self._null is None and self.redundant and self._last is not None:
+            _, J, J_inv = self._last
+            self._null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
+        return self._null
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """J_a, J_a^-1 and Jdot_a of the follower's tool (kinematics are known exactly)."""
@@ -88,11 +104,11 @@ class FollowerForceControl:
 
     def take_kinematics(self, q: np.ndarray, J: np.ndarray, J_inv: np.ndarray) -> None:
         """Make (q, J, J^-1) the state :meth:`joint_acceleration` works at (and N of a
-        redundant arm): :meth:`kinematics` does, and so does the core before it calls a
-        subclass's :meth:`torque` back with the kinematics it computed."""
-        if self.redundant:
-            self.null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
-        self._last = (np.array(q, dtype=float), J)
+        redundant arm, :attr:`null`): :meth:`kinematics` does, and so does the hook the
+        core calls (:func:`coopctrl.compiled.part_hooks`) before a subclass's
+        :meth:`torque`, with the kinematics the core computed."""
+        self._last = (np.array(q, dtype=float), J, J_inv)
+        self._null = None
 
     def _core_law(self):
         """The core's eq 18 (``_loop.FollowerLaw``) on this arm's twin, with today's gains."""
@@ -132,7 +148,7 @@ class FollowerForceControl:
             v = np.zeros(self.arm.nv)
         law = self._core_law()
         if self.redundant:
-            q, J = self._last
+            q, J, _ = self._last
             law.set_kinematics(q, J, J_inv, J_dot, self.null)
         else:  # the square law reads neither q nor N
             law.set_kinematics(np.zeros(self.arm.model.nq), None, J_inv, J_dot)
@@ -174,13 +190,15 @@ class FollowerForceControl:
 
 
 def _per_coordinate(stiffness, dim: int) -> np.ndarray:
-    """K_pp as ``dim`` numbers (a scalar for every one), or DimensionError."""
+    """K_pp as ``dim`` finite numbers > 0 (a scalar for every one), or a typed error."""
     values = np.asarray(stiffness, dtype=float)
     if values.ndim == 0:
-        return np.full(dim, float(values))
+        values = np.full(dim, float(values))
     if values.shape != (dim,):
         raise DimensionError(
             f"the sensor stiffness K_pp has shape {values.shape}; expected {dim} numbers"
             " (one per task coordinate) or one"
         )
+    if not np.all((values > 0) & np.isfinite(values)):
+        raise GainError(f"the sensor stiffness K_pp must be finite and > 0, got {values.tolist()}")
     return values.copy()
