@@ -9,9 +9,10 @@ e.g. a build of an older commit:
         [--case fig2 --case fig3] [--repeats 5] [--save PATH]
 
 Each repeat runs the case once in each installation, in a fresh process, and times
-build_run and simulate there (imports and Python start-up are not counted); the two
-alternate, so both see the same machine state. Prints the median wall time of each
-(and the range) and their ratio, per case, and which checkout each side imported.
+build_run (the models, the start poses' IK and the path check, with no path store) and
+simulate there (imports and Python start-up are not counted); the two alternate, so both
+see the same machine state. Prints the median wall time of each (and the range) and their
+ratio, per case and for both, and which checkout each side imported.
 
 The processes start in a temporary folder: ``python -c`` puts the working folder first
 on sys.path, so started from this checkout's root the other interpreter imported *this*
@@ -83,30 +84,32 @@ def main(argv: list[str] | None = None) -> int:
 def compare(case: str, other: str, repeats: int, where: str) -> dict:
     """``repeats`` interleaved runs of ``case`` here and in ``other``; prints and returns
     the medians and their ratio."""
-    times: dict[str, list[float]] = {"this": [], "other": []}
+    times: dict[str, dict[str, list[float]]] = {
+        part: {"this": [], "other": []} for part in ("simulate_s", "build_s")
+    }
     engines, imported = {}, {}
     for _ in range(repeats):
         for name, python in (("this", sys.executable), ("other", other)):
             result = time_once(python, case, where)
-            times[name].append(result["simulate_s"])
+            for part, values in times.items():
+                values[name].append(result[part])
             engines[name], imported[name] = result["engine"], result["coopctrl"]
     if imported["this"] == imported["other"]:
         raise SystemExit(f"both interpreters import the same coopctrl ({imported['this']})")
-    medians = {name: statistics.median(values) for name, values in times.items()}
-    for name, values in times.items():
-        print(
-            f"{case} {name:5s} ({engines[name]} loop, {imported[name]}): simulate"
-            f" {medians[name]:.3f} s (range {min(values):.3f}-{max(values):.3f},"
-            f" {len(values)} runs)"
-        )
-    ratio = medians["this"] / medians["other"]
-    print(f"{case}: this / other = {ratio:.3f}")
-    return {
-        "simulate_s": times,
-        "median_s": medians,
-        "this_over_other": ratio,
-        "coopctrl": imported,
-    }
+    out: dict = {"coopctrl": imported}
+    for part, sides in times.items():
+        medians = {name: statistics.median(values) for name, values in sides.items()}
+        for name, values in sides.items():
+            print(
+                f"{case} {name:5s} ({engines[name]} loop, {imported[name]}): {part[:-2]}"
+                f" {medians[name]:.3f} s (range {min(values):.3f}-{max(values):.3f},"
+                f" {len(values)} runs)"
+            )
+        ratio = medians["this"] / medians["other"]
+        print(f"{case}: {part[:-2]} this / other = {ratio:.3f}")
+        prefix = "" if part == "simulate_s" else "build_"
+        out |= {part: sides, f"{prefix}median_s": medians, f"{prefix}this_over_other": ratio}
+    return out
 
 
 if __name__ == "__main__":

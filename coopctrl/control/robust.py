@@ -18,19 +18,15 @@ from ..errors import require_nonnegative
 from .gains import RobustGains
 
 
-def _core():
-    return twins.require_core()
-
-
 def robust_bound(gains: RobustGains, X: np.ndarray, Y: np.ndarray) -> float:
     """rho of eq 33 for one arm's error X and its rate Y."""
-    return _core().robust_bound(gains.b1, gains.b2, gains.b3, X, Y)
+    return twins.require_core().robust_bound(gains.b1, gains.b2, gains.b3, X, Y)
 
 
 def robust_term(gains: RobustGains, mu: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """U of eq 31 with rho of eq 33 for one arm: a unit vector against mu, scaled by rho,
     linear inside eps."""
-    return _core().robust_term(gains.eps, gains.b1, gains.b2, gains.b3, mu, X, Y)
+    return twins.require_core().robust_term(gains.eps, gains.b1, gains.b2, gains.b3, mu, X, Y)
 
 
 def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray:
@@ -38,4 +34,4 @@ def robust_control(gains: RobustGains, mu: np.ndarray, rho: float) -> np.ndarray
     b1 = rho and b2 = b3 = 0."""
     rho = require_nonnegative("rho", rho, owner="robust_control")
     zero = np.zeros(len(mu))
-    return _core().robust_term(gains.eps, rho, 0.0, 0.0, mu, zero, zero)
+    return twins.require_core().robust_term(gains.eps, rho, 0.0, 0.0, mu, zero, zero)
