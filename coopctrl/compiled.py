@@ -51,7 +51,6 @@ from .errors import (
     SingularityError,
     StateError,
 )
-from .kinematics import FrameState
 from .parameters import ParameterSet
 from .plant import Measurement, SimulatedPlant, clock
 from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
@@ -390,15 +389,15 @@ def _free_joints(reference) -> list[int]:
 
 
 def _reference_state(loop, reference) -> None:
-    """Continue the compiled reference from the Python one's warm start: a planar
-    reference's last solution (reused while ``q_guess`` is that solution) and latest rows
-    (the Stormer start); a spatial one's ``q_guess``."""
-    solution, recent = reference.warm_start()
-    if solution is None:
+    """Continue the compiled reference from the Python one's warm start: whether its
+    ``q_guess`` is the last solution and its latest rows (the Stormer start)."""
+    known, recent = reference.warm_start()
+    if not known:
         loop.set_reference(reference.q_guess)
         return
     history = [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in recent]
-    loop.set_reference_history(reference.q_guess, np.array(history).reshape(len(history), -1))
+    width = 1 + len(reference.q_guess) + 2 * reference.system.leader.nv
+    loop.set_reference_history(reference.q_guess, np.array(history).reshape(len(history), width))
 
 
 @dataclass
@@ -784,19 +783,14 @@ def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> 
 def _reference_back(loop, reference) -> None:
     """Leave the Python leader reference's warm start where the core's ended (the
     reverse of :func:`_reference_state`)."""
-    q, known, pose, jacobian, history = loop.reference_state()
-    n = len(q)
+    q, known, history = loop.reference_state()
+    n, nv = len(q), reference.system.leader.nv
     recent = [
-        (
-            float(row[0]),
-            row[1 : 1 + n].copy(),
-            row[1 + n : 1 + 2 * n].copy(),
-            row[1 + 2 * n :].copy(),
-        )
+        (float(row[0]), row[1 : 1 + n].copy(), row[1 + n : 1 + n + nv].copy(),
+         row[1 + n + nv :].copy())
         for row in history
-    ]
-    solution = FrameState(q, pose, jacobian, np.zeros(len(pose))) if known else None
-    reference.resume(q, solution, recent)
+    ]  # fmt: skip
+    reference.resume(q, known, recent)
 
 
 #: Failure codes of ``_loop.Loop.control`` as the errors the Python controller raises.

@@ -8,7 +8,9 @@ Each coordinate of the object's pose is a composite of sinusoids,
 so it starts at rest at x_i, ends at x_f (when every f_k T is a whole number) and has
 exact first and second derivatives. The leader's q_db, qd_db, qdd_db follow by inverse
 kinematics of the grasp frame (positions) and the task Jacobian (rates), so they are
-consistent to machine precision.
+consistent to machine precision: :class:`LeaderReference` and
+:class:`SpatialLeaderReference` run the core's reference (core/reference.cpp), the one
+the loop runs; their Python statement is the tests' oracle (tests/oracle_reference.py).
 """
 
 from __future__ import annotations
@@ -20,23 +22,19 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from . import _linalg
-from .errors import GainError, ScenarioError
-from .kinematics import (
-    FrameState,
-    frame_rates,
-    newton_ik,
-    newton_ik_spatial,
-    spatial_frame_rates,
+from . import twins
+from .errors import (
+    CoopCtrlError,
+    DimensionError,
+    GainError,
+    ReachabilityError,
+    ScenarioError,
+    SingularityError,
+    StateError,
 )
-from .model import TwoArmSystem, invert_jacobian
+from .model import TwoArmSystem
 
 _TWO_PI = 2 * np.pi
-#: Weights of qdd at t1, t1 - h, t1 - 2h, t1 - 3h in q(t1 + h) - q1 - h qd1, over h^2:
-#: the explicit four-point Stormer formula (exact when qdd is a cubic in t).
-_STORMER = (323 / 360, -11 / 15, 53 / 120, -19 / 180)
-#: How even (relative to the step) the last times must be for the prediction.
-_EVEN_GRID = 1e-9
 
 
 @dataclass(frozen=True)
@@ -225,292 +223,176 @@ def tool_in_object(system: TwoArmSystem) -> pin.SE3:
     return world_object.actInv(leader.data.oMf[leader.tool_frame_id])
 
 
-@dataclass
-class LeaderReference:
-    """q_db(t), qd_db(t), qdd_db(t) for the leader from the object's desired pose.
+#: The core's failure codes (core/common.hpp, Stop) as the errors a reference raises.
+_FAILURES = {2: SingularityError, 3: StateError, 4: ReachabilityError}
 
-    The object's frame follows ``object_path``; the leader's tool (welded to the grasp) is
-    placed accordingly. IK is warm-started from the previous call, and reuses that call's
-    kinematics at the solution while ``q_guess`` is still that solution. After three
-    calls in a row on an even time grid it starts instead from q_db predicted by the
-    four-point Stormer formula: q and qd at the last call and qdd at the last four, which
-    are exact (from the path's rates), give q at the next time exactly for a cubic qdd.
-    That start is within about 1e-15 of the solution, so it meets the IK tolerance
-    (1e-12) as it is; the IK checks it and iterates if not, so every q_db returned meets
-    the tolerance whatever the start.
-    """
 
-    system: TwoArmSystem
-    object_path: TaskReference
-    q_guess: np.ndarray
-    _tool_in_object: pin.SE3 = field(init=False)
-    _offset: tuple[float, float] = field(init=False, repr=False)
-    _angle: float = field(init=False, repr=False)
-    _solution: tuple[bytes, FrameState] | None = field(init=False, repr=False, default=None)
-    #: The tool's pose, rate and acceleration, computed ahead on the caller's grid.
-    _motions: SampleTable = field(init=False, repr=False)
-    #: (t, q, qd, qdd) of the latest calls in a row, newest last (at most four).
-    _recent: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = field(
-        init=False, repr=False, default_factory=list
-    )
+class _CoreReference:
+    """What both leader references share: the core's reference (core/reference.cpp) on
+    the twin of the nominal leader, kept current with it (:class:`~coopctrl.twins.ArmTwin`)."""
 
-    def __post_init__(self) -> None:
-        self._tool_in_object = tool_in_object(self.system)
-        self.q_guess = np.array(self.q_guess, dtype=float)
-        offset = self._tool_in_object.translation[:2].tolist()
-        self._offset = (offset[0], offset[1])
-        rotation = self._tool_in_object.rotation
-        self._angle = float(np.arctan2(rotation[1, 0], rotation[0, 0]))
-        self._motions = SampleTable(self._tool_rows)
+    _spatial = False
 
-    def sample_every(self, period: float | None) -> None:
-        """Expect calls at t, t + period, ...: the tool's motion is then computed in batches.
+    def __init__(self, system: TwoArmSystem, object_path: TaskReference, q_guess) -> None:
+        self.system = system
+        self.object_path = object_path
+        self._tool_in_object = tool_in_object(system)
+        self._bound = None
+        self._twin = None
+        self._q_guess = self._checked(q_guess)
 
-        Only the path is batched; the inverse kinematics stay one call at a time.
-        """
-        self._motions.period = period
+    def _checked(self, q) -> np.ndarray:
+        q = np.array(q, dtype=float)
+        nq = self.system.leader.model.nq
+        if q.shape != (nq,) or not np.all(np.isfinite(q)):
+            raise DimensionError(
+                f"leader reference: q_guess must be {nq} finite numbers, got"
+                f" {np.round(q, 6).tolist()}"
+            )
+        return q
 
-    def sampled_times(self) -> list[float]:
-        """The times whose tool motion :meth:`sample_every` has computed ahead (held now)."""
-        return self._motions.held_times()
+    @property
+    def q_guess(self) -> np.ndarray:
+        """Where the next IK starts: the last solution (a copy)."""
+        if self._bound is not None:
+            return self._bound.state()[0]
+        return self._q_guess.copy()
 
-    def object_to_tool(
-        self, x: np.ndarray, xd: np.ndarray, xdd: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Tool pose, rate and acceleration (task coordinates) for an object motion.
+    @q_guess.setter
+    def q_guess(self, q) -> None:
+        """Start the next IK from ``q``, with no last solution."""
+        self._q_guess = self._checked(q)
+        if self._bound is not None:
+            self._bound.restart(self._q_guess)
 
-        Planar rigid-body kinematics: p_t = p_o + R(phi) r, so
-        pd_t = pd_o + phid S r_w and pdd_t = pdd_o + phidd S r_w - phid^2 r_w, S = rot(90 deg).
-        """
-        pose, rate, acc = self._tool_motion(x.tolist(), xd.tolist(), xdd.tolist(), math)
-        return np.array(pose), np.array(rate), np.array(acc)
+    def _free(self) -> list[int]:
+        return list(range(self.system.leader.nv))
 
-    def _tool_motion(self, x, xd, xdd, functions):
-        """:meth:`object_to_tool` on three floats each (``math``) or three arrays (numpy)."""
-        o0, o1 = self._offset
-        (x0, x1, x2), (xd0, xd1, xd2), (xdd0, xdd1, xdd2) = x, xd, xdd
-        c, s = functions.cos(x2), functions.sin(x2)
-        r0, r1 = c * o0 - s * o1, s * o0 + c * o1  # r_w; S r_w = (-r1, r0)
-        spin = xd2**2
-        pose = [x0 + r0, x1 + r1, x2 + self._angle]
-        rate = [xd0 + xd2 * -r1, xd1 + xd2 * r0, xd2]
-        acc = [xdd0 + xdd2 * -r1 - spin * r0, xdd1 + xdd2 * r0 - spin * r1, xdd2]
-        return pose, rate, acc
-
-    def _tool_rows(self, times: np.ndarray) -> np.ndarray:
-        """(pose, rate, acc) of the tool at each of ``times``: shape (len(times), 3, 3)."""
-        x, xd, xdd = self.object_path.evaluate_many(times)
-        motion = self._tool_motion(x.T, xd.T, xdd.T, np)
-        return np.array(motion).transpose(2, 0, 1).copy()
+    def _core(self):
+        """The core's reference, rebuilt (with its state) when the leader's twin is new."""
+        twin = twins.ArmTwin.of(self.system.leader)
+        if self._bound is not None and twin is self._twin:
+            return self._bound
+        state = self._bound.state() if self._bound is not None else None
+        bound = twins.require_core().LeaderReference(
+            twin,
+            self.system.leader.tool_frame_id,
+            self._spatial,
+            self._tool_in_object.homogeneous,
+            self._free(),
+        )
+        if state is not None and state[1]:
+            bound.restore(state[0], state[2])
+        else:
+            bound.restart(self._q_guess if state is None else state[0])
+        self._bound, self._twin = bound, twin
+        return bound
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_db, qd_db, qdd_db at time ``t``."""
-        motion = self._motions.get(t, self.object_path)
-        if motion is None:
-            motion = self.object_to_tool(*self.object_path.evaluate(t))
-        pose, rate, acc = motion
-        leader = self.system.leader
-        known = self._solution
-        guess = self.q_guess
-        if known is None or known[0] != guess.tobytes():
-            self._recent.clear()  # q_guess was replaced: the latest solutions lead elsewhere
-        else:
-            predicted = self._predict(t)
-            guess = guess if predicted is None else predicted
-        solution = newton_ik(
-            leader,
-            self.system.task,
-            leader.tool_frame_id,
-            pose,
-            guess,
-            jacobian=True,
-            what=lambda: f"leader at t = {t:.3f} s",
+        x, xd, xdd = self.object_path.evaluate(t)
+        failure, message, out = self._core().evaluate(t, x, xd, xdd)
+        if failure:
+            raise _FAILURES.get(failure, CoopCtrlError)(message)
+        return out
+
+    def warm_start(self) -> tuple[bool, list]:
+        """What the IK starts from besides ``q_guess``: whether ``q_guess`` is the last
+        solution, and the latest (t, q, qd, qdd) of the Stormer start, oldest first
+        (empty unless it is)."""
+        if self._bound is None:
+            return False, []
+        q, known, history = self._bound.state()
+        if not known:
+            return False, []
+        n, nv = len(q), self.system.leader.nv
+        recent = [
+            (float(row[0]), row[1 : 1 + n], row[1 + n : 1 + n + nv], row[1 + n + nv :])
+            for row in history
+        ]
+        return True, recent
+
+    def resume(self, q_guess: np.ndarray, known: bool, recent: list) -> None:
+        """Continue from the warm start another loop left (see :meth:`warm_start`):
+        ``q_guess`` as the last solution when ``known``, with the rows of ``recent``; else
+        ``q_guess`` as a fresh start."""
+        q = self._checked(q_guess)
+        self._q_guess = q
+        bound = self._core()
+        if not known:
+            bound.restart(q)
+            return
+        rows = [np.concatenate(([t], q_, qd, qdd)) for t, q_, qd, qdd in recent]
+        width = 1 + len(q) + 2 * self.system.leader.nv
+        bound.restore(q, np.array(rows, dtype=float).reshape(len(rows), width))
+
+    def _motion(self, t: float):
+        x, xd, xdd = self.object_path.evaluate(t)
+        return twins.require_core().tool_motion(
+            self._spatial, self._tool_in_object.homogeneous, x, xd, xdd
         )
-        q = self.q_guess = solution.q
-        self._solution = (q.tobytes(), solution)
-        what = f"leader at t = {t:.3f} s"
-        J_inv = invert_jacobian(solution.jacobian, what)
-        qd, qdd = frame_rates(
-            leader,
-            self.system.task,
-            leader.tool_frame_id,
-            q,
-            solution.jacobian,
-            rate,
-            acc,
-            what,
-            inverse=J_inv,
-        )
-        # The next prediction starts from q refined by one Newton step of its residual, so
-        # that residuals left inside the tolerance do not add up along the path.
-        recent = self._recent
-        recent.append((t, q - J_inv.dot(solution.error), qd, qdd))
-        if len(recent) > len(_STORMER):
-            del recent[0]
-        return q, qd, qdd
-
-    def warm_start(self) -> tuple[FrameState | None, list]:
-        """What the IK starts from besides ``q_guess``: the kinematics at ``q_guess`` while
-        it is the last solution (else None), and the latest (t, q, qd, qdd) of the
-        Stormer start, newest last (empty unless the solution is known)."""
-        known = self._solution
-        if known is None or known[0] != self.q_guess.tobytes():
-            return None, []
-        return known[1], list(self._recent)
-
-    def resume(self, q_guess: np.ndarray, solution: FrameState | None, recent: list) -> None:
-        """Continue from the warm start another loop left (see :meth:`warm_start`)."""
-        self.q_guess = np.array(q_guess, dtype=float)
-        self._solution = (self.q_guess.tobytes(), solution) if solution is not None else None
-        self._recent[:] = recent
-
-    def _predict(self, t: float) -> np.ndarray | None:
-        """q_db at ``t`` from the latest solutions, if they lie on an even grid ending at t.
-
-        q(t1 + h) = q1 + h qd1 + h^2 (w1 qdd1 + w2 qdd2 + w3 qdd3 + w4 qdd4), qdd_i at
-        t1 - (i - 1) h: the double integral of the cubic through the four qdd.
-        """
-        recent = self._recent
-        if len(recent) < len(_STORMER):
-            return None
-        (t4, _, _, qdd4), (t3, _, _, qdd3), (t2, _, _, qdd2), (t1, q1, qd1, qdd1) = recent
-        h = t - t1
-        allowed = _EVEN_GRID * h
-        if not (
-            h > 0
-            and abs(t1 - t2 - h) <= allowed
-            and abs(t2 - t3 - h) <= allowed
-            and abs(t3 - t4 - h) <= allowed
-        ):
-            return None
-        h2 = h * h
-        w1, w2, w3, w4 = _STORMER
-        weights = np.array([1.0, h, h2 * w1, h2 * w2, h2 * w3, h2 * w4])
-        return weights.dot(np.array((q1, qd1, qdd1, qdd2, qdd3, qdd4)))
 
 
-def rpy_motion(
-    rpy: np.ndarray, rpy_rate: np.ndarray, rpy_acc: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rotation, world angular velocity and angular acceleration of R = Rz(y) Ry(p) Rx(r).
+class LeaderReference(_CoreReference):
+    """q_db(t), qd_db(t), qdd_db(t) of a planar leader from the object's desired pose.
 
-    With a_y = Rz(y) e_y and a_x = Rz(y) Ry(p) e_x (the axes of the later rotations in
-    world axes), omega = y' e_z + p' a_y + r' a_x, and since a_y' = y' e_z x a_y and
-    a_x' = (y' e_z + p' a_y) x a_x,
-    alpha = y'' e_z + p'' a_y + r'' a_x + y' e_z x p' a_y + (y' e_z + p' a_y) x r' a_x.
+    The object's frame follows ``object_path``; the leader's tool (welded to the grasp) is
+    placed accordingly: p_t = p_o + R(phi) r, pd_t = pd_o + phid S r_w and
+    pdd_t = pdd_o + phidd S r_w - phid^2 r_w (S = rot(90 deg), r_w = R(phi) r). Damped
+    Newton IK puts the tool there, warm-started from the previous call's solution, and
+    qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd). After four calls in a row on an even time
+    grid the IK starts instead from q_db predicted by the four-point Stormer formula (q
+    and qd at the last call, qdd at the last four: exact for a cubic qdd), within about
+    1e-15 of the solution; the IK checks it and iterates if not, so every q_db returned
+    meets the tolerance (1e-12) whatever the start. All of it is the core's
+    (core/reference.cpp), the reference the loop runs.
     """
-    roll, pitch, yaw = (float(v) for v in rpy)
-    droll, dpitch, dyaw = (float(v) for v in rpy_rate)
-    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    e_z = np.array([0.0, 0.0, 1.0])
-    a_y = np.array([-sy, cy, 0.0])
-    a_x = np.array([cy * cp, sy * cp, -sp])
-    w_yaw, w_pitch, w_roll = dyaw * e_z, dpitch * a_y, droll * a_x
-    omega = w_yaw + w_pitch + w_roll
-    alpha = (
-        rpy_acc[2] * e_z
-        + rpy_acc[1] * a_y
-        + rpy_acc[0] * a_x
-        + _linalg.cross(w_yaw, w_pitch)
-        + _linalg.cross(w_yaw + w_pitch, w_roll)
-    )
-    return pin.rpy.rpyToMatrix(roll, pitch, yaw), omega, alpha
+
+    def tool_pose(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tool's desired task pose (x, y, phi), rate and acceleration at ``t``."""
+        _, pose, rate, acceleration = self._motion(t)
+        return pose, rate, acceleration
 
 
-def pose_motion(
-    x: np.ndarray, xd: np.ndarray, xdd: np.ndarray
-) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
-    """Placement, world twist [v; omega] and its rate from (position, rpy) coordinates."""
-    rotation, omega, alpha = rpy_motion(x[3:], xd[3:], xdd[3:])
-    return (
-        pin.SE3(rotation, np.array(x[:3], dtype=float)),
-        np.concatenate([xd[:3], omega]),
-        np.concatenate([xdd[:3], alpha]),
-    )
-
-
-def rigid_point_motion(
-    placement: pin.SE3, twist: np.ndarray, acceleration: np.ndarray, offset: pin.SE3
-) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
-    """Motion of a frame fixed at ``offset`` in a moving body (all twists in world axes).
-
-    With r = R offset.p: v' = v + omega x r, a' = a + alpha x r + omega x (omega x r); the
-    angular velocity and acceleration are the body's.
-    """
-    r = placement.rotation.dot(offset.translation)
-    omega, alpha = twist[3:], acceleration[3:]
-    spin = _linalg.cross(omega, r)
-    return (
-        placement * offset,
-        np.concatenate([twist[:3] + spin, omega]),
-        np.concatenate(
-            [acceleration[:3] + _linalg.cross(alpha, r) + _linalg.cross(omega, spin), alpha]
-        ),
-    )
-
-
-@dataclass
-class SpatialLeaderReference:
+class SpatialLeaderReference(_CoreReference):
     """q_db, qd_db, qdd_db for a spatial leader from the object's desired pose.
 
-    ``object_path`` gives (x, y, z, roll, pitch, yaw) of the object's frame; the tool
-    follows as a point of the rigid object (:func:`rigid_point_motion`). A redundant
-    leader is resolved by holding the joints named in ``held_joints`` at their values in
-    ``q_guess`` (the reference of eq 7 must be unique): the free joints form a square arm,
-    and q_db, qd_db, qdd_db stay exact.
+    ``object_path`` gives (x, y, z, roll, pitch, yaw) of the object's frame, R =
+    Rz(y) Ry(p) Rx(r), whose world angular velocity is omega = y' e_z + p' a_y + r' a_x
+    (a_y = Rz(y) e_y, a_x = Rz(y) Ry(p) e_x) and its rate alpha = y'' e_z + p'' a_y +
+    r'' a_x + y' e_z x p' a_y + (y' e_z + p' a_y) x r' a_x; the tool follows as a point of
+    the rigid object: v_t = v + omega x r, a_t = a + alpha x r + omega x (omega x r). A
+    redundant leader is resolved by holding the joints named in ``held_joints`` at their
+    values in ``q_guess`` (the reference of eq 7 must be unique): the free joints F form a
+    square arm, qd_F = J_F^-1 xd, qdd_F = J_F^-1 (xdd - Jdot qd), and q_db, qd_db, qdd_db
+    stay exact. The IK and its Stormer start are :class:`LeaderReference`'s (the core's).
     """
 
-    system: TwoArmSystem
-    object_path: TaskReference
-    q_guess: np.ndarray
-    held_joints: tuple[str, ...] = ()
-    _tool_in_object: pin.SE3 = field(init=False)
-    _free: np.ndarray = field(init=False, repr=False)
+    _spatial = True
 
-    def __post_init__(self) -> None:
-        self._tool_in_object = tool_in_object(self.system)
-        self.q_guess = np.array(self.q_guess, dtype=float)
-        self._free = free_joints(self.system.leader, self.held_joints, self.system.task.dim)
+    def __init__(
+        self,
+        system: TwoArmSystem,
+        object_path: TaskReference,
+        q_guess,
+        held_joints: Sequence[str] = (),
+    ) -> None:
+        self.held_joints = tuple(held_joints)
+        self._free_joints = free_joints(system.leader, self.held_joints, system.task.dim)
+        super().__init__(system, object_path, q_guess)
 
     @property
     def free(self) -> np.ndarray:
         """Indices (in v) of the joints that move to follow the path."""
-        return self._free.copy()
+        return self._free_joints.copy()
 
-    def warm_start(self) -> tuple[None, list]:
-        """What the IK starts from besides ``q_guess``: nothing (the last solution is
-        ``q_guess`` itself)."""
-        return None, []
-
-    def resume(self, q_guess: np.ndarray, solution: object = None, recent: list = ()) -> None:
-        """Continue from ``q_guess`` (the last solution another loop found)."""
-        self.q_guess = np.array(q_guess, dtype=float)
+    def _free(self) -> list[int]:
+        return [int(i) for i in self._free_joints]
 
     def tool_motion(self, t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
         """Desired placement, twist and acceleration of the leader's tool at ``t``."""
-        placement, twist, acceleration = pose_motion(*self.object_path.evaluate(t))
-        return rigid_point_motion(placement, twist, acceleration, self._tool_in_object)
-
-    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q_db, qd_db, qdd_db at time ``t``."""
-        target, twist, acceleration = self.tool_motion(t)
-        leader = self.system.leader
-        what = f"leader at t = {t:.3f} s"
-        solution = newton_ik_spatial(
-            leader, leader.tool_frame_id, target, self.q_guess, free=self._free, what=lambda: what
-        )
-        q = self.q_guess = solution.q
-        qd, qdd = spatial_frame_rates(
-            leader,
-            leader.tool_frame_id,
-            q,
-            solution.jacobian,
-            twist,
-            acceleration,
-            what,
-            self._free,
-        )
-        return q, qd, qdd
+        placement, _, twist, acceleration = self._motion(t)
+        return pin.SE3(placement), twist, acceleration
 
 
 def free_joints(arm, held: Sequence[str], dim: int) -> np.ndarray:

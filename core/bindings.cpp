@@ -58,6 +58,42 @@ namespace coopctrl
         a.data(), a.shape(0), columns);
     }
 
+    /// "an array of shape (2, 3)" for the error messages.
+    std::string shape_text(const Array & a)
+    {
+      std::string out = "an array of shape (";
+      for (py::ssize_t d = 0; d < a.ndim(); ++d)
+        out += (d ? ", " : "") + std::to_string(a.shape(d));
+      return out + (a.ndim() == 1 ? ",)" : ")");
+    }
+
+    /// ``a`` as a vector of ``n`` numbers, else std::invalid_argument naming ``what``.
+    VecX sized(const Array & a, long n, const char * what)
+    {
+      if (a.ndim() != 1 || a.size() != n)
+        throw std::invalid_argument(
+          format("%s: expected a vector of %ld numbers, got %s", what, n, shape_text(a).c_str()));
+      return vector_of(a);
+    }
+
+    /// ``a`` as a vector of any length (at least one number), else std::invalid_argument.
+    VecX vector_arg(const Array & a, const char * what)
+    {
+      if (a.ndim() != 1 || a.size() < 1)
+        throw std::invalid_argument(
+          format("%s: expected a vector of numbers, got %s", what, shape_text(a).c_str()));
+      return vector_of(a);
+    }
+
+    /// ``a`` as a ``rows`` x ``columns`` matrix, else std::invalid_argument naming ``what``.
+    MatX shaped(const Array & a, long rows, long columns, const char * what)
+    {
+      if (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != columns)
+        throw std::invalid_argument(format(
+          "%s: expected a %ld x %ld matrix, got %s", what, rows, columns, shape_text(a).c_str()));
+      return rows_of(a, (int)columns, what);
+    }
+
     std::unique_ptr<ArmModel> make_arm(
       const std::vector<std::string> & types, const std::vector<int> & parents,
       const Array & axes, const Array & placements, const Array & inertias,
@@ -223,7 +259,44 @@ namespace coopctrl
         law.estimate = law.nominal;
     }
 
-    /// The Python side of a run: the loop, its inputs (kept alive) and settings.
+    /// Continue ``r`` from ``q`` as the solution there (LeaderReference::resume) with the
+    /// latest rows of the Stormer start: ``history`` is (t, q, qd, qdd) per row, oldest
+    /// first (LeaderReference::recent).
+    void restore_reference(LeaderReference & r, const Array & q, const Array & history)
+    {
+      const int nq = r.arm.nq(), nv = r.arm.nv();
+      const VecX start = sized(q, nq, "q_guess");
+      const int row = 1 + nq + 2 * nv;
+      if (history.size() % row != 0 || history.size() / row > 4)
+        throw std::invalid_argument(format(
+          "history: expected at most 4 rows of %d numbers (t, q, qd, qdd), got %s", row,
+          shape_text(history).c_str()));
+      r.resume(start);
+      const double * h = history.data();
+      for (py::ssize_t i = 0; i < history.size() / row; ++i, h += row)
+        r.recent.push_back(Recent{
+          h[0], Eigen::Map<const VecX>(h + 1, nq), Eigen::Map<const VecX>(h + 1 + nq, nv),
+          Eigen::Map<const VecX>(h + 1 + nq + nv, nv)});
+    }
+
+    /// (q_guess, known, history) of ``r``: what restore_reference takes back (``known``:
+    /// q_guess is the last solution).
+    py::tuple reference_state_of(const LeaderReference & r)
+    {
+      const int nq = r.arm.nq(), nv = r.arm.nv();
+      const int row = 1 + nq + 2 * nv;
+      Array history(std::vector<py::ssize_t>{(py::ssize_t)r.recent.size(), row});
+      double * h = history.mutable_data();
+      for (const Recent & entry : r.recent)
+      {
+        *h++ = entry.t;
+        for (const VecX * v : {&entry.q, &entry.qd, &entry.qdd})
+          for (int i = 0; i < v->size(); ++i)
+            *h++ = (*v)[i];
+      }
+      return py::make_tuple(array_of(r.q_guess), r.known, history);
+    }
+
     struct PyLoop
     {
       Loop loop;
@@ -492,43 +565,12 @@ namespace coopctrl
 
       void set_reference_history(const Array & q, const Array & history)
       {
-        LeaderReference & r = loop.controller.reference;
-        const int nq = r.arm.nq(), nv = r.arm.nv();
-        r.restart(vector_of(q));
-        if (r.q_guess.size() != nq)
-          throw std::invalid_argument("q_guess: one entry per leader joint");
-        // The solution at q_guess is known: its kinematics, as the reference keeps them.
-        Mat6X full(6, nv);
-        r.arm.jacobians(r.q_guess);
-        r.known_placement = r.arm.frame_placement(r.tool);
-        r.arm.frame_jacobian(r.tool, full);
-        r.task.rows(full, r.known_jacobian);
-        r.known = true;
-        const int row = 1 + nq + 2 * nv;
-        const double * h = history.data();
-        for (py::ssize_t i = 0; i < history.size() / row; ++i, h += row)
-          r.recent.push_back(Recent{
-            h[0], Eigen::Map<const VecX>(h + 1, nq), Eigen::Map<const VecX>(h + 1 + nq, nv),
-            Eigen::Map<const VecX>(h + 1 + nq + nv, nv)});
+        restore_reference(loop.controller.reference, q, history);
       }
 
       py::tuple reference_state() const
       {
-        const LeaderReference & r = loop.controller.reference;
-        const int nq = r.arm.nq(), nv = r.arm.nv();
-        const int row = 1 + nq + 2 * nv;
-        Array history(std::vector<py::ssize_t>{(py::ssize_t)r.recent.size(), row});
-        double * h = history.mutable_data();
-        for (const Recent & entry : r.recent)
-        {
-          *h++ = entry.t;
-          for (const VecX * v : {&entry.q, &entry.qd, &entry.qdd})
-            for (int i = 0; i < v->size(); ++i)
-              *h++ = (*v)[i];
-        }
-        const VecX pose = r.known ? r.task.pose(r.known_placement) : VecX::Zero(r.task.dim());
-        const MatX J = r.known ? r.known_jacobian : MatX::Zero(r.task.dim(), nv);
-        return py::make_tuple(array_of(r.q_guess), r.known, array_of(pose), matrix_of(J), history);
+        return reference_state_of(loop.controller.reference);
       }
     };
 
@@ -576,41 +618,71 @@ namespace coopctrl
       return out;
     }
 
-    /// "an array of shape (2, 3)" for the error messages.
-    std::string shape_text(const Array & a)
+    /// The joints ``free`` names (None: all of ``arm``'s), checked: distinct indices in v.
+    std::vector<int> free_joints_of(const ArmModel & arm, const py::object & free)
     {
-      std::string out = "an array of shape (";
-      for (py::ssize_t d = 0; d < a.ndim(); ++d)
-        out += (d ? ", " : "") + std::to_string(a.shape(d));
-      return out + (a.ndim() == 1 ? ",)" : ")");
+      std::vector<int> columns;
+      if (free.is_none())
+        for (int i = 0; i < arm.nv(); ++i)
+          columns.push_back(i);
+      else
+        columns = free.cast<std::vector<int>>();
+      std::vector<bool> seen(arm.nv(), false);
+      for (const int c : columns)
+      {
+        if (c < 0 || c >= arm.nv() || seen[c])
+          throw std::invalid_argument(format(
+            "free: joint %d is not one of the %d joints, or named twice", c, arm.nv()));
+        seen[c] = true;
+      }
+      if (columns.empty())
+        throw std::invalid_argument("free: no joint to move");
+      return columns;
     }
 
-    /// ``a`` as a vector of ``n`` numbers, else std::invalid_argument naming ``what``.
-    VecX sized(const Array & a, long n, const char * what)
+    /// The core's leader reference (core/reference.hpp) on its own, on the twin ``arm`` of
+    /// the nominal leader, for reference.py's LeaderReference and SpatialLeaderReference.
+    struct BoundReference
     {
-      if (a.ndim() != 1 || a.size() != n)
-        throw std::invalid_argument(
-          format("%s: expected a vector of %ld numbers, got %s", what, n, shape_text(a).c_str()));
-      return vector_of(a);
-    }
+      ArmModel & arm;
+      LeaderReference reference;
 
-    /// ``a`` as a vector of any length (at least one number), else std::invalid_argument.
-    VecX vector_arg(const Array & a, const char * what)
-    {
-      if (a.ndim() != 1 || a.size() < 1)
-        throw std::invalid_argument(
-          format("%s: expected a vector of numbers, got %s", what, shape_text(a).c_str()));
-      return vector_of(a);
-    }
+      BoundReference(
+        ArmModel & arm_, int k, bool spatial, const Array & tool_in_object, const py::object & free)
+      : arm(arm_),
+        reference(
+          arm_, arm_.frame_index(k), TaskSpace{spatial},
+          se3(data_of(tool_in_object, 16, "tool_in_object")))
+      {
+        reference.free = free_joints_of(arm_, free);
+        if ((int)reference.free.size() != reference.task.dim())
+          throw std::invalid_argument(format(
+            "free: the %d-D task needs %d free joints, got %d", reference.task.dim(),
+            reference.task.dim(), (int)reference.free.size()));
+      }
 
-    /// ``a`` as a ``rows`` x ``columns`` matrix, else std::invalid_argument naming ``what``.
-    MatX shaped(const Array & a, long rows, long columns, const char * what)
-    {
-      if (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != columns)
-        throw std::invalid_argument(format(
-          "%s: expected a %ld x %ld matrix, got %s", what, rows, columns, shape_text(a).c_str()));
-      return rows_of(a, (int)columns, what);
-    }
+      /// (0, "", (q_db, qd_db, qdd_db)) at t for the object's motion, or (kind, message,
+      /// None) when the IK or the Jacobian's inverse fails (the reference is then unchanged
+      /// but for q_guess, which the IK left at its last iterate only on success).
+      py::tuple evaluate(double t, const Array & x, const Array & xd, const Array & xdd)
+      {
+        const int d = reference.task.dim();
+        const VecX x_ = sized(x, d, "x"), xd_ = sized(xd, d, "xd"), xdd_ = sized(xdd, d, "xdd");
+        try
+        {
+          reference.evaluate(t, x_.data(), xd_.data(), xdd_.data(), q_, qd_, qdd_);
+        }
+        catch (const Stop & stop)
+        {
+          return py::make_tuple((int)stop.kind, stop.message, py::none());
+        }
+        return py::make_tuple(
+          0, "", py::make_tuple(array_of(q_), array_of(qd_), array_of(qdd_)));
+      }
+
+    private:
+      VecX q_, qd_, qdd_;
+    };
 
     /// The core's follower law (eq 18) on ``arm`` with the kinematics given, for
     /// FollowerForceControl's methods (control/follower.py).
@@ -730,6 +802,51 @@ namespace coopctrl
           py::arg("q"), py::arg("v"), py::arg("wrench"), py::arg("wrench_rate"),
           py::arg("force_acc_d"), py::arg("E_f"), py::arg("E_f_dot"), py::arg("U"),
           "tau_a of eq 18 (core/follower_law.hpp) at the kinematics set");
+      py::class_<BoundReference>(m, "LeaderReference")
+        .def(
+          py::init<ArmModel &, int, bool, const Array &, const py::object &>(), py::arg("arm"),
+          py::arg("k"), py::arg("spatial"), py::arg("tool_in_object"), py::arg("free"),
+          py::keep_alive<1, 2>())
+        .def("evaluate", &BoundReference::evaluate, py::arg("t"), py::arg("x"), py::arg("xd"),
+             py::arg("xdd"),
+             "(failure, message, (q_db, qd_db, qdd_db)) at t for the object's x, xd, xdd")
+        .def(
+          "restart",
+          [](BoundReference & b, const Array & q) {
+            b.reference.restart(sized(q, b.arm.nq(), "q_guess"));
+          },
+          py::arg("q"), "start the next IK from q, with no last solution and no rows")
+        .def(
+          "restore",
+          [](BoundReference & b, const Array & q, const Array & history) {
+            restore_reference(b.reference, q, history);
+          },
+          py::arg("q"), py::arg("history"),
+          "q as the last solution, with the Stormer start's latest rows (t, q, qd, qdd)")
+        .def(
+          "state", [](const BoundReference & b) { return reference_state_of(b.reference); },
+          "(q_guess, known, history): what restore takes back");
+      m.def(
+        "tool_motion",
+        [](bool spatial, const Array & tool_in_object, const Array & x, const Array & xd,
+           const Array & xdd) {
+          const TaskSpace task{spatial};
+          const int d = task.dim();
+          const VecX x_ = sized(x, d, "x"), xd_ = sized(xd, d, "xd"), xdd_ = sized(xdd, d, "xdd");
+          FrameMotion out;
+          tool_motion(
+            task, se3(data_of(tool_in_object, 16, "tool_in_object")), x_.data(), xd_.data(),
+            xdd_.data(), out);
+          // The plane's motion is a task pose, space's a placement (FrameMotion).
+          return py::make_tuple(
+            spatial ? py::object(matrix_of(out.placement.toHomogeneousMatrix())) : py::none(),
+            spatial ? py::none() : py::object(array_of(out.pose)), array_of(out.rate),
+            array_of(out.acceleration));
+        },
+        py::arg("spatial"), py::arg("tool_in_object"), py::arg("x"), py::arg("xd"), py::arg("xdd"),
+        "The leader's tool for the object's x, xd, xdd (core/task_space.hpp tool_motion):"
+        " (placement 4x4 in space else None, task pose in the plane else None, twist,"
+        " acceleration)");
       m.def(
         "robust_term",
         [](double eps, double b1, double b2, double b3, const Array & mu, const Array & X,
@@ -771,22 +888,7 @@ namespace coopctrl
           if (max_iterations < 1)
             throw std::invalid_argument(
               format("max_iterations: expected at least 1, got %d", max_iterations));
-          std::vector<int> columns;
-          if (free.is_none())
-            for (int i = 0; i < arm.nv(); ++i)
-              columns.push_back(i);
-          else
-            columns = free.cast<std::vector<int>>();
-          std::vector<bool> seen(arm.nv(), false);
-          for (const int c : columns)
-          {
-            if (c < 0 || c >= arm.nv() || seen[c])
-              throw std::invalid_argument(format(
-                "free: joint %d is not one of the %d joints, or named twice", c, arm.nv()));
-            seen[c] = true;
-          }
-          if (columns.empty())
-            throw std::invalid_argument("free: no joint to move");
+          const std::vector<int> columns = free_joints_of(arm, free);
           if (lower.is_none() != upper.is_none())
             throw std::invalid_argument("lower, upper: give both limits or neither");
           const VecX aim = spatial ? VecX() : sized(goal, 3, "goal");

@@ -27,7 +27,26 @@ namespace coopctrl
   {
     q_guess = q;
     known = false;
+    stale = false;
     recent.clear();
+  }
+
+  void LeaderReference::resume(const VecX & q)
+  {
+    restart(q);
+    known = true;
+    stale = true;
+  }
+
+  void LeaderReference::refresh()
+  {
+    if (!known || !stale)
+      return;
+    arm.jacobians(q_guess);
+    known_placement = arm.frame_placement(tool);
+    arm.frame_jacobian(tool, full_);
+    task.rows(full_, known_jacobian);
+    stale = false;
   }
 
   bool LeaderReference::predict(double t, VecX & q) const
@@ -129,6 +148,7 @@ namespace coopctrl
       recent.clear();
     else if (!predict(t, q))
     {
+      refresh();
       placement = known_placement;
       J = known_jacobian;
       have_pose = true;
@@ -138,6 +158,7 @@ namespace coopctrl
           nullptr, nullptr, q, placement, J, error, have_pose, newton_))
     {
       known = true;
+      stale = false;
       known_placement = placement;
       known_jacobian = J;
       return;

@@ -1,7 +1,7 @@
-// The leader's joint reference q_db, qd_db, qdd_db (coopctrl/reference.py: LeaderReference,
-// SpatialLeaderReference; coopctrl/kinematics.py: frame_rates, spatial_frame_rates), and
-// the damped Newton IK that coopctrl/kinematics.py's newton_ik, newton_ik_spatial call
-// (its Python statement: tests/oracle_kinematics.py).
+// The leader's joint reference q_db, qd_db, qdd_db, which coopctrl/reference.py's
+// LeaderReference and SpatialLeaderReference run (through the bindings), and the damped
+// Newton IK that coopctrl/kinematics.py's newton_ik, newton_ik_spatial call. Their Python
+// statements, the oracles: tests/oracle_reference.py, tests/oracle_kinematics.py.
 //
 // The object's desired motion gives the tool's (tool_motion); damped Newton iterations put
 // the tool there, started from the last solution, or, after four calls on an even time
@@ -65,8 +65,10 @@ namespace coopctrl
     double tolerance = 1e-12;
     int max_iterations = 100;
     VecX q_guess;
-    // The last solution's pose error and Jacobian, valid while q_guess is that solution.
+    // The last solution's placement and Jacobian, valid while q_guess is that solution
+    // (computed when first needed after resume: stale until then).
     bool known = false;
+    bool stale = false;
     SE3 known_placement;
     MatX known_jacobian; // task rows, all columns
     std::deque<Recent> recent;
@@ -77,6 +79,11 @@ namespace coopctrl
       VecX & qdd_d);
     /// Forget the last solution and the latest rows (a new q_guess).
     void restart(const VecX & q);
+    /// Continue from ``q`` as the last solution (its kinematics computed when first
+    /// needed), with no rows yet: another loop's warm start (push its rows to recent).
+    void resume(const VecX & q);
+    /// The last solution's placement and Jacobian, computed now if stale.
+    void refresh();
 
   private:
     Mat6X full_;

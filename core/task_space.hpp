@@ -51,9 +51,9 @@ namespace coopctrl
 
   /// The leader's tool motion for a desired object motion (x, xd, xdd in task coordinates)
   /// into ``out``,
-  /// the tool being welded to the object at ``tool_in_object`` (reference.py:
-  /// LeaderReference.object_to_tool in the plane; pose_motion and rigid_point_motion in
-  /// space, with the world angular velocity and acceleration of R = Rz(y) Ry(p) Rx(r)).
+  /// the tool being welded to the object at ``tool_in_object`` (tests/oracle_reference.py:
+  /// planar_tool_motion in the plane; pose_motion and rigid_point_motion in space, with
+  /// the world angular velocity and acceleration of R = Rz(y) Ry(p) Rx(r)).
   void tool_motion(
     const TaskSpace & task, const SE3 & tool_in_object, const double * x, const double * xd,
     const double * xdd, FrameMotion & out);

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 import oracle_laws as laws
+import oracle_reference
 import pinocchio as pin
 from oracle_extended import (
     composite_direction,
@@ -90,7 +91,9 @@ def follower_acceleration(controller, m: Measurement, kinematics, force_acc):
 
 def errors(controller, m: Measurement):
     """q_db, its rates, F_da, its rates, and E, Edot, E_f, Edot_f, mu_b, mu_f (eq 25-26)."""
-    q_d, qd_d, qdd_d = controller.leader_reference.evaluate(m.t)
+    q_d, qd_d, qdd_d = oracle_reference.evaluate(
+        controller.leader_reference, m.t, controller.period
+    )
     F_d, Fd_d, Fdd_d = controller.force_reference.evaluate(m.t)
     E, E_dot = controller.leader.errors(m.q_leader, m.v_leader, q_d, qd_d)
     E_f, E_f_dot = m.wrench - F_d, m.wrench_rate - Fd_d

@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 from conftest import STIFFNESS, Contact, make_system
 
-from coopctrl import _linalg
+from coopctrl import _linalg, twins
 from coopctrl.build import build_run
 from coopctrl.model import invert_jacobian
 from coopctrl.plant import SimulatedPlant
@@ -237,40 +237,31 @@ def test_after_run_helpers_are_the_per_state_calls(contact: Contact) -> None:
 
 
 def test_leader_reference_prediction_meets_the_ik_tolerance_in_one_pass() -> None:
-    # Along fig2's path: each q_db from the predicted start puts the tool on its target to
-    # the IK tolerance, agrees with a plain warm-started solve, and took one kinematics pass.
+    # Along fig2's path: each q_db from the predicted start (the core's reference) puts the
+    # tool on its target to the IK tolerance, agrees with a plain warm-started solve, and
+    # took one kinematics pass.
     run = build_run(load_scenario("fig2"), "inverse-dynamics")
     reference = run.controller.leader_reference
     arm, task = reference.system.leader, reference.system.task
-    passes = {"count": 0}
-    compute = pin.computeJointJacobians
-
-    def counted(model, data, q):
-        passes["count"] += model is arm.model
-        return compute(model, data, q)
-
-    samples = 400
-    try:
-        pin.computeJointJacobians = counted
-        for k in range(samples):
-            guess = reference.q_guess.copy()
-            q, qd, qdd = reference.evaluate(k * 1e-3)
-            pin.computeJointJacobians = compute
-            target = reference.object_to_tool(*reference.object_path.evaluate(k * 1e-3))[0]
-            pin.forwardKinematics(arm.model, arm.data, q)
-            pose = task.pose(pin.updateFramePlacement(arm.model, arm.data, arm.tool_frame_id))
-            assert np.linalg.norm(pose - target) < IK_TOLERANCE
-            plain = LeaderReference(reference.system, reference.object_path, guess)
-            for got, expected in zip((q, qd, qdd), plain.evaluate(k * 1e-3), strict=True):
-                np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
-            pin.computeJointJacobians = counted
-    finally:
-        pin.computeJointJacobians = compute
-    assert passes["count"] <= 1.05 * samples + 10
+    twin = twins.ArmTwin.of(arm)
+    samples, passes = 400, 0
+    for k in range(samples):
+        guess = reference.q_guess
+        before = twin.calls()["computeJointJacobians"]
+        q, qd, qdd = reference.evaluate(k * 1e-3)
+        passes += twin.calls()["computeJointJacobians"] - before
+        target = reference.tool_pose(k * 1e-3)[0]
+        pin.forwardKinematics(arm.model, arm.data, q)
+        pose = task.pose(pin.updateFramePlacement(arm.model, arm.data, arm.tool_frame_id))
+        assert np.linalg.norm(pose - target) < IK_TOLERANCE
+        plain = LeaderReference(reference.system, reference.object_path, guess)
+        for got, expected in zip((q, qd, qdd), plain.evaluate(k * 1e-3), strict=True):
+            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+    assert passes <= 1.05 * samples + 10
 
 
 def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
-    # The controller's period makes both references compute the path ahead on the plant's
+    # The controller's period makes the force reference compute F_da ahead on the plant's
     # clock; a time off that clock, or after a jump, is computed on its own.
     run = build_run(load_scenario("fig3"), "inverse-dynamics")
     period = run.controller.period
@@ -280,25 +271,29 @@ def test_references_sampled_on_the_grid_give_what_single_calls_give() -> None:
         times.append(t)
         t += period
     times += [0.6005, 0.6005 + period, 0.7]
-    single = LeaderReference(run.controller.system, path, run.controller.leader_reference.q_guess)
-    sampled = LeaderReference(run.controller.system, path, single.q_guess.copy())
+    sampled = TaskReference(path.coordinates)
     sampled.sample_every(period)
     many = path.evaluate_many(np.array(times))
     for index, t in enumerate(times):
         x_single = path.evaluate(t)
         for rows, value in zip(many, x_single, strict=True):
             np.testing.assert_allclose(rows[index], value, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)
-        for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
-            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
-    assert len(sampled.sampled_times()) == SampleTable(None).size  # the grid: one batch held
-    # A new path replaces the batch computed from the old one (ask for times it holds).
-    held = sampled.sampled_times()[5:8]
-    moved = TaskReference(
+        for got, expected in zip(sampled.evaluate(t), x_single, strict=True):
+            np.testing.assert_allclose(got, expected, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)
+    # A table computed from one path is not read for another (ask for times it holds):
+    # it is emptied, and the grid's next time is computed from the new one.
+    current = [path]
+    table = SampleTable(lambda times: np.stack(current[0].evaluate_many(times), axis=1))
+    table.period = period
+    for t in times[:3]:
+        table.get(t, path)
+    held = table.held_times()[5:8]
+    assert len(held) == 3
+    current[0] = moved = TaskReference(
         tuple(
             CompositeSinusoid(c.start, c.end + 0.01, c.duration, c.terms) for c in path.coordinates
         )
     )
-    sampled.object_path = single.object_path = moved
-    for t in held:
-        for got, expected in zip(sampled.evaluate(t), single.evaluate(t), strict=True):
-            np.testing.assert_allclose(got, expected, rtol=0, atol=PREDICTED_ATOL)
+    assert table.get(held[0], moved) is None
+    for got, expected in zip(table.get(held[1], moved), moved.evaluate(held[1]), strict=True):
+        np.testing.assert_allclose(got, expected, rtol=SAMPLED_RTOL, atol=SAMPLED_RTOL)

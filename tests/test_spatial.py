@@ -17,13 +17,14 @@ import math
 import re
 
 import numpy as np
+import oracle_reference
 import pinocchio as pin
 import pytest
 
 from coopctrl.build import Run, build_run, held_joints, system_from_scenario
 from coopctrl.control.gains import PostureGains
 from coopctrl.errors import GainError, JointLimitError, ReachabilityError, SingularityError
-from coopctrl.kinematics import solve_ik, spatial_frame_rates
+from coopctrl.kinematics import solve_ik
 from coopctrl.model import (
     DAMPING_SIGMA,
     MAX_DAMPING,
@@ -38,10 +39,10 @@ from coopctrl.objects import box_urdf
 from coopctrl.parameters import ParameterSet, set_parameters
 from coopctrl.pathcheck import check_joint_limits
 from coopctrl.plant import SimulatedPlant, sensor_stiffness
-from coopctrl.reference import rigid_point_motion, rpy_motion
 from coopctrl.scenario import Scenario, load_scenario
 from coopctrl.simulate import simulate
 from coopctrl.taskspace import PlanarTaskSpace, SpatialTaskSpace
+from coopctrl.twins import require_core
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 SEEDS = range(3)
@@ -383,10 +384,37 @@ def _omega_fd(t: float, h: float) -> np.ndarray:
     return pin.log3(_rotation(t + h) @ _rotation(t - h).T) / (2 * h)
 
 
+def _tool_motion(t: float, offset: pin.SE3) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+    """The core's tool motion (the leader reference's) for a body on the rpy path with the
+    position path, the tool at ``offset`` in the body."""
+    x, xd, xdd = _body_coordinates(t)
+    placement, _, twist, acceleration = require_core().tool_motion(
+        True, offset.homogeneous, x, xd, xdd
+    )
+    return pin.SE3(placement), twist, acceleration
+
+
+def _body_coordinates(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position, rpy) of the body, and their first and second derivatives."""
+    rpy, rpy_rate, rpy_acc = _rpy_path(t)
+    angle = POSITION_OMEGA * t
+    position = OBJECT_POSITION + POSITION_AMPLITUDE * np.sin(angle)
+    velocity = POSITION_AMPLITUDE * POSITION_OMEGA * np.cos(angle)
+    acceleration = -POSITION_AMPLITUDE * POSITION_OMEGA**2 * np.sin(angle)
+    return (
+        np.concatenate([position, rpy]),
+        np.concatenate([velocity, rpy_rate]),
+        np.concatenate([acceleration, rpy_acc]),
+    )
+
+
 @pytest.mark.parametrize("t", PATH_TIMES)
 def test_rpy_motion_matches_finite_differences_of_the_rotation(t: float) -> None:
-    rotation, omega, alpha = rpy_motion(*_rpy_path(t))
-    np.testing.assert_allclose(rotation, _rotation(t), atol=EXACT_TOL)
+    """The world angular velocity and acceleration of R = Rz(y) Ry(p) Rx(r) that the
+    core's reference computes (core/task_space.cpp tool_motion) are the rotation's."""
+    placement, twist, acceleration = _tool_motion(t, pin.SE3.Identity())
+    omega, alpha = twist[3:], acceleration[3:]
+    np.testing.assert_allclose(placement.rotation, _rotation(t), atol=EXACT_TOL)
     np.testing.assert_allclose(omega, _omega_fd(t, PATH_STEP), atol=PATH_TOL)
     alpha_fd = (_omega_fd(t + PATH_STEP, INNER_STEP) - _omega_fd(t - PATH_STEP, INNER_STEP)) / (
         2 * PATH_STEP
@@ -395,35 +423,20 @@ def test_rpy_motion_matches_finite_differences_of_the_rotation(t: float) -> None
     assert np.linalg.norm(alpha) > 0.5  # the path does accelerate
 
 
-def _body(t: float) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
-    """Placement, world twist and acceleration of a body along the rpy path."""
-    rotation, omega, alpha = rpy_motion(*_rpy_path(t))
-    angle = POSITION_OMEGA * t
-    position = OBJECT_POSITION + POSITION_AMPLITUDE * np.sin(angle)
-    velocity = POSITION_AMPLITUDE * POSITION_OMEGA * np.cos(angle)
-    acceleration = -POSITION_AMPLITUDE * POSITION_OMEGA**2 * np.sin(angle)
-    return (
-        pin.SE3(rotation, position),
-        np.concatenate([velocity, omega]),
-        np.concatenate([acceleration, alpha]),
-    )
-
-
 def _point(t: float) -> np.ndarray:
     """World position of the frame at OFFSET in the body: p + R r."""
-    placement = _body(t)[0]
-    return placement.translation + placement.rotation @ OFFSET.translation
+    x = _body_coordinates(t)[0]
+    return x[:3] + pin.rpy.rpyToMatrix(*x[3:]) @ OFFSET.translation
 
 
 @pytest.mark.parametrize("t", PATH_TIMES)
 def test_rigid_point_motion_matches_finite_differences_of_its_position(t: float) -> None:
-    placement, twist, acceleration = _body(t)
-    point, point_twist, point_acceleration = rigid_point_motion(
-        placement, twist, acceleration, OFFSET
-    )
+    """The tool welded at OFFSET moves as a point of the rigid body (the core's reference)."""
+    body, body_twist, body_acceleration = _tool_motion(t, pin.SE3.Identity())
+    point, point_twist, point_acceleration = _tool_motion(t, OFFSET)
     h = PATH_STEP
     np.testing.assert_allclose(point.translation, _point(t), atol=EXACT_TOL)
-    np.testing.assert_allclose(point.rotation, placement.rotation @ OFFSET.rotation, atol=1e-14)
+    np.testing.assert_allclose(point.rotation, body.rotation @ OFFSET.rotation, atol=1e-14)
     np.testing.assert_allclose(
         point_twist[:3], (_point(t + h) - _point(t - h)) / (2 * h), atol=PATH_TOL
     )
@@ -433,8 +446,8 @@ def test_rigid_point_motion_matches_finite_differences_of_its_position(t: float)
         atol=POINT_ACC_TOL,
     )
     # A rigid body: every point turns with the body's angular velocity and acceleration.
-    np.testing.assert_array_equal(point_twist[3:], twist[3:])
-    np.testing.assert_array_equal(point_acceleration[3:], acceleration[3:])
+    np.testing.assert_array_equal(point_twist[3:], body_twist[3:])
+    np.testing.assert_array_equal(point_acceleration[3:], body_acceleration[3:])
 
 
 # --- 4. The LOCAL_WORLD_ALIGNED Jdot convention --------------------------------------------
@@ -484,10 +497,13 @@ def test_lwa_jacobian_rate_differentiates_the_world_twist(
 
 
 def _check_frame_rates(arm: Arm, frame: int, q: np.ndarray, free, rng) -> None:
-    """spatial_frame_rates gives a twist J qd and its derivative d/dt (J qd) as asked."""
+    """The oracle's spatial_frame_rates (tests/oracle_reference.py, which the core's
+    reference is held to) gives a twist J qd and its derivative d/dt (J qd) as asked."""
     twist, acceleration = rng.normal(0.0, 0.5, 6), rng.normal(0.0, 1.0, 6)
     J = pin.computeFrameJacobian(arm.model, arm.model.createData(), q, frame, _LWA)
-    qd, qdd = spatial_frame_rates(arm, frame, q, J, twist, acceleration, "test", free)
+    qd, qdd = oracle_reference.spatial_frame_rates(
+        arm, frame, q, J, twist, acceleration, "test", free
+    )
     np.testing.assert_allclose(J @ qd, twist, atol=TWIST_TOL)
     # Along q(t) = q + t qd + t^2/2 qdd the frame's twist J(q(t)) (qd + t qdd) has rate:
     h = JDOT_STEP
