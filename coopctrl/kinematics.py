@@ -320,32 +320,6 @@ def reach_hint(arm: Arm, frame: int, point: np.ndarray) -> str:
     )
 
 
-def spatial_frame_rates(
-    arm: Arm,
-    frame: int,
-    q: np.ndarray,
-    J: np.ndarray,
-    twist: np.ndarray,
-    acceleration: np.ndarray,
-    what: str,
-    free: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """qd and qdd that give ``frame`` the world twist and acceleration, held joints at rest.
-
-    With F the free joints: qd_F = J_F^-1 xd and qdd_F = J_F^-1 (xdd - Jdot qd), the other
-    entries zero; ``acceleration`` is d/dt of the LOCAL_WORLD_ALIGNED twist.
-    """
-    columns = np.arange(arm.nv) if free is None else np.asarray(free, dtype=np.intp)
-    J_inv = invert_jacobian(J[:, columns], what)
-    qd = np.zeros(arm.nv)
-    qd[columns] = J_inv.dot(twist)
-    pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
-    J_dot = pin.getFrameJacobianTimeVariation(arm.model, arm.data, frame, _LWA)
-    qdd = np.zeros(arm.nv)
-    qdd[columns] = J_inv.dot(acceleration - J_dot.dot(qd))
-    return qd, qdd
-
-
 #: Random configurations within the limits tried after the given seeds (fixed RNG seed).
 RANDOM_SEEDS = 24
 _ROLLS = np.deg2rad(np.arange(15, 181, 15))  # [rad] tool rolls tried when no seed reaches

@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from . import _linalg
+from . import twins
 from .errors import (
     DimensionError,
     FrameNotFoundError,
@@ -440,70 +440,53 @@ class TwoArmSystem:
 
 
 def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.ndarray:
-    """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose.
+    """J^-1 of a square task Jacobian, the damped J^+ of a wide one (:func:`pseudo_inverse`),
+    or :class:`SingularityError` near a singular pose: sigma_min < ``min_sigma``
+    max(1, sigma_max).
 
-    Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
-    skipped when a cheap bound already proves the pose regular: a 2 x 2 or 3 x 3 J is then
-    inverted in closed form (:func:`coopctrl._linalg.regular_inverse`), a larger one's
-    LAPACK inverse bounds sigma_min itself (:func:`coopctrl._linalg.proves_regular`). A
-    wide Jacobian (a redundant arm) gets the damped pseudo-inverse of :func:`pseudo_inverse`.
+    The core's (core/linalg.cpp ``task_inverse``, what the loop inverts with): a 2 x 2 or
+    3 x 3 J that a cheap bound proves regular is inverted in closed form, a larger one's
+    LU inverse bounds sigma_min itself, so that the SVD only decides near the threshold.
     """
-    if J.shape[0] < J.shape[1]:
-        return pseudo_inverse(J, what, min_sigma)
-    if J.shape[0] != J.shape[1]:
+    J = _task_jacobian(J, what)
+    inverse, message = twins.require_core().task_inverse(J, what, min_sigma)
+    if inverse is None:
+        raise SingularityError(message)
+    return inverse
+
+
+def _task_jacobian(J, what: str) -> np.ndarray:
+    J = np.asarray(J, dtype=float)
+    if J.ndim != 2 or J.shape[0] > J.shape[1] or J.shape[0] == 0:
         raise DimensionError(f"{what}: Jacobian must be square or wide, got shape {J.shape}")
-    inverse = _linalg.regular_inverse(J, min_sigma)
-    if inverse is not None:
-        return inverse
-    if J.shape[0] > 3:
-        # Larger arms: the inverse itself bounds sigma_min, so the SVD only decides near
-        # the threshold; the inverse returned is the one returned after the SVD.
-        try:
-            with np.errstate(all="ignore"):
-                inverse = _linalg.inv(J)
-        except np.linalg.LinAlgError:
-            inverse = None
-        if inverse is not None and _linalg.proves_regular(J, inverse, min_sigma):
-            return inverse
-    sigma = np.linalg.svd(J, compute_uv=False)
-    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
-        raise SingularityError(
-            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
-            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
-        )
-    return _linalg.inv(J)
+    if not np.all(np.isfinite(J)):
+        raise StateError(f"{what}: Jacobian is not finite: {np.round(J, 6).tolist()}")
+    return J
 
 
-#: Below this smallest singular value the pseudo-inverse of a redundant arm is damped.
+#: Below this smallest singular value the pseudo-inverse of a redundant arm is damped
+#: (core/linalg.hpp kDampingSigma; a test holds the two equal).
 DAMPING_SIGMA = 0.05
-#: The damping lambda reached at a singular pose.
+#: The damping lambda reached at a singular pose (core/linalg.hpp kMaxDamping).
 MAX_DAMPING = 0.05
 
 
-def pseudo_inverse(
-    J: np.ndarray,
-    what: str,
-    min_sigma: float = 1e-6,
-    damping_sigma: float = DAMPING_SIGMA,
-    max_damping: float = MAX_DAMPING,
-) -> np.ndarray:
-    """Damped pseudo-inverse J^+ = V diag(sigma / (sigma^2 + lambda^2)) U^T of a wide J.
+def pseudo_inverse(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.ndarray:
+    """Damped pseudo-inverse J^+ = J^T (J J^T + lambda^2 I)^-1 of a wide J (the core's),
+    which is V diag(sigma / (sigma^2 + lambda^2)) U^T.
 
-    The damping is zero while sigma_min >= ``damping_sigma``, so that J J^+ = I exactly
-    and a null-space term (I - J^+ J) xi does not disturb the task; below it, lambda^2 =
-    (1 - (sigma_min / damping_sigma)^2) ``max_damping``^2 keeps J^+ bounded
+    The damping is zero while sigma_min >= :data:`DAMPING_SIGMA`, so that J J^+ = I
+    exactly and a null-space term (I - J^+ J) xi does not disturb the task; below it,
+    lambda^2 = (1 - (sigma_min / DAMPING_SIGMA)^2) :data:`MAX_DAMPING`^2 keeps J^+ bounded
     (Maciejewski and Klein's variable damping). :class:`SingularityError` as in
     :func:`invert_jacobian` when the pose is singular.
     """
-    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
-    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
-        raise SingularityError(
-            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
-            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+    J = _task_jacobian(J, what)
+    if J.shape[0] == J.shape[1]:
+        raise DimensionError(
+            f"{what}: the pseudo-inverse is of a wide Jacobian, got shape {J.shape}"
         )
-    ratio = sigma[-1] / damping_sigma
-    damping = 0.0 if ratio >= 1.0 else (1.0 - ratio**2) * max_damping**2
-    return (Vt.T * (sigma / (sigma**2 + damping))).dot(U.T)
+    return invert_jacobian(J, what, min_sigma)
 
 
 def manipulability(J: np.ndarray) -> float:

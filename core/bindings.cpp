@@ -848,6 +848,28 @@ namespace coopctrl
         " (placement 4x4 in space else None, task pose in the plane else None, twist,"
         " acceleration)");
       m.def(
+        "task_inverse",
+        [](const Array & J, const std::string & what, double min_sigma) -> py::tuple {
+          if (J.ndim() != 2 || J.shape(0) > J.shape(1) || J.shape(0) < 1)
+            throw std::invalid_argument(
+              format("J: expected a square or wide matrix, got %s", shape_text(J).c_str()));
+          const MatX M = rows_of(J, (int)J.shape(1), "J");
+          try
+          {
+            return py::make_tuple(
+              matrix_of(task_inverse(M, [&what] { return what; }, min_sigma)), "");
+          }
+          catch (const Stop & stop)
+          {
+            return py::make_tuple(py::none(), stop.message);
+          }
+        },
+        py::arg("J"), py::arg("what"), py::arg("min_sigma") = 1e-6,
+        "(J^-1 of a square J or the damped J^+ of a wide one, \"\"), or (None, why it is"
+        " singular) (core/linalg.hpp task_inverse)");
+      m.attr("DAMPING_SIGMA") = kDampingSigma;
+      m.attr("MAX_DAMPING") = kMaxDamping;
+      m.def(
         "robust_term",
         [](double eps, double b1, double b2, double b3, const Array & mu, const Array & X,
            const Array & Y) {

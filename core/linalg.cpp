@@ -21,7 +21,7 @@ namespace coopctrl
           what().c_str(), sigma_min, bound)};
     }
 
-    /// _linalg.regular_inverse: the closed form when the cheap bound proves J regular.
+    /// The closed form when the cheap bound proves J regular (oracle_linalg.regular_inverse).
     bool closed_form(const MatX & J, double min_sigma, MatX & out)
     {
       const int n = (int)J.rows();

@@ -1,4 +1,5 @@
-// Jacobian inverses: coopctrl.model.invert_jacobian and pseudo_inverse.
+// Jacobian inverses, which coopctrl.model.invert_jacobian and pseudo_inverse call (through
+// the bindings' task_inverse); their Python statement: tests/oracle_linalg.py.
 #pragma once
 
 #include "common.hpp"

@@ -32,6 +32,7 @@ from oracle_extended import (
     prediction_error,
     prediction_update,
 )
+from oracle_linalg import invert_jacobian
 
 from coopctrl.compiled import overridden
 from coopctrl.control.adaptive import AdaptiveLaw
@@ -80,6 +81,19 @@ def advance(law, projected, dt: float) -> None:
         law.estimate = laws.adaptive_step(law.estimate, law.rates, projected, dt)
 
 
+def follower_kinematics(follower: FollowerForceControl, q, v):
+    """J_a, J_a^-1 (oracle_linalg's) and Jdot_a of the follower's tool, which the
+    follower then holds as its last kinematics (as the core's hook leaves them)."""
+    model, data = follower.arm.model, follower.arm.data
+    pin.computeJointJacobiansTimeVariation(model, data, q, v)
+    frame = follower.arm.tool_frame_id
+    J = follower.task.jacobian(model, data, frame)
+    J_dot = follower.task.jacobian_dot(model, data, frame)
+    J_inv = invert_jacobian(J, "follower tool")
+    follower.take_kinematics(q, J, J_inv)
+    return J, J_inv, J_dot
+
+
 def follower_acceleration(controller, m: Measurement, kinematics, force_acc):
     """beta of eq 18 at the follower's measured state (oracle_laws.joint_acceleration)."""
     J, J_inv, J_dot = kinematics
@@ -112,7 +126,7 @@ def cooperative_step(controller: CooperativeController, m: Measurement) -> Contr
         U_f = robust(controller, "follower", mu_f, E_f, E_f_dot)
     else:
         U_b, U_f = np.zeros_like(E), np.zeros_like(E_f)
-    J, J_inv, J_dot = controller.follower.kinematics(m.q_follower, m.v_follower)
+    J, J_inv, J_dot = follower_kinematics(controller.follower, m.q_follower, m.v_follower)
     tau_b = leader_torque(controller, m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
     tau_a = follower_torque(
         controller, m.q_follower, m.v_follower, m.wrench, m.wrench_rate, Fdd_d, E_f, E_f_dot,
@@ -177,7 +191,7 @@ def extended_step(controller: ExtendedController, m: Measurement) -> ControlOutp
     robust_b, robust_f = controller.robust_leader, controller.robust_follower
     U_b = laws.robust_term(robust_b, mu_b, E, E_dot)
     U_f = laws.robust_term(robust_f, mu_f, E_f, E_f_dot)
-    J, J_inv, J_dot = controller.follower.kinematics(m.q_follower, m.v_follower)
+    J, J_inv, J_dot = follower_kinematics(controller.follower, m.q_follower, m.v_follower)
     _, J_c, J_c_dot = controller.system.contact_kinematics(m.q_leader, m.v_leader)
     tau_b = laws.leader_torque(controller.leader, m.q_leader, m.v_leader, qdd_d, E, E_dot, U_b)
     if gains.coupling:

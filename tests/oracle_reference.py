@@ -24,9 +24,10 @@ import weakref
 
 import numpy as np
 import pinocchio as pin
+from oracle_linalg import invert_jacobian
 
 from coopctrl.kinematics import frame_rates, newton_ik, newton_ik_spatial
-from coopctrl.model import TwoArmSystem, invert_jacobian
+from coopctrl.model import TwoArmSystem
 from coopctrl.reference import (
     LeaderReference,
     SampleTable,

@@ -37,7 +37,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .. import _linalg, twins
+from .. import twins
 from ..errors import CoopCtrlError, DimensionError, GainError
 from ..model import Arm, invert_jacobian
 from ..taskspace import TaskSpace
@@ -88,7 +88,7 @@ class FollowerForceControl:
         """N = I - J^+ J at the last kinematics (a redundant arm's; None before any)."""
         if self._null is None and self.redundant and self._last is not None:
             _, J, J_inv = self._last
-            self._null = _linalg.identity(self.arm.nv) - J_inv.dot(J)
+            self._null = np.eye(self.arm.nv) - J_inv.dot(J)
         return self._null
 
     def kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,11 +1,13 @@
-"""Small dense linear algebra for the control loop: the same LAPACK calls, less overhead.
+"""Jacobian inverses in Python: the oracle the core's (core/linalg.cpp ``task_inverse``,
+which coopctrl.model.invert_jacobian and pseudo_inverse call) is held to.
 
-``numpy.linalg.solve`` and ``inv`` spend most of their time on 3 x 3 matrices in Python
-checks around one LAPACK call. These call numpy's own LAPACK routines directly, so the
-results are bit for bit those of ``numpy.linalg``. A result that is not finite is
-recomputed by ``numpy.linalg``, which raises its usual ``LinAlgError`` for a singular
-matrix. A 2 x 2 or 3 x 3 Jacobian that is surely regular is inverted in closed form
-(:func:`regular_inverse`).
+As coopctrl.model and coopctrl._linalg computed them before the core took them over:
+J^-1 of a square task Jacobian, singular when sigma_min < min_sigma max(1, sigma_max),
+the SVD skipped when a cheap bound proves the pose regular (a 2 x 2 or 3 x 3 J then
+inverted in closed form, a larger one's LAPACK inverse bounding sigma_min itself); and
+the damped pseudo-inverse V diag(sigma / (sigma^2 + lambda^2)) U^T of a wide J, lambda = 0
+while sigma_min >= 0.05, else lambda^2 = (1 - (sigma_min / 0.05)^2) 0.05^2. Small LAPACK
+calls go straight to numpy's own routines (bit for bit numpy.linalg's).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import functools
 import math
 
 import numpy as np
+
+from coopctrl.errors import SingularityError
 
 try:  # numpy's private gufuncs behind numpy.linalg (numpy 1.x and 2.x)
     from numpy.linalg import _umath_linalg
@@ -79,7 +83,7 @@ def proves_regular(J: np.ndarray, J_inv: np.ndarray, min_sigma: float) -> bool:
     """Whether ``J_inv``, a computed inverse of J, proves J regular.
 
     Regular means sigma_min(J) >= ``min_sigma`` max(1, sigma_max(J)), as in
-    :func:`coopctrl.model.invert_jacobian`. The proof: sigma_min = 1 / ||J^-1||_2 >=
+    :func:`invert_jacobian`. The proof: sigma_min = 1 / ||J^-1||_2 >=
     1 / ||J^-1||_F and sigma_max <= ||J||_F; a factor 2 covers the rounding of the
     computed inverse (relative error about cond(J) times the unit roundoff, which the
     bound keeps far below 1/2). False only means "look closer".
@@ -133,3 +137,70 @@ def regular_inverse(J: np.ndarray, min_sigma: float) -> np.ndarray | None:
             [C * r, (b * g - a * h) * r, (a * e - b * d) * r],
         ]
     )
+
+
+def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.ndarray:
+    """J^-1 for a square task Jacobian, or :class:`SingularityError` near a singular pose.
+
+    Singular when sigma_min < ``min_sigma`` max(1, sigma_max); the SVD that decides it is
+    skipped when a cheap bound already proves the pose regular: a 2 x 2 or 3 x 3 J is then
+    inverted in closed form (:func:`regular_inverse`), a larger one's
+    LAPACK inverse bounds sigma_min itself (:func:`proves_regular`). A
+    wide Jacobian (a redundant arm) gets the damped pseudo-inverse of :func:`pseudo_inverse`.
+    """
+    if J.shape[0] < J.shape[1]:
+        return pseudo_inverse(J, what, min_sigma)
+    if J.shape[0] != J.shape[1]:
+        raise ValueError(f"{what}: Jacobian must be square or wide, got shape {J.shape}")
+    inverse = regular_inverse(J, min_sigma)
+    if inverse is not None:
+        return inverse
+    if J.shape[0] > 3:
+        # Larger arms: the inverse itself bounds sigma_min, so the SVD only decides near
+        # the threshold; the inverse returned is the one returned after the SVD.
+        try:
+            with np.errstate(all="ignore"):
+                inverse = inv(J)
+        except np.linalg.LinAlgError:
+            inverse = None
+        if inverse is not None and proves_regular(J, inverse, min_sigma):
+            return inverse
+    sigma = np.linalg.svd(J, compute_uv=False)
+    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+        raise SingularityError(
+            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+        )
+    return inv(J)
+
+
+#: Below this smallest singular value the pseudo-inverse of a redundant arm is damped.
+DAMPING_SIGMA = 0.05
+#: The damping lambda reached at a singular pose.
+MAX_DAMPING = 0.05
+
+
+def pseudo_inverse(
+    J: np.ndarray,
+    what: str,
+    min_sigma: float = 1e-6,
+    damping_sigma: float = DAMPING_SIGMA,
+    max_damping: float = MAX_DAMPING,
+) -> np.ndarray:
+    """Damped pseudo-inverse J^+ = V diag(sigma / (sigma^2 + lambda^2)) U^T of a wide J.
+
+    The damping is zero while sigma_min >= ``damping_sigma``, so that J J^+ = I exactly
+    and a null-space term (I - J^+ J) xi does not disturb the task; below it, lambda^2 =
+    (1 - (sigma_min / damping_sigma)^2) ``max_damping``^2 keeps J^+ bounded
+    (Maciejewski and Klein's variable damping). :class:`SingularityError` as in
+    :func:`invert_jacobian` when the pose is singular.
+    """
+    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
+    if sigma[-1] < min_sigma * max(1.0, sigma[0]):
+        raise SingularityError(
+            f"{what}: Jacobian is singular (smallest singular value {sigma[-1]:.3g},"
+            f" expected > {min_sigma * max(1.0, sigma[0]):.3g})"
+        )
+    ratio = sigma[-1] / damping_sigma
+    damping = 0.0 if ratio >= 1.0 else (1.0 - ratio**2) * max_damping**2
+    return (Vt.T * (sigma / (sigma**2 + damping))).dot(U.T)
