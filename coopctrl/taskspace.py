@@ -1,4 +1,5 @@
-"""Task spaces: how a tool pose, the sensor deflection and their Jacobians are read.
+"""Task spaces: how a tool pose and its Jacobians are read, and where a sensor deflection
+puts the tool (the deflection itself, eq 16, is the core's: core/task_space.cpp).
 
 The paper's arms are planar, so its task space is (x, y, phi) with 3x3 Jacobians. A task
 space picks the rows of Pinocchio's frame Jacobian (LOCAL_WORLD_ALIGNED: linear velocity
@@ -59,30 +60,14 @@ class TaskSpace(ABC):
     def pose(self, placement: pin.SE3) -> np.ndarray:
         """Task coordinates of a frame placement in the world."""
 
-    @abstractmethod
-    def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
-        """Sensor deflection e = x_a - x_c between the follower's tool and the contact point.
-
-        Its time derivative is :meth:`deflection_rate`.
-        """
-
-    #: Whether :meth:`deflection_rate` needs the two placements (else it is the relative
-    #: twist ``J_a qd_a - J_c qd_b`` itself).
+    #: Whether the sensor's deflection rate needs the two placements (space: the rate of
+    #: the SO(3) log), else it is the relative twist ``J_a qd_a - J_c qd_b`` itself.
     nonlinear_rate: bool = False
-
-    def deflection_rate(
-        self, tool: pin.SE3, contact: pin.SE3, relative: np.ndarray, contact_twist: np.ndarray
-    ) -> np.ndarray:
-        """de/dt from the relative twist ``J_a qd_a - J_c qd_b`` and the contact's twist J_c qd_b.
-
-        In the plane the angle difference moves at omega_a - omega_c, so de/dt is the
-        relative twist.
-        """
-        return relative
 
     @abstractmethod
     def displaced(self, contact: pin.SE3, deflection: np.ndarray):
-        """The IK target of a tool placed at ``deflection`` from ``contact`` (inverse of e)."""
+        """The IK target of a tool placed at ``deflection`` from ``contact``: the inverse of
+        the sensor's deflection e = x_a - x_c (eq 16; core/task_space.cpp ``deflection``)."""
 
     def check_stiffness(self, diagonal: np.ndarray) -> None:
         """Raise :class:`GainError` if K_pp cannot be the stiffness of this task's sensor.
@@ -120,14 +105,6 @@ class PlanarTaskSpace(TaskSpace):
         (r00, _, _, x), (r10, _, _, y) = placement.homogeneous.tolist()[:2]
         return np.array([x, y, math.atan2(r10, r00)])
 
-    def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
-        # The angle of R_c^T R_t from its first column: (cos, sin) = (R_c^T R_t)[0:2, 0].
-        (t00, _, _, t0), (t10, _, _, t1), (t20, _, _, _), _ = tool.homogeneous.tolist()
-        (c00, c01, _, c0), (c10, c11, _, c1), (c20, c21, _, _), _ = contact.homogeneous.tolist()
-        cosine = c00 * t00 + c10 * t10 + c20 * t20
-        sine = c01 * t00 + c11 * t10 + c21 * t20
-        return np.array([t0 - c0, t1 - c1, math.atan2(sine, cosine)])
-
     def displaced(self, contact: pin.SE3, deflection: np.ndarray) -> np.ndarray:
         return self.pose(contact) + deflection
 
@@ -152,30 +129,6 @@ class SpatialTaskSpace(TaskSpace):
 
     def pose(self, placement: pin.SE3) -> np.ndarray:
         return np.concatenate([placement.translation, pin.rpy.matrixToRpy(placement.rotation)])
-
-    def deflection(self, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
-        return np.concatenate(
-            [
-                tool.translation - contact.translation,
-                pin.log3(tool.rotation.dot(contact.rotation.T)),
-            ]
-        )
-
-    def deflection_rate(
-        self, tool: pin.SE3, contact: pin.SE3, relative: np.ndarray, contact_twist: np.ndarray
-    ) -> np.ndarray:
-        """de/dt, exactly: theta = log3(R_e), R_e = R_a R_c^T has the world angular velocity
-        omega_e = omega_a - R_e omega_c, and d(log3 R)/dt = Jlog3(R) R^T omega_e.
-
-        Since theta is an eigenvector of R_e and of Jlog3(R_e)^T, theta . de/dt = theta .
-        (omega_a - omega_c): the rotational spring's power matches J^T F exactly.
-        """
-        R_e = tool.rotation.dot(contact.rotation.T)
-        omega_c = contact_twist[3:]
-        omega_e = relative[3:] + omega_c - R_e.dot(omega_c)
-        rate = relative.copy()
-        rate[3:] = pin.Jlog3(R_e).dot(R_e.T.dot(omega_e))
-        return rate
 
     def displaced(self, contact: pin.SE3, deflection: np.ndarray) -> pin.SE3:
         deflection = np.asarray(deflection, dtype=float)

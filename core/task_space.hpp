@@ -1,4 +1,5 @@
-// Task spaces (coopctrl/taskspace.py): which twist rows a task uses, and how poses, the
+// Task spaces (coopctrl/taskspace.py holds their rows and poses; the deflection's Python
+// statement is tests/oracle_plant.py): which twist rows a task uses, and how poses, the
 // sensor deflection and inverse-kinematics errors are read in it.
 //
 // Planar: (x, y, phi), rows 0, 1, 5 of a LOCAL_WORLD_ALIGNED twist. Spatial: 6-D twists

@@ -16,6 +16,8 @@ where it ended. test_oracle_plant.py holds the core to it piece by piece.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -23,6 +25,41 @@ from coopctrl.errors import DivergenceError
 from coopctrl.plant import Measurement, SimulatedPlant
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def deflection(task, tool: pin.SE3, contact: pin.SE3) -> np.ndarray:
+    """Sensor deflection e = x_a - x_c of the follower's tool from the contact (eq 16): in
+    the plane (x, y) and the angle of R_c^T R_a; in space [p_a - p_c; log3(R_a R_c^T)]."""
+    if task.nonlinear_rate:
+        return np.concatenate(
+            [
+                tool.translation - contact.translation,
+                pin.log3(tool.rotation.dot(contact.rotation.T)),
+            ]
+        )
+    # The angle of R_c^T R_t from its first column: (cos, sin) = (R_c^T R_t)[0:2, 0].
+    (t00, _, _, t0), (t10, _, _, t1), (t20, _, _, _), _ = tool.homogeneous.tolist()
+    (c00, c01, _, c0), (c10, c11, _, c1), (c20, c21, _, _), _ = contact.homogeneous.tolist()
+    cosine = c00 * t00 + c10 * t10 + c20 * t20
+    sine = c01 * t00 + c11 * t10 + c21 * t20
+    return np.array([t0 - c0, t1 - c1, math.atan2(sine, cosine)])
+
+
+def deflection_rate(tool, contact, relative: np.ndarray, contact_twist: np.ndarray):
+    """de/dt in space, exactly, from the relative twist J_a qd_a - J_c qd_b and the
+    contact's twist: theta = log3(R_e), R_e = R_a R_c^T has the world angular velocity
+    omega_e = omega_a - R_e omega_c, and d(log3 R)/dt = Jlog3(R) R^T omega_e (in the plane
+    de/dt is the relative twist itself).
+
+    Since theta is an eigenvector of R_e and of Jlog3(R_e)^T, theta . de/dt = theta .
+    (omega_a - omega_c): the rotational spring's power matches J^T F exactly.
+    """
+    R_e = tool.rotation.dot(contact.rotation.T)
+    omega_c = contact_twist[3:]
+    omega_e = relative[3:] + omega_c - R_e.dot(omega_c)
+    rate = relative.copy()
+    rate[3:] = pin.Jlog3(R_e).dot(R_e.T.dot(omega_e))
+    return rate
 
 
 class OraclePlant:
@@ -69,7 +106,7 @@ class OraclePlant:
             pin.getFrameJacobian(model, data, both.tool_frame_id, _LWA)
             - pin.getFrameJacobian(model, data, both.contact_frame_id, _LWA)
         ).take(task.row_index, 0)
-        return self.plant.stiffness * task.deflection(tool, contact), relative, (tool, contact)
+        return self.plant.stiffness * deflection(task, tool, contact), relative, (tool, contact)
 
     def sensor(self, state: np.ndarray):
         """F_a, dF_a/dt = K_pp de/dt, J_c and J_a at ``state``. In the plane
@@ -81,7 +118,7 @@ class OraclePlant:
         rate = relative[:, nb:].dot(v[nb:]) + contact_twist
         task = self.plant.system.task
         if task.nonlinear_rate:
-            rate = task.deflection_rate(*placements, rate, -contact_twist)
+            rate = deflection_rate(*placements, rate, -contact_twist)
         return wrench, self.plant.stiffness * rate, -relative[:, :nb], relative[:, nb:].copy()
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, torque: np.ndarray) -> np.ndarray:
