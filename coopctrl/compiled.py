@@ -389,15 +389,9 @@ def _free_joints(reference) -> list[int]:
 
 
 def _reference_state(loop, reference) -> None:
-    """Continue the compiled reference from the Python one's warm start: whether its
-    ``q_guess`` is the last solution and its latest rows (the Stormer start)."""
-    known, recent = reference.warm_start()
-    if not known:
-        loop.set_reference(reference.q_guess)
-        return
-    history = [np.concatenate(([t], q, qd, qdd)) for t, q, qd, qdd in recent]
-    width = 1 + len(reference.q_guess) + 2 * reference.system.leader.nv
-    loop.set_reference_history(reference.q_guess, np.array(history).reshape(len(history), width))
+    """Continue the compiled reference from the Python one's warm start (its q_guess, last
+    solution and the Stormer start's rows), copied from core to core."""
+    loop.take_reference(reference.core())
 
 
 @dataclass
@@ -783,14 +777,7 @@ def _hand_back(prepared: Prepared, plant, controller: CooperativeController) -> 
 def _reference_back(loop, reference) -> None:
     """Leave the Python leader reference's warm start where the core's ended (the
     reverse of :func:`_reference_state`)."""
-    q, known, history = loop.reference_state()
-    n, nv = len(q), reference.system.leader.nv
-    recent = [
-        (float(row[0]), row[1 : 1 + n].copy(), row[1 + n : 1 + n + nv].copy(),
-         row[1 + n + nv :].copy())
-        for row in history
-    ]  # fmt: skip
-    reference.resume(q, known, recent)
+    loop.give_reference(reference.core())
 
 
 #: Failure codes of ``_loop.Loop.control`` as the errors the Python controller raises.

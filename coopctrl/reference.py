@@ -268,8 +268,10 @@ class _CoreReference:
     def _free(self) -> list[int]:
         return list(range(self.system.leader.nv))
 
-    def _core(self):
-        """The core's reference, rebuilt (with its state) when the leader's twin is new."""
+    def core(self):
+        """The core's reference this one runs (``_loop.LeaderReference``, what the loop's
+        warm start is handed to and taken from), rebuilt with its state when the leader's
+        twin is new (:class:`~coopctrl.twins.ArmTwin`)."""
         twin = twins.ArmTwin.of(self.system.leader)
         if self._bound is not None and twin is self._twin:
             return self._bound
@@ -291,7 +293,7 @@ class _CoreReference:
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_db, qd_db, qdd_db at time ``t``."""
         x, xd, xdd = self.object_path.evaluate(t)
-        failure, message, out = self._core().evaluate(t, x, xd, xdd)
+        failure, message, out = self.core().evaluate(t, x, xd, xdd)
         if failure:
             raise _FAILURES.get(failure, CoopCtrlError)(message)
         return out
@@ -318,7 +320,7 @@ class _CoreReference:
         ``q_guess`` as a fresh start."""
         q = self._checked(q_guess)
         self._q_guess = q
-        bound = self._core()
+        bound = self.core()
         if not known:
             bound.restart(q)
             return

@@ -563,15 +563,6 @@ namespace coopctrl
         }
       }
 
-      void set_reference_history(const Array & q, const Array & history)
-      {
-        restore_reference(loop.controller.reference, q, history);
-      }
-
-      py::tuple reference_state() const
-      {
-        return reference_state_of(loop.controller.reference);
-      }
     };
 
     /// The plant's step (Plant::step) with this step's disturbances: ``at`` at each
@@ -1121,10 +1112,17 @@ PYBIND11_MODULE(_loop, m)
     .def("state", [](const PyLoop & self) { return array_of(self.loop.plant.state); })
     .def_property_readonly("time", [](const PyLoop & self) { return self.loop.plant.time; })
     .def(
-      "set_reference",
-      [](PyLoop & self, const Array & q) { self.loop.controller.reference.restart(vector_of(q)); })
-    .def("set_reference_history", &PyLoop::set_reference_history)
-    .def("reference_state", &PyLoop::reference_state)
+      "take_reference",
+      [](PyLoop & self, const BoundReference & from) {
+        self.loop.controller.reference.continue_from(from.reference);
+      },
+      py::arg("reference"), "continue the controller's reference from a _loop.LeaderReference")
+    .def(
+      "give_reference",
+      [](const PyLoop & self, BoundReference & to) {
+        to.reference.continue_from(self.loop.controller.reference);
+      },
+      py::arg("reference"), "leave a _loop.LeaderReference where the controller's stands")
     .def("estimate", [](const PyLoop & self) { return array_of(self.loop.controller.law.estimate); })
     .def(
       "set_estimate",

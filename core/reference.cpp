@@ -49,6 +49,20 @@ namespace coopctrl
     stale = false;
   }
 
+  void LeaderReference::continue_from(const LeaderReference & other)
+  {
+    if (other.arm.nq() != arm.nq() || other.arm.nv() != arm.nv() || other.free != free
+        || other.task.spatial != task.spatial)
+      throw std::invalid_argument(
+        "continue_from: the references differ in their arm, task or free joints");
+    q_guess = other.q_guess;
+    known = other.known;
+    stale = other.stale;
+    known_placement = other.known_placement;
+    known_jacobian = other.known_jacobian;
+    recent = other.recent;
+  }
+
   bool LeaderReference::predict(double t, VecX & q) const
   {
     if (recent.size() < 4)

@@ -84,6 +84,9 @@ namespace coopctrl
     void resume(const VecX & q);
     /// The last solution's placement and Jacobian, computed now if stale.
     void refresh();
+    /// Continue where ``other`` (a reference of the same arm, frame and joints) stands: its
+    /// q_guess, last solution and latest rows (one loop handing the warm start to another).
+    void continue_from(const LeaderReference & other);
 
   private:
     Mat6X full_;

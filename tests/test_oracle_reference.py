@@ -175,3 +175,23 @@ def test_bad_guess_and_history_are_refused(runs):
         bound.restart(np.zeros(7))
     with pytest.raises(ValueError, match="x: expected a vector of 6 numbers"):
         bound.evaluate(0.0, np.zeros(3), np.zeros(6), np.zeros(6))
+
+
+def test_a_loop_takes_the_warm_start_of_its_own_reference_only(runs):
+    # The loop and the Python reference hand the warm start core to core
+    # (Loop.take_reference, give_reference): only between references of one arm and task.
+    fig2, ur5 = runs["fig2"].controller, runs["ur5_box"].controller
+    fig2.step(runs["fig2"].plant.measure())  # builds its CoreController
+    loop = fig2.core.loop
+    with pytest.raises(ValueError, match="differ in their arm, task or free joints"):
+        loop.take_reference(ur5.leader_reference.core())
+    with pytest.raises(ValueError, match="differ in their arm, task or free joints"):
+        loop.give_reference(ur5.leader_reference.core())
+    reference = _fresh(runs["fig2"], fig2.leader_reference.q_guess)
+    for k in range(5):
+        reference.evaluate(k * 1e-3)
+    loop.take_reference(reference.core())
+    other = _fresh(runs["fig2"], np.zeros(3))
+    loop.give_reference(other.core())
+    assert other.warm_start()[0] and len(other.warm_start()[1]) == 4
+    np.testing.assert_array_equal(other.q_guess, reference.q_guess)
