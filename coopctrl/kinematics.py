@@ -30,7 +30,7 @@ from .errors import (
     StateError,
     require_positive,
 )
-from .model import Arm, TwoArmSystem, invert_jacobian
+from .model import Arm, TwoArmSystem
 from .taskspace import TaskSpace
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -95,7 +95,7 @@ def newton_ik(
     wrapped to [-pi, pi).
 
     With ``jacobian`` the returned state carries the Jacobian at the solution (for
-    :func:`frame_rates`), else ``None``; it always carries the residual ``error`` (below
+    the joint rates), else ``None``; it always carries the residual ``error`` (below
     ``tolerance`` in norm).
     """
     if task.nonlinear_rate or task.dim != 3:
@@ -202,45 +202,6 @@ def _unreached(what, q0, target, message: str) -> CoopCtrlError:
         f"{_named(what)}: inverse kinematics from q {np.round(q0, 6).tolist()} to"
         f" {np.round(target, 6).tolist()}: the start and the target must be finite"
     )
-
-
-def joint_rates(
-    system: TwoArmSystem,
-    role: str,
-    frame: int,
-    q: np.ndarray,
-    xd: np.ndarray,
-    xdd: np.ndarray,
-    what: str = "",
-) -> tuple[np.ndarray, np.ndarray]:
-    """qd = J^-1 xd and qdd = J^-1 (xdd - Jdot qd) for a frame of arm ``role`` at ``q``."""
-    arm = system.arm(role)
-    pin.computeJointJacobians(arm.model, arm.data, q)
-    J = system.task.jacobian(arm.model, arm.data, frame)
-    return frame_rates(arm, system.task, frame, q, J, xd, xdd, what or role)
-
-
-def frame_rates(
-    arm: Arm,
-    task: TaskSpace,
-    frame: int,
-    q: np.ndarray,
-    J: np.ndarray,
-    xd: np.ndarray,
-    xdd: np.ndarray,
-    what: str,
-    *,
-    inverse: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q``.
-
-    ``inverse``, J^-1 from :func:`~coopctrl.model.invert_jacobian` if the caller has it.
-    """
-    J_inv = invert_jacobian(J, what) if inverse is None else inverse
-    qd = J_inv.dot(xd)
-    pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
-    J_dot = task.jacobian_dot(arm.model, arm.data, frame)
-    return qd, J_inv.dot(xdd - J_dot.dot(qd))
 
 
 class SpatialFrameState(NamedTuple):

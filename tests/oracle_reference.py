@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 from oracle_linalg import invert_jacobian
 
-from coopctrl.kinematics import frame_rates, newton_ik, newton_ik_spatial
+from coopctrl.kinematics import newton_ik, newton_ik_spatial
 from coopctrl.model import TwoArmSystem
 from coopctrl.reference import (
     LeaderReference,
@@ -110,6 +110,24 @@ def planar_tool_motion(tool: pin.SE3, x, xd, xdd, functions=math):
     rate = [xd0 + xd2 * -r1, xd1 + xd2 * r0, xd2]
     acc = [xdd0 + xdd2 * -r1 - spin * r0, xdd1 + xdd2 * r0 - spin * r1, xdd2]
     return pose, rate, acc
+
+
+def joint_rates(system, role: str, frame: int, q, xd, xdd, what: str = ""):
+    """qd = J^-1 xd and qdd = J^-1 (xdd - Jdot qd) for a frame of arm ``role`` at ``q``."""
+    arm = system.arm(role)
+    pin.computeJointJacobians(arm.model, arm.data, q)
+    J = system.task.jacobian(arm.model, arm.data, frame)
+    return frame_rates(arm, system.task, frame, q, J, xd, xdd, what or role)
+
+
+def frame_rates(arm, task, frame: int, q, J, xd, xdd, what: str, *, inverse=None):
+    """:func:`joint_rates` for a known task Jacobian ``J`` of ``frame`` at ``q`` (and
+    J^-1 if the caller has it)."""
+    J_inv = invert_jacobian(J, what) if inverse is None else inverse
+    qd = J_inv.dot(xd)
+    pin.computeJointJacobiansTimeVariation(arm.model, arm.data, q, qd)
+    J_dot = task.jacobian_dot(arm.model, arm.data, frame)
+    return qd, J_inv.dot(xdd - J_dot.dot(qd))
 
 
 def spatial_frame_rates(arm, frame, q, J, twist, acceleration, what, free=None):

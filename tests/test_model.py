@@ -12,11 +12,12 @@ import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import oracle_reference
 import pinocchio as pin
 import pytest
 from conftest import FOLLOWER_BASE, HALF_LENGTH, LEADER_BASE, URDF_DIR, make_system
 
-from coopctrl.kinematics import joint_rates, solve_ik
+from coopctrl.kinematics import solve_ik
 from coopctrl.model import TwoArmSystem, build_system
 
 SEEDS = range(4)
@@ -282,7 +283,9 @@ def test_joint_rates_match_finite_differences_of_ik(t: float) -> None:
             _pose(system, "leader", frame, q_k), _task_path(time)[0], atol=MODEL_TOL
         )
     _, xd, xdd = _task_path(t)
-    qd, qdd = joint_rates(system, "leader", frame, q[1], xd, xdd)
+    # The oracle's joint rates (tests/oracle_reference.py), which the core's reference is
+    # held to (test_oracle_reference.py).
+    qd, qdd = oracle_reference.joint_rates(system, "leader", frame, q[1], xd, xdd)
     np.testing.assert_allclose(qd, (q[2] - q[0]) / (2 * IK_STEP), atol=IK_TOL)
     np.testing.assert_allclose(qdd, (q[2] - 2 * q[1] + q[0]) / IK_STEP**2, atol=IK_TOL)
 

@@ -29,7 +29,7 @@ from .. import budget as sizes
 from ..budget import Budget
 from ..errors import ScenarioError
 from ..keys import HUGE, TINY
-from ..kinematics import joint_rates, solve_ik
+from ..kinematics import solve_ik
 from ..model import invert_jacobian
 from ..parameters import set_parameters
 from ..scenario import Scenario
@@ -145,9 +145,8 @@ def path_states(run: Run, times: np.ndarray, reference=None) -> list[PathState]:
         xdd_c = J_c @ qdd_b + J_c_dot @ qd_b
         target = truth.task.displaced(contact, F_d / K_pp)
         q_a = solve_ik(truth, "follower", tool, target, q_a, what=f"follower at t = {t:.2f} s")
-        qd_a, _ = joint_rates(
-            truth, "follower", tool, q_a, xd_c + Fd_d / K_pp, np.zeros(truth.task.dim)
-        )
+        _, J_a, _ = truth.tool_kinematics(q_a, np.zeros_like(q_a))
+        qd_a = invert_jacobian(J_a, "follower tool") @ (xd_c + Fd_d / K_pp)
         states.append(
             PathState(float(t), q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c)
         )
