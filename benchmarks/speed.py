@@ -46,6 +46,7 @@ import pinocchio as pin
 from _common import InterfacePlant
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from oracle import eq34_python  # eq 34's Python statement (the oracle)
 from oracle_control import oracle_step  # the controller's Python statement (the oracle)
 from oracle_plant import OraclePlant  # the plant's Python statement (the oracle)
 
@@ -252,7 +253,7 @@ def time_logging(config: dict, calls: int) -> dict[str, dict[str, float]]:
     results["true_parameters"] = _stats(samples)
     for name, batch in (
         ("object_pose", lambda: plant.system.object_poses(q_b)),
-        ("eq34", lambda: monitor.eq34_rows(q_b, q_a)),
+        ("eq34", lambda: monitor.eq34_rows(q_b, q_a, eq34_python(monitor))),
     ):
         batch()
         per_period = []

@@ -691,7 +691,8 @@ def object_poses(prepared: Prepared, q_leader: np.ndarray) -> np.ndarray:
 
 def eq34_evaluator(prepared: Prepared, stiffness: np.ndarray):
     """eq 34 for rows of joint positions and a true system, by the core: the function that
-    :meth:`coopctrl.simulate.TruthMonitor.eq34_rows` takes (its ``_eq34`` in Python)."""
+    :meth:`coopctrl.simulate.TruthMonitor.eq34_rows` takes (its Python statement is the
+    oracle's, tests/oracle.py ``eq34_python``)."""
     twins: dict[int, tuple] = {}
 
     def evaluate(truth, q_leader: np.ndarray, q_follower: np.ndarray) -> np.ndarray:

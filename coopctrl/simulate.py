@@ -79,7 +79,7 @@ class TruthMonitor:
     is evaluated every ``every`` control periods and held in between. The loop only
     notes, at each period, whether the true parameters changed (a copy of the true
     system is kept from then on); :meth:`eq34_rows` evaluates eq 34 after the run from
-    the logged joint positions, with the same numbers as :meth:`eq34` gives during it.
+    the logged joint positions, with the truth of each row.
     """
 
     def __init__(
@@ -109,20 +109,13 @@ class TruthMonitor:
                 self._truths.append((row, system.copy()))
         return self._values
 
-    def eq34(self) -> tuple[float, float]:
-        """max ||H_b*^-1 Hbar_b* - I|| and ||K_pp (H_a^-1 Hbar_a - I) K_pp^-1|| now (eq 34)."""
-        plant = self.plant
-        values = self._eq34(plant.system, plant.q_leader[None, :], plant.q_follower[None, :])
-        return float(values[0, 0]), float(values[0, 1])
-
-    def eq34_rows(self, q_leader: np.ndarray, q_follower: np.ndarray, evaluate=None) -> np.ndarray:
+    def eq34_rows(self, q_leader: np.ndarray, q_follower: np.ndarray, evaluate) -> np.ndarray:
         """eq 34 (leader, follower) at each logged row: every ``every`` rows, held between.
 
         Each sampled row is evaluated with the true system that was in force at that row,
-        by ``evaluate(truth, q_leader_rows, q_follower_rows)`` (default: in Python; the
-        compiled loop's is :func:`coopctrl.compiled.eq34_evaluator`).
+        by ``evaluate(truth, q_leader_rows, q_follower_rows)`` (the core's:
+        :func:`coopctrl.compiled.eq34_evaluator`).
         """
-        evaluate = evaluate or self._eq34
         rows = len(q_leader)
         sampled = np.arange(0, rows, self.every)
         values = np.empty((len(sampled), 2))
@@ -133,28 +126,6 @@ class TruthMonitor:
                 picked = sampled[mine]
                 values[mine] = evaluate(truth, q_leader[picked], q_follower[picked])
         return np.repeat(values, self.every, axis=0)[:rows]
-
-    def _eq34(
-        self, truth: TwoArmSystem, q_leader: np.ndarray, q_follower: np.ndarray
-    ) -> np.ndarray:
-        """eq 34 for rows of joint positions, with the true system ``truth``."""
-        nominal, scale = self.controller.system, self.plant.stiffness
-        values = np.empty((len(q_leader), 2))
-        arms = (
-            (truth.leader, nominal.leader, q_leader),
-            (truth.follower, nominal.follower, q_follower),
-        )
-        for column, (true_arm, nominal_arm, q) in enumerate(arms):
-            H, H_bar = true_arm.mass_matrices(q), nominal_arm.mass_matrices(q)
-            M = np.linalg.solve(H, H_bar) - np.eye(q.shape[1])
-            if column == 1:
-                # K_pp acts in task space; map through J_a: K J (H^-1 Hbar - I) J^-1 K^-1.
-                J = truth.tool_jacobians(q)
-                # A redundant arm: J^+ in place of J^-1, as in its control law.
-                J_inv = np.linalg.inv(J) if J.shape[1] == J.shape[2] else np.linalg.pinv(J)
-                M = (scale[:, None] * (J @ M @ J_inv)) / scale[None, :]
-            values[:, column] = np.linalg.norm(M, 2, axis=(1, 2))
-        return values
 
 
 #: The vectors the loop logs each period besides t, in this order (see :func:`simulate`):

@@ -73,8 +73,35 @@ def python_loop(plant, controller, duration: float) -> Trajectory:
         q_leader, q_follower = columns["q_leader"][:size], columns["q_follower"][:size]
         columns["object_pose"] = controller.system.object_poses(q_leader)
         if monitor is not None:
-            columns["eq34"] = monitor.eq34_rows(q_leader, q_follower)
+            columns["eq34"] = monitor.eq34_rows(q_leader, q_follower, eq34_python(monitor))
     return log
+
+
+def eq34_python(monitor: TruthMonitor):
+    """eq 34 for rows of joint positions and a true system, in Python (the function that
+    :meth:`TruthMonitor.eq34_rows` takes; the core's is coopctrl.compiled.eq34_evaluator):
+    max ||H_b*^-1 Hbar_b* - I|| and ||K_pp J_a (H_a^-1 Hbar_a - I) J_a^-1 K_pp^-1||."""
+    nominal, scale = monitor.controller.system, monitor.plant.stiffness
+
+    def evaluate(truth, q_leader: np.ndarray, q_follower: np.ndarray) -> np.ndarray:
+        values = np.empty((len(q_leader), 2))
+        arms = (
+            (truth.leader, nominal.leader, q_leader),
+            (truth.follower, nominal.follower, q_follower),
+        )
+        for column, (true_arm, nominal_arm, q) in enumerate(arms):
+            H, H_bar = true_arm.mass_matrices(q), nominal_arm.mass_matrices(q)
+            M = np.linalg.solve(H, H_bar) - np.eye(q.shape[1])
+            if column == 1:
+                # K_pp acts in task space; map through J_a: K J (H^-1 Hbar - I) J^-1 K^-1.
+                J = truth.tool_jacobians(q)
+                # A redundant arm: J^+ in place of J^-1, as in its control law.
+                J_inv = np.linalg.inv(J) if J.shape[1] == J.shape[2] else np.linalg.pinv(J)
+                M = (scale[:, None] * (J @ M @ J_inv)) / scale[None, :]
+            values[:, column] = np.linalg.norm(M, 2, axis=(1, 2))
+        return values
+
+    return evaluate
 
 
 def python_step(controller):

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
-from oracle import run_loop
+from oracle import eq34_python, run_loop
 
 from coopctrl import compiled
 from coopctrl.build import build_run
@@ -403,7 +403,7 @@ def test_the_after_run_batches_match_python(case):
     evaluate = compiled.eq34_evaluator(prepared, run.plant.stiffness)
     np.testing.assert_allclose(
         monitor.eq34_rows(q_b, q_a, evaluate),  # the core's
-        monitor.eq34_rows(q_b, q_a),  # Python's
+        monitor.eq34_rows(q_b, q_a, eq34_python(monitor)),  # the oracle's
         rtol=1e-9,
         atol=1e-12,
     )
