@@ -27,13 +27,14 @@ from coopctrl.errors import (
     require_nonnegative,
     require_positive,
 )
-from coopctrl.kinematics import joint_rates, solve_ik
-from coopctrl.model import as_se3, build_system
+from coopctrl.kinematics import solve_ik
+from coopctrl.model import as_se3, build_system, invert_jacobian
 from coopctrl.parameters import ParameterSet, set_parameters
 from coopctrl.plant import Measurement, SimulatedPlant, check_measurement
 from coopctrl.robots import load_model, resolve
 from coopctrl.taskspace import task_space
 
+ZERO3 = np.zeros(3)
 BROKEN_URDFS = {
     "unclosed": '<robot name="broken"><link name="a">',
     "no-limits": (
@@ -212,9 +213,8 @@ def test_singular_jacobian() -> None:
     system = make_system()
     # Stretched out, the planar arm cannot move its tool along the arm.
     with pytest.raises(SingularityError, match="smallest singular value"):
-        joint_rates(
-            system, "leader", system.leader.tool_frame_id, np.zeros(3), np.ones(3), np.zeros(3)
-        )
+        _, J, _ = system.frame_kinematics("leader", system.leader.tool_frame_id, ZERO3, ZERO3)
+        invert_jacobian(J, "leader tool")
 
 
 def test_unreachable_pose() -> None:
