@@ -54,15 +54,17 @@ from .errors import (
 from .parameters import ParameterSet
 from .plant import Measurement, SimulatedPlant, clock
 from .reference import LeaderReference, SpatialLeaderReference, TaskReference, tool_in_object
+from .twins import FAILURES, arm_model, failure_error, model_unsupported
 from .twins import IMPORT_ERROR as _IMPORT_ERROR
-from .twins import arm_model, model_unsupported
 from .twins import core as _loop
 
 #: The vectors the loop logs each period besides t, in row order: the core's one layout
 #: (``LogColumn`` in core/loop.hpp), empty when the core is not built.
 LOGGED: tuple[str, ...] = tuple(_loop.LOG_COLUMNS) if _loop is not None else ()
-#: Failure codes of ``_loop.Loop.run`` (see ``Failure`` in core/common.hpp).
-_DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = 1, 2, 3, 4
+#: Failure codes of ``_loop.Loop.run`` (``Failure`` in core/common.hpp: twins.FAILURES).
+_DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = (
+    FAILURES.get(name, -1) for name in ("divergence", "singularity", "state", "reachability")
+)
 #: The leader references the compiled loop mirrors, by task space.
 _REFERENCES = (LeaderReference, SpatialLeaderReference)
 
@@ -781,14 +783,6 @@ def _reference_back(loop, reference) -> None:
     loop.give_reference(reference.core())
 
 
-#: Failure codes of ``_loop.Loop.control`` as the errors the Python controller raises.
-_CONTROL_ERRORS = {
-    _SINGULARITY: SingularityError,
-    _STATE: StateError,
-    _REACHABILITY: ReachabilityError,
-}
-
-
 class CoreController:
     """The core's controller (core/controller.cpp) of one Python controller, stepped one
     period at a time: what :meth:`CooperativeController.step` runs.
@@ -845,7 +839,7 @@ class CoreController:
         )  # fmt: skip
         _reference_back(loop, reference)
         if failure:
-            raise _CONTROL_ERRORS.get(failure, CoopCtrlError)(message)
+            raise failure_error(failure)(message)
         if law is not None:
             law.estimate = loop.estimate()
         if isinstance(controller, ExtendedController):

@@ -33,7 +33,6 @@ from .errors import (
 from .model import Arm, TwoArmSystem
 from .taskspace import TaskSpace
 
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TWO_PI = 2 * math.pi
 
 

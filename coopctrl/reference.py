@@ -24,13 +24,9 @@ import pinocchio as pin
 
 from . import twins
 from .errors import (
-    CoopCtrlError,
     DimensionError,
     GainError,
-    ReachabilityError,
     ScenarioError,
-    SingularityError,
-    StateError,
 )
 from .model import TwoArmSystem
 
@@ -223,10 +219,6 @@ def tool_in_object(system: TwoArmSystem) -> pin.SE3:
     return world_object.actInv(leader.data.oMf[leader.tool_frame_id])
 
 
-#: The core's failure codes (core/common.hpp, Stop) as the errors a reference raises.
-_FAILURES = {2: SingularityError, 3: StateError, 4: ReachabilityError}
-
-
 class _CoreReference:
     """What both leader references share: the core's reference (core/reference.cpp) on
     the twin of the nominal leader, kept current with it (:class:`~coopctrl.twins.ArmTwin`)."""
@@ -295,7 +287,7 @@ class _CoreReference:
         x, xd, xdd = self.object_path.evaluate(t)
         failure, message, out = self.core().evaluate(t, x, xd, xdd)
         if failure:
-            raise _FAILURES.get(failure, CoopCtrlError)(message)
+            raise twins.failure_error(failure)(message)
         return out
 
     def warm_start(self) -> tuple[bool, list]:
@@ -349,6 +341,15 @@ class LeaderReference(_CoreReference):
     meets the tolerance (1e-12) whatever the start. All of it is the core's
     (core/reference.cpp), the reference the loop runs.
     """
+
+    def __init__(self, system: TwoArmSystem, object_path: TaskReference, q_guess) -> None:
+        if system.task.nonlinear_rate or system.leader.nv != system.task.dim:
+            raise ScenarioError(
+                f"{system.leader.name}: a LeaderReference is of a square planar leader (3"
+                f" joints in the plane); this one has {system.leader.nv} joints in the"
+                f" {system.task.name} task (use SpatialLeaderReference, which holds joints)"
+            )
+        super().__init__(system, object_path, q_guess)
 
     def tool_pose(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The tool's desired task pose (x, y, phi), rate and acceleration at ``t``."""

@@ -15,7 +15,13 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import CoopCtrlError
+from .errors import (
+    CoopCtrlError,
+    DivergenceError,
+    ReachabilityError,
+    SingularityError,
+    StateError,
+)
 
 try:
     from . import _loop as core
@@ -27,6 +33,26 @@ except ImportError as error:  # pragma: no cover - an install that failed to bui
     )
 else:
     IMPORT_ERROR = ""
+
+#: How the core stops a run or a step, by name: its failure codes (``Failure`` in
+#: core/common.hpp, exported as ``_loop.FAILURES``; empty without the core) ...
+FAILURES: dict[str, int] = dict(core.FAILURES) if core is not None else {}
+#: ... and the errors they stand for.
+_FAILURE_ERRORS = {
+    "divergence": DivergenceError,
+    "singularity": SingularityError,
+    "state": StateError,
+    "reachability": ReachabilityError,
+}
+
+
+def failure_error(code: int) -> type[CoopCtrlError]:
+    """The error class of the core's failure ``code`` (:class:`CoopCtrlError` if unknown)."""
+    for name, value in FAILURES.items():
+        if value == code:
+            return _FAILURE_ERRORS[name]
+    return CoopCtrlError
+
 
 #: Joints the compiled models take (Pinocchio's short names).
 JOINT_TYPES = frozenset(

@@ -653,8 +653,9 @@ namespace coopctrl
       }
 
       /// (0, "", (q_db, qd_db, qdd_db)) at t for the object's motion, or (kind, message,
-      /// None) when the IK or the Jacobian's inverse fails (the reference is then unchanged
-      /// but for q_guess, which the IK left at its last iterate only on success).
+      /// None) when the IK or the Jacobian's inverse fails: after an IK failure the
+      /// reference is unchanged; after a singular Jacobian q_guess is the solution found
+      /// (known, with no new row of the Stormer start).
       py::tuple evaluate(double t, const Array & x, const Array & xd, const Array & xdd)
       {
         const int d = reference.task.dim();
@@ -944,6 +945,14 @@ PYBIND11_MODULE(_loop, m)
     for (int c = 0; c < kLogColumns; ++c)
       names[c] = kLogColumnNames[c];
     m.attr("LOG_COLUMNS") = names; // the log's row layout (core/loop.hpp, LogColumn)
+  }
+  {
+    py::dict failures; // how a run or a step stopped (core/common.hpp, Failure)
+    failures["divergence"] = (int)kDivergence;
+    failures["singularity"] = (int)kSingularity;
+    failures["state"] = (int)kState;
+    failures["reachability"] = (int)kReachability;
+    m.attr("FAILURES") = failures;
   }
   py::class_<ArmModel>(m, "ArmModel")
     .def(

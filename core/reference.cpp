@@ -52,9 +52,10 @@ namespace coopctrl
   void LeaderReference::continue_from(const LeaderReference & other)
   {
     if (other.arm.nq() != arm.nq() || other.arm.nv() != arm.nv() || other.free != free
-        || other.task.spatial != task.spatial)
+        || other.task.spatial != task.spatial
+        || !other.tool_in_object.isApprox(tool_in_object, 0.0))
       throw std::invalid_argument(
-        "continue_from: the references differ in their arm, task or free joints");
+        "continue_from: the references differ in their arm, grasp, task or free joints");
     q_guess = other.q_guess;
     known = other.known;
     stale = other.stale;

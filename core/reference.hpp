@@ -84,8 +84,11 @@ namespace coopctrl
     void resume(const VecX & q);
     /// The last solution's placement and Jacobian, computed now if stale.
     void refresh();
-    /// Continue where ``other`` (a reference of the same arm, frame and joints) stands: its
-    /// q_guess, last solution and latest rows (one loop handing the warm start to another).
+    /// Continue where ``other`` stands: its q_guess, last solution and latest rows (one
+    /// loop handing the warm start to another). ``other`` must be a reference of the same
+    /// model (the caller's guarantee: its last solution's kinematics are taken as they
+    /// are); the sizes, the grasp, the task and the free joints are checked (the tool's
+    /// frame index is each twin's own).
     void continue_from(const LeaderReference & other);
 
   private:

@@ -59,7 +59,7 @@ namespace coopctrl
     const TaskSpace & task, const SE3 & tool_in_object, const double * x, const double * xd,
     const double * xdd, FrameMotion & out);
 
-  /// The closed-form 3-vector cross product (tests/oracle_reference.py cross).
+  /// The closed-form 3-vector cross product (tests/oracle_linalg.py cross).
   inline Vec3 cross(const Vec3 & a, const Vec3 & b)
   {
     return Vec3(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]);

@@ -12,7 +12,7 @@ motion gives the tool's, the tool being welded to the object:
 then damped Newton IK (coopctrl.kinematics, the core's iterations, which
 oracle_kinematics.py checks) puts the tool there, and qd = J_F^-1 xd,
 qdd = J_F^-1 (xdd - Jdot qd) on the free joints F (a redundant leader holds the others).
-A planar reference starts its IK, after three calls on an even time grid, from q predicted
+A planar reference starts its IK, after four calls on an even time grid, from q predicted
 by the four-point Stormer formula. :func:`evaluate` runs the oracle on a package
 reference's state and leaves the package reference where the oracle ended.
 """
@@ -24,7 +24,7 @@ import weakref
 
 import numpy as np
 import pinocchio as pin
-from oracle_linalg import invert_jacobian
+from oracle_linalg import cross, invert_jacobian
 
 from coopctrl.kinematics import newton_ik, newton_ik_spatial
 from coopctrl.model import TwoArmSystem
@@ -41,13 +41,6 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _STORMER = (323 / 360, -11 / 15, 53 / 120, -19 / 180)
 #: How even (relative to the step) the last times must be for the prediction.
 _EVEN_GRID = 1e-9
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b in closed form."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def rpy_motion(rpy, rpy_rate, rpy_acc):

@@ -208,8 +208,8 @@ def test_a_run_can_go_on_in_the_other_loop():
     first = run_loop("compiled", split.plant, split.controller, 0.2)
     assert split.plant.time == pytest.approx(0.2, abs=1e-12)
     reference = split.controller.leader_reference
-    solution, recent = reference.warm_start()
-    assert solution is not None and len(recent) == 4  # the IK's warm start came back
+    known, recent = reference.warm_start()
+    assert known and len(recent) == 4  # the IK's warm start came back
     second = run_loop("python", split.plant, split.controller, 0.2)
     for name in ("q_leader", "v_follower", "wrench", "estimate", "tau_follower"):
         joined = np.concatenate([first.arrays()[name], second.arrays()[name]])

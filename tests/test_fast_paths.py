@@ -1,17 +1,16 @@
 """The shortcuts of the fast loop give exactly what the plain computation gives.
 
 The plant keeps the sensor kinematics of its state and integrates both arms as one model,
-the leader's reference reuses the previous IK solution's kinematics or predicts the next
-one, and small matrices go straight to LAPACK or are inverted in closed form. Each
-shortcut must be invisible: the same numbers (bit for bit, within the IK tolerance for
-the predicted IK start, within the conditioning for the closed-form inverse), and no
-stale value after the state, the parameters or the gravity change behind its back.
+and the leader's reference reuses the previous IK solution's kinematics or predicts the
+next one. Each shortcut must be invisible: the same numbers (bit for bit, within the IK
+tolerance for the predicted IK start), and no stale value after the state, the
+parameters or the gravity change behind its back. (The Jacobian inverses' shortcuts are
+test_oracle_linalg.py's.)
 """
 
 from __future__ import annotations
 
 import numpy as np
-import oracle_linalg as _linalg
 import pinocchio as pin
 import pytest
 from conftest import STIFFNESS, Contact, make_system
@@ -24,8 +23,6 @@ from coopctrl.reference import CompositeSinusoid, LeaderReference, SampleTable, 
 from coopctrl.scenario import load_scenario
 
 ZERO = np.zeros(3)
-SINGULAR_MIN = 1e-6  # min_sigma of invert_jacobian
-CLOSED_FORM_TOL = 1e-14  # relative error of the closed-form inverse, per unit of cond(J)
 IK_TOLERANCE = 1e-12  # of newton_ik, on the task-space residual
 SAMPLED_RTOL = 1e-15  # a path computed in a batch (numpy) against one time (math)
 PREDICTED_ATOL = 1e-11  # two solutions within IK_TOLERANCE of one target, and their rates
@@ -120,84 +117,6 @@ def test_one_model_for_both_arms_is_the_two_arms(contact: Contact) -> None:
         np.testing.assert_allclose(
             derivative[6 + offset : 9 + offset], pin.aba(arm.model, data, q, v, tau), **same
         )
-
-
-def test_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
-    rng = np.random.default_rng(5)
-    for _ in range(200):
-        A = rng.normal(size=(3, 3))
-        b, B = rng.normal(size=3), rng.normal(size=(3, 2))
-        np.testing.assert_array_equal(_linalg.solve(A, b), np.linalg.solve(A, b))
-        np.testing.assert_array_equal(_linalg.solve(A, B), np.linalg.solve(A, B))
-        np.testing.assert_array_equal(_linalg.inv(A), np.linalg.inv(A))
-    with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
-        _linalg.solve(np.zeros((3, 3)), b)
-
-
-def test_cross_product_is_numpys_bit_for_bit() -> None:
-    # The spatial reference's omega x r, over magnitudes from 1e-6 to 1e6 and signed zeros.
-    rng = np.random.default_rng(11)
-    for _ in range(2000):
-        a = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
-        b = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
-        np.testing.assert_array_equal(_linalg.cross(a, b), np.cross(a, b))
-    for a, b in ((np.zeros(3), -np.ones(3)), (np.array([1.0, -0.0, 0.0]), np.ones(3))):
-        np.testing.assert_array_equal(np.signbit(_linalg.cross(a, b)), np.signbit(np.cross(a, b)))
-
-
-@pytest.mark.parametrize("n", [2, 3])
-def test_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
-    rng = np.random.default_rng(8)
-    inverted = 0
-    for _ in range(2000):
-        J = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-1, 1)
-        inverse = _linalg.regular_inverse(J, SINGULAR_MIN)
-        assert (inverse is not None) == _linalg.surely_regular(J, SINGULAR_MIN)
-        if inverse is None:
-            continue
-        inverted += 1
-        expected = np.linalg.inv(J)
-        error = np.abs(inverse - expected).max() / np.abs(expected).max()
-        assert error <= CLOSED_FORM_TOL * np.linalg.cond(J)
-    assert inverted > 1000
-
-
-def _near_singular(n: int, seed: int, per_case: int):
-    """(J, its exact singular values) for n x n Jacobians from well inside to singular:
-    three scales, and the smallest singular value from 0 to 1 times max(1, sigma_max)."""
-    rng = np.random.default_rng(seed)
-    for scale in (1e-3, 1.0, 1e3):
-        for closeness in (0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-3, 1.0):
-            for _ in range(per_case):
-                U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
-                sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
-                sigma[-1] = closeness * max(1.0, sigma[0])
-                J = U @ np.diag(sigma) @ Vt
-                yield J, np.linalg.svd(J, compute_uv=False)
-
-
-@pytest.mark.parametrize("n", [2, 3])
-def test_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
-    for J, exact in _near_singular(n, seed=6, per_case=100):
-        if _linalg.surely_regular(J, SINGULAR_MIN):
-            assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
-
-
-@pytest.mark.parametrize("n", [4, 6, 7])
-def test_inverse_bound_never_passes_a_singular_jacobian(n: int) -> None:
-    # Larger square arms (UR5: 6): the computed inverse proves regularity, else the SVD.
-    proven = 0
-    for J, exact in _near_singular(n, seed=9, per_case=60):
-        try:
-            with np.errstate(all="ignore"):
-                inverse = _linalg.inv(J)
-        except np.linalg.LinAlgError:
-            continue
-        if _linalg.proves_regular(J, inverse, SINGULAR_MIN):
-            proven += 1
-            assert exact[-1] >= SINGULAR_MIN * max(1.0, exact[0])
-            np.testing.assert_array_equal(_linalg.invert_jacobian(J, "test"), np.linalg.inv(J))
-    assert proven > 300  # the shortcut is taken where the pose is well inside
 
 
 @pytest.mark.parametrize("n", [3, 6])

@@ -8,7 +8,8 @@ planar arms, UR5, and the closed-form, LU and SVD paths) and wide ones (redundan
 the damped pseudo-inverse, undamped, damped and singular). Both call the same poses
 singular (away from the threshold itself, where the decision is the round-off's) and
 agree on the inverse to INVERSE_RTOL times cond(J) (a wide J's, which the core computes
-from J J^T, times cond(J)^2).
+from J J^T, times cond(J)^2); the core's shortcuts never invert a singular J, up to the
+SVD's round-off at the threshold itself. Then the oracle's own shortcuts against numpy.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ MIN_SIGMA = 1e-6  # invert_jacobian's default
 INVERSE_RTOL = 1e-14
 #: How far (relative) from the singularity threshold a pose must be to be decided alike.
 THRESHOLD_MARGIN = 1e-6
+#: A closed-form inverse's error, relative and per unit of cond(J).
+CLOSED_FORM_TOL = 1e-14
+#: sigma_min computed by an SVD, relative to the threshold near it.
+SVD_RTOL = 1e-8
 
 
 def _jacobians(rows: int, columns: int, seed: int, per_case: int = 12):
@@ -111,3 +116,98 @@ def test_bad_jacobians_are_refused():
         invert_jacobian(np.full((3, 3), np.nan), "nan")
     with pytest.raises(SingularityError, match="arm: Jacobian is singular"):
         invert_jacobian(np.diag([1.0, 1.0, 1e-9]), "arm")
+
+
+def test_oracles_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        A = rng.normal(size=(3, 3))
+        b, B = rng.normal(size=3), rng.normal(size=(3, 2))
+        np.testing.assert_array_equal(oracle.solve(A, b), np.linalg.solve(A, b))
+        np.testing.assert_array_equal(oracle.solve(A, B), np.linalg.solve(A, B))
+        np.testing.assert_array_equal(oracle.inv(A), np.linalg.inv(A))
+    with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
+        oracle.solve(np.zeros((3, 3)), b)
+
+
+def test_oracles_cross_product_is_numpys_bit_for_bit() -> None:
+    # The oracle reference's omega x r, over magnitudes from 1e-6 to 1e6 and signed zeros.
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        a = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
+        b = rng.normal(size=3) * 10.0 ** rng.integers(-6, 7)
+        np.testing.assert_array_equal(oracle.cross(a, b), np.cross(a, b))
+    for a, b in ((np.zeros(3), -np.ones(3)), (np.array([1.0, -0.0, 0.0]), np.ones(3))):
+        np.testing.assert_array_equal(np.signbit(oracle.cross(a, b)), np.signbit(np.cross(a, b)))
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_oracles_closed_form_inverse_is_lapacks_within_the_conditioning(n: int) -> None:
+    rng = np.random.default_rng(8)
+    inverted = 0
+    for _ in range(2000):
+        J = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-1, 1)
+        inverse = oracle.regular_inverse(J, MIN_SIGMA)
+        assert (inverse is not None) == oracle.surely_regular(J, MIN_SIGMA)
+        if inverse is None:
+            continue
+        inverted += 1
+        expected = np.linalg.inv(J)
+        error = np.abs(inverse - expected).max() / np.abs(expected).max()
+        assert error <= CLOSED_FORM_TOL * np.linalg.cond(J)
+    assert inverted > 1000
+
+
+def _near_singular(n: int, seed: int, per_case: int):
+    """(J, its exact singular values) for n x n Jacobians from well inside to singular:
+    three scales, and the smallest singular value from 0 to 1 times max(1, sigma_max)."""
+    rng = np.random.default_rng(seed)
+    for scale in (1e-3, 1.0, 1e3):
+        for closeness in (0.0, 1e-9, 1e-7, 1e-6 * (1 - 1e-9), 1e-6 * (1 + 1e-9), 1e-5, 1e-3, 1.0):
+            for _ in range(per_case):
+                U, _, Vt = np.linalg.svd(rng.normal(size=(n, n)))
+                sigma = np.sort(rng.uniform(0.5, 2.0, n))[::-1] * scale
+                sigma[-1] = closeness * max(1.0, sigma[0])
+                J = U @ np.diag(sigma) @ Vt
+                yield J, np.linalg.svd(J, compute_uv=False)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_oracles_regularity_shortcut_never_passes_a_singular_jacobian(n: int) -> None:
+    for J, exact in _near_singular(n, seed=6, per_case=100):
+        if oracle.surely_regular(J, MIN_SIGMA):
+            assert exact[-1] >= MIN_SIGMA * max(1.0, exact[0])
+
+
+@pytest.mark.parametrize("n", [4, 6, 7])
+def test_oracles_inverse_bound_never_passes_a_singular_jacobian(n: int) -> None:
+    # Larger square arms (UR5: 6): the computed inverse proves regularity, else the SVD.
+    proven = 0
+    for J, exact in _near_singular(n, seed=9, per_case=60):
+        try:
+            with np.errstate(all="ignore"):
+                inverse = oracle.inv(J)
+        except np.linalg.LinAlgError:
+            continue
+        if oracle.proves_regular(J, inverse, MIN_SIGMA):
+            proven += 1
+            assert exact[-1] >= MIN_SIGMA * max(1.0, exact[0])
+            np.testing.assert_array_equal(oracle.invert_jacobian(J, "test"), np.linalg.inv(J))
+    assert proven > 300  # the shortcut is taken where the pose is well inside
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6, 7])
+def test_the_core_never_inverts_a_singular_jacobian(n: int) -> None:
+    # Its shortcuts (the closed form of 2 x 2 and 3 x 3, the LU inverse's bound on larger
+    # ones) decide only far from the threshold; near it the SVD decides, to its round-off.
+    inverted = 0
+    for J, exact in _near_singular(n, seed=19, per_case=40):
+        inverse, message = require_core().task_inverse(J, "test", MIN_SIGMA)
+        bound = MIN_SIGMA * max(1.0, exact[0])
+        if inverse is None:
+            assert "Jacobian is singular" in message
+            assert exact[-1] < bound * (1 + SVD_RTOL)
+        else:
+            inverted += 1
+            assert exact[-1] >= bound * (1 - SVD_RTOL), f"sigma = {exact}"
+    assert inverted > 300

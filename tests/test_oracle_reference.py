@@ -183,9 +183,9 @@ def test_a_loop_takes_the_warm_start_of_its_own_reference_only(runs):
     fig2, ur5 = runs["fig2"].controller, runs["ur5_box"].controller
     fig2.step(runs["fig2"].plant.measure())  # builds its CoreController
     loop = fig2.core.loop
-    with pytest.raises(ValueError, match="differ in their arm, task or free joints"):
+    with pytest.raises(ValueError, match="differ in their arm, grasp, task or free joints"):
         loop.take_reference(ur5.leader_reference.core())
-    with pytest.raises(ValueError, match="differ in their arm, task or free joints"):
+    with pytest.raises(ValueError, match="differ in their arm, grasp, task or free joints"):
         loop.give_reference(ur5.leader_reference.core())
     reference = _fresh(runs["fig2"], fig2.leader_reference.q_guess)
     for k in range(5):
@@ -195,3 +195,65 @@ def test_a_loop_takes_the_warm_start_of_its_own_reference_only(runs):
     loop.give_reference(other.core())
     assert other.warm_start()[0] and len(other.warm_start()[1]) == 4
     np.testing.assert_array_equal(other.q_guess, reference.q_guess)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_on_the_grid_each_call_takes_one_jacobian_pass(runs, case):
+    # The Stormer start (spatial references have it too) lands within the IK's tolerance:
+    # the IK only checks it, so a call on the period's grid makes one Jacobian pass.
+    run = runs[case]
+    reference = _fresh(run, run.controller.leader_reference.q_guess)
+    twin = ArmTwin.of(reference.system.leader)
+    for k in range(4):
+        reference.evaluate(k * run.controller.period)
+    before, calls = twin.calls()["computeJointJacobians"], 200
+    for k in range(4, 4 + calls):
+        reference.evaluate(k * run.controller.period)
+    passes = twin.calls()["computeJointJacobians"] - before
+    assert calls <= passes <= 1.05 * calls + 2
+
+
+@pytest.mark.parametrize("rows", [0, 2])
+def test_a_resumed_solution_computes_its_kinematics_once_when_needed(runs, rows):
+    # resume(q, known=True, rows) with too few rows to predict: the next IK starts at q
+    # with q's kinematics, computed then (one pass), as a fresh reference at q would.
+    run = runs["ur5_box"]
+    period = run.controller.period
+    first = _fresh(run, run.controller.leader_reference.q_guess)
+    for k in range(6):
+        first.evaluate(k * period)
+    _, recent = first.warm_start()
+    resumed = _fresh(run, np.zeros(6))
+    resumed.resume(first.q_guess, True, recent[len(recent) - rows :])
+    fresh = _fresh(run, first.q_guess)
+    twin = ArmTwin.of(resumed.system.leader)
+
+    def passes(reference):
+        before = twin.calls()["computeJointJacobians"]
+        out = reference.evaluate(6 * period + 0.3)  # off the grid: no prediction
+        return out, twin.calls()["computeJointJacobians"] - before
+
+    (got, mine), (expected, theirs) = passes(resumed), passes(fresh)
+    for a, b in zip(got, expected, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert mine == theirs >= 2  # the start's kinematics once, then the iterations'
+    assert resumed.warm_start()[0]
+
+
+def test_a_changed_model_rebuilds_the_core_reference_with_its_state(runs):
+    # An in-place edit bumps Arm.revision: the next call builds a new core reference on
+    # the new twin, from where the old one stood (its warm start carried over).
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    reference = run.controller.leader_reference
+    period = run.controller.period
+    for k in range(6):
+        reference.evaluate(k * period)
+    before, state = reference.core(), reference.warm_start()
+    control = _fresh(run, reference.q_guess)
+    control.resume(reference.q_guess, *state)
+    reference.system.leader.revision += 1
+    assert reference.core() is not before
+    known, recent = reference.warm_start()
+    assert known == state[0] and len(recent) == len(state[1])
+    for a, b in zip(reference.evaluate(6 * period), control.evaluate(6 * period), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -84,10 +84,10 @@ class CooperativeController:
         self.leader_reference = leader_reference
         self.force_reference = force_reference
         self.period = float(period)
-        # The loop samples both references on the plant's clock: let them compute ahead.
-        for reference in (leader_reference, force_reference):
-            if hasattr(reference, "sample_every"):
-                reference.sample_every(self.period)
+        # F_da is read on the plant's clock: let it compute ahead (the loop evaluates the
+        # object's path for the leader's reference ahead itself, compiled.prepare).
+        if hasattr(force_reference, "sample_every"):
+            force_reference.sample_every(self.period)
         self.adaptive = adaptive
         self.robust = robust
         self.position_gains = position_gains or PositionGains()
