@@ -257,3 +257,19 @@ def test_a_changed_model_rebuilds_the_core_reference_with_its_state(runs):
     assert known == state[0] and len(recent) == len(state[1])
     for a, b in zip(reference.evaluate(6 * period), control.evaluate(6 * period), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_cores_failure_codes_are_the_errors_python_raises():
+    from coopctrl import errors, twins
+
+    assert set(twins.FAILURES) == {"divergence", "singularity", "state", "reachability"}
+    assert len(set(twins.FAILURES.values())) == 4 and 0 not in twins.FAILURES.values()
+    expected = {
+        "divergence": errors.DivergenceError,
+        "singularity": errors.SingularityError,
+        "state": errors.StateError,
+        "reachability": errors.ReachabilityError,
+    }
+    for name, code in twins.FAILURES.items():
+        assert twins.failure_error(code) is expected[name]
+    assert twins.failure_error(99) is errors.CoopCtrlError
