@@ -19,6 +19,6 @@ namespace coopctrl
     for (const Block & block : blocks)
       for (std::size_t c = 0; c < block.columns.size(); ++c)
         W.col(block.columns[c]).noalias() =
-          Y.middleCols(10 * (block.joint - 1), 10) * block.AB.col((Eigen::Index)c);
+          Y.middleCols(10 * (block.joint - 1), 10).lazyProduct(block.AB.col((Eigen::Index)c));
   }
 } // namespace coopctrl

@@ -116,9 +116,9 @@ namespace coopctrl
       sliced_.resize(r);
       for (int i = 0; i < r; ++i)
         sliced_[i] = delta_[law.leader_columns[i]];
-      tau_b.noalias() += W_b_ * sliced_;
-      inverse_mu_.noalias() = leader.arm.inverse_inertia(m.q_leader) * mu_b_;
-      part_.noalias() = W_b_.transpose() * inverse_mu_;
+      tau_b.noalias() += W_b_.lazyProduct(sliced_);
+      inverse_mu_.noalias() = leader.arm.inverse_inertia(m.q_leader).lazyProduct(mu_b_);
+      part_.noalias() = W_b_.transpose().lazyProduct(inverse_mu_);
       for (int i = 0; i < r; ++i)
         projected_[law.leader_columns[i]] = part_[i];
     }
@@ -132,11 +132,11 @@ namespace coopctrl
       sliced_.resize(s);
       for (int i = 0; i < s; ++i)
         sliced_[i] = delta_[law.follower_columns[i]];
-      tau_a.noalias() += W_f_ * sliced_;
+      tau_a.noalias() += W_f_.lazyProduct(sliced_);
       part_ = follower.stiffness.cwiseProduct(mu_f_);
-      pushed_.noalias() = follower.J.transpose() * part_;
-      inverse_mu_.noalias() = follower.arm.inverse_inertia(m.q_follower) * pushed_;
-      part_.noalias() = W_f_.transpose() * inverse_mu_;
+      pushed_.noalias() = follower.J.transpose().lazyProduct(part_);
+      inverse_mu_.noalias() = follower.arm.inverse_inertia(m.q_follower).lazyProduct(pushed_);
+      part_.noalias() = W_f_.transpose().lazyProduct(inverse_mu_);
       for (int i = 0; i < s; ++i)
         projected_[law.follower_columns[i]] = part_[i];
     }

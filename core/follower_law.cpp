@@ -39,20 +39,20 @@ namespace coopctrl
     const VecX & force_acc, const VecX & wrench_rate, const VecX & v, VecX & beta)
   {
     task_ = compliance.cwiseProduct(wrench_rate);
-    rate_.noalias() = J_inv * task_;
+    rate_.noalias() = J_inv.lazyProduct(task_);
     task_ = compliance.cwiseProduct(force_acc);
     if (!redundant)
     {
-      task_.noalias() -= J_dot * rate_;
-      beta.noalias() = J_inv * task_;
+      task_.noalias() -= J_dot.lazyProduct(rate_);
+      beta.noalias() = J_inv.lazyProduct(task_);
       return;
     }
     xi_ = -posture_K_p * (q_ - rest) - posture_K_d * v;
     twist_ = rate_;
-    twist_.noalias() += null * v;
-    task_.noalias() -= J_dot * twist_;
-    beta.noalias() = J_inv * task_;
-    beta.noalias() += null * xi_;
+    twist_.noalias() += null.lazyProduct(v);
+    task_.noalias() -= J_dot.lazyProduct(twist_);
+    beta.noalias() = J_inv.lazyProduct(task_);
+    beta.noalias() += null.lazyProduct(xi_);
   }
 
   void FollowerLaw::torque(
@@ -65,6 +65,6 @@ namespace coopctrl
     if (extra != nullptr)
       beta_ += *extra;
     tau = arm.rnea(q, v, beta_);
-    tau.noalias() += J.transpose() * wrench;
+    tau.noalias() += J.transpose().lazyProduct(wrench);
   }
 } // namespace coopctrl

@@ -41,8 +41,8 @@ namespace coopctrl
 
   VecX Plant::rate(const Sensor & s, const VecX & x) const
   {
-    const VecX contact_twist = s.relative.leftCols(nb) * x.segment(n, nb); // -J_c qd_b
-    VecX relative = s.relative.rightCols(na) * x.segment(n + nb, na) + contact_twist;
+    const VecX contact_twist = s.relative.leftCols(nb).lazyProduct(x.segment(n, nb)); // -J_c qd_b
+    VecX relative = s.relative.rightCols(na).lazyProduct(x.segment(n + nb, na)) + contact_twist;
     if (task.spatial)
       relative = task.deflection_rate(s.tool, s.contact, relative, -contact_twist);
     return stiffness.cwiseProduct(relative);

@@ -202,14 +202,14 @@ namespace coopctrl
     J_inv_ = invert_jacobian(
       free_columns(J_, free, J_free_), [t] { return format("leader at t = %.3f s", t); });
     // qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd) on the free joints.
-    free_part_.noalias() = J_inv_ * target_.rate;
+    free_part_.noalias() = J_inv_.lazyProduct(target_.rate);
     scatter(free_part_, qd_);
     arm.jacobians_rate(q_, qd_);
     arm.frame_jacobian_rate(tool, full_);
     task.rows(full_, J_dot_);
     task_ = target_.acceleration;
-    task_.noalias() -= J_dot_ * qd_;
-    free_part_.noalias() = J_inv_ * task_;
+    task_.noalias() -= J_dot_.lazyProduct(qd_);
+    free_part_.noalias() = J_inv_.lazyProduct(task_);
     scatter(free_part_, qdd_);
     // The next prediction starts from q refined by one Newton step of its residual; the
     // oldest entry's vectors are reused.
@@ -221,7 +221,7 @@ namespace coopctrl
     }
     entry.t = t;
     entry.q = q_;
-    free_part_.noalias() = J_inv_ * error_;
+    free_part_.noalias() = J_inv_.lazyProduct(error_);
     for (int c = 0; c < (int)free.size(); ++c)
       entry.q[free[c]] -= free_part_[c];
     entry.qd = qd_;
