@@ -41,11 +41,19 @@ namespace coopctrl
 
   VecX Plant::rate(const Sensor & s, const VecX & x) const
   {
-    const VecX contact_twist = s.relative.leftCols(nb).lazyProduct(x.segment(n, nb)); // -J_c qd_b
-    VecX relative = s.relative.rightCols(na).lazyProduct(x.segment(n + nb, na)) + contact_twist;
+    VecX out;
+    rate(s, x, out);
+    return out;
+  }
+
+  void Plant::rate(const Sensor & s, const VecX & x, VecX & out) const
+  {
+    contact_twist_.noalias() = s.relative.leftCols(nb).lazyProduct(x.segment(n, nb)); // -J_c qd_b
+    relative_.noalias() = s.relative.rightCols(na).lazyProduct(x.segment(n + nb, na));
+    relative_ += contact_twist_;
     if (task.spatial)
-      relative = task.deflection_rate(s.tool, s.contact, relative, -contact_twist);
-    return stiffness.cwiseProduct(relative);
+      relative_ = task.deflection_rate(s.tool, s.contact, relative_, -contact_twist_);
+    out = stiffness.cwiseProduct(relative_);
   }
 
   Measurement Plant::measure() const
@@ -63,7 +71,7 @@ namespace coopctrl
     m.v_leader = state.segment(n, nb);
     m.v_follower = state.segment(n + nb, na);
     m.wrench = sensed_.wrench;
-    m.wrench_rate = rate(sensed_, state);
+    rate(sensed_, state, m.wrench_rate);
   }
 
   void Plant::accelerate(

@@ -69,6 +69,8 @@ namespace coopctrl
     void stage_kinematics(const VecRef & q, Sensor & out);
     /// dF_a/dt at state x with its sensor kinematics s.
     VecX rate(const Sensor & s, const VecX & x) const;
+    /// rate() into ``out``, on buffers kept between calls (the measurement's, each period).
+    void rate(const Sensor & s, const VecX & x, VecX & out) const;
     /// ``out`` = d(state)/dt = [v; qdd] at state x under the joint torques ``torque``
     /// (held torques plus disturbance; eq 1, 6 and 16), as an RK4 stage computes it.
     void derivative(const VecX & x, const VecX & torque, Eigen::Ref<VecX> out);
@@ -84,6 +86,7 @@ namespace coopctrl
     Mat6X full_, full_contact_;
     MatX stages_; // RK4 stage derivatives [v; qdd], a column each
     VecX x_, y_, held0_, held_mid_, held1_, deflection_; // step's buffers, sized once
+    mutable VecX contact_twist_, relative_; // rate()'s
     FrameWrench wrenches_[2];               // -F_a on the tool, F_a on the contact
     /// ``out`` = qdd of both arms at (q, v) under ``torque`` and the sensor's
     /// -(J_a - J_c)^T F_a: F_a applied as the external wrench -F_a on the tool and F_a on
