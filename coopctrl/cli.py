@@ -83,6 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="coopctrl", description="Robust and adaptive control of two cooperating arms."
     )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"coopctrl {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = _add_run(commands)
     reproduce = commands.add_parser("reproduce", help="reproduce the paper's Fig. 2 and Fig. 3")
@@ -101,7 +104,14 @@ def _parser() -> argparse.ArgumentParser:
         help="range of a true parameter, e.g. --range object.mass=15:25 (repeatable;"
         " default: the scenario's [parameter_box])",
     )
-    bounds.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    bounds.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario value (repeatable), e.g. object.mass=35",
+    )
     bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
     _add_sweep(commands)
     commands.add_parser("arms", help="list the example-robot-data arms known by name")
@@ -439,6 +449,14 @@ def _bounds(scenario, args: argparse.Namespace) -> int:
         raise CoopCtrlError(f"--samples must be >= 2, got {args.samples}")
     if not ranges:  # the scenario's own box, if it states one
         ranges = scenario.parameter_box.ranges()
+    if ranges:
+        box = ", ".join(f"{name} in [{low:g}, {high:g}]" for name, (low, high) in ranges.items())
+        print(f"over the box {box} ({args.samples} samples of the path)")
+    else:
+        print(
+            "at the scenario's true parameters only: give a box with --range NAME=LOW:HIGH or"
+            " the scenario's [parameter_box]"
+        )
     result = estimate_bounds(scenario, ranges, samples=args.samples, budget=_budget(args))
     period = scenario.control_period
     for arm, bounds in result.items():

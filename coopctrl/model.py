@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import math
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -23,6 +24,7 @@ from . import twins
 from .errors import (
     DimensionError,
     FrameNotFoundError,
+    GainError,
     InertiaError,
     ModelError,
     PlacementError,
@@ -449,6 +451,8 @@ def invert_jacobian(J: np.ndarray, what: str, min_sigma: float = 1e-6) -> np.nda
     LU inverse bounds sigma_min itself, so that the SVD only decides near the threshold.
     """
     J = _task_jacobian(J, what)
+    if not (isinstance(min_sigma, (int, float)) and 0 < min_sigma < math.inf):
+        raise GainError(f"{what}: min_sigma must be a finite number > 0, got {min_sigma!r}")
     inverse, message = twins.require_core().task_inverse(J, what, min_sigma)
     if inverse is None:
         raise SingularityError(message)

@@ -316,9 +316,18 @@ class _CoreReference:
         if not known:
             bound.restart(q)
             return
-        rows = [np.concatenate(([t], q_, qd, qdd)) for t, q_, qd, qdd in recent]
-        width = 1 + len(q) + 2 * self.system.leader.nv
-        bound.restore(q, np.array(rows, dtype=float).reshape(len(rows), width))
+        nv = self.system.leader.nv
+        rows = []
+        for row in recent:
+            t, q_row, qd, qdd = row
+            sizes = tuple(np.shape(value) for value in (q_row, qd, qdd))
+            if sizes != ((len(q),), (nv,), (nv,)):
+                raise DimensionError(
+                    f"leader reference: each row of recent must be (t, q, qd, qdd) with"
+                    f" {len(q)}, {nv} and {nv} numbers, got shapes {sizes}"
+                )
+            rows.append(np.concatenate(([t], q_row, qd, qdd)))
+        bound.restore(q, np.array(rows, dtype=float).reshape(len(rows), 1 + len(q) + 2 * nv))
 
     def _motion(self, t: float):
         x, xd, xdd = self.object_path.evaluate(t)

@@ -17,7 +17,7 @@ import numpy as np
 from .errors import OutputError
 from .runio import read_json, write_bytes
 from .scenario import Scenario
-from .sweep import SPEC, read_table
+from .sweep import SPEC, read_table, require_sweep_extra
 
 #: Metrics box-plotted by default, and how known metrics are shown: label, unit, scale.
 DEFAULT_METRICS = ("rms_position_error_m", "rms_force_error_norm", "relative_error_final")
@@ -33,7 +33,9 @@ DPI = 110
 
 
 def plot_sweep(folder: str | Path, metrics: list[str] | None = None) -> list[Path]:
-    """The summary PNGs of the sweep in ``folder``; the paths written."""
+    """The summary PNGs of the sweep in ``folder``; the paths written. Needs coopctrl's
+    sweep extra (pandas reads the table): :class:`DependencyError` before anything else."""
+    require_sweep_extra()
     import matplotlib
 
     matplotlib.use("Agg")

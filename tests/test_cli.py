@@ -118,7 +118,15 @@ def test_spatial_run_prints_the_path_check(tmp_path, capsys):
 def test_bounds_of_a_redundant_spatial_pair(capsys):
     assert main(["bounds", "panda_box", "--range", "object.mass=2:3", "--samples", "3"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["leader", "follower"]
+    assert lines[0] == "over the box object.mass in [2, 3] (3 samples of the path)"
+    assert [line.split(":")[0] for line in lines[1:]] == ["leader", "follower"]
+
+
+def test_bounds_without_a_box_say_they_are_of_one_point(capsys):
+    assert main(["bounds", "fig2", "--samples", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("at the scenario's true parameters only")
+    assert [line.split(":")[0] for line in lines[1:]] == ["leader", "follower"]
 
 
 def test_a_typo_in_a_scenario_file_is_refused(tmp_path, capsys):
@@ -147,3 +155,25 @@ def test_relative_urdf_paths_resolve_against_the_scenario_file(tmp_path):
     (tmp_path / "mine.toml").write_text(text)
     scenario = load_scenario(tmp_path / "mine.toml")
     assert scenario.system.follower == str((tmp_path / "arms" / "my_arm.urdf").resolve())
+
+
+def test_sweep_plot_without_the_sweep_extra_is_one_line(tmp_path, monkeypatch, capsys):
+    # The table needs pandas (coopctrl's sweep extra): say so, as `coopctrl sweep` does.
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pandas" else real(name, *a)
+    )
+    from coopctrl.cli import main
+
+    assert main(["sweep-plot", str(tmp_path)]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pandas" in err[0] and "sweep" in err[0]
+
+
+def test_version_is_printed(capsys):
+    from coopctrl import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"coopctrl {__version__}"

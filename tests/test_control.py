@@ -210,3 +210,26 @@ def test_adaptive_update_is_eq_29_with_the_regressor_of_eq_24(case):
     assert len(parameters.role_indices["follower"]) == (case == "fig2-follower")
     np.testing.assert_allclose(q_d, out.q_desired, rtol=0, atol=1e-12)
     np.testing.assert_allclose(controller.estimate, expected, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("law", ["leader", "follower"])
+def test_a_laws_gains_are_the_controllers_one_copy(law: str) -> None:
+    # controller.position_gains / force_gains are the laws' own gains: a change through
+    # either name is the same change, and the loop (the core) runs with it.
+    from coopctrl.control.gains import ForceGains, PositionGains
+
+    new = PositionGains(3.0, 4.0) if law == "leader" else ForceGains(2.0, 20.0)
+    name = "position_gains" if law == "leader" else "force_gains"
+    scenario = load_scenario("fig2")
+    through_law, through_controller, plain = (build_run(scenario) for _ in range(3))
+    getattr(through_law.controller, law).gains = new
+    setattr(through_controller.controller, name, new)
+    assert getattr(through_law.controller, name) is new
+    assert getattr(through_controller.controller, law).gains is new
+    runs = [
+        simulate(run.plant, run.controller, 0.3).arrays()
+        for run in (through_law, through_controller, plain)
+    ]
+    for key in ("wrench", "q_leader", "tau_follower"):
+        np.testing.assert_array_equal(runs[0][key], runs[1][key])
+    assert not np.array_equal(runs[0]["tau_" + law], runs[2]["tau_" + law])

@@ -18,7 +18,7 @@ import numpy as np
 import oracle_linalg as oracle
 import pytest
 
-from coopctrl.errors import DimensionError, SingularityError, StateError
+from coopctrl.errors import DimensionError, GainError, SingularityError, StateError
 from coopctrl.model import DAMPING_SIGMA, MAX_DAMPING, invert_jacobian, pseudo_inverse
 from coopctrl.twins import require_core
 
@@ -116,6 +116,9 @@ def test_bad_jacobians_are_refused():
         invert_jacobian(np.full((3, 3), np.nan), "nan")
     with pytest.raises(SingularityError, match="arm: Jacobian is singular"):
         invert_jacobian(np.diag([1.0, 1.0, 1e-9]), "arm")
+    for bad in (-1.0, 0.0, np.nan, np.inf):
+        with pytest.raises(GainError, match="min_sigma must be a finite number > 0"):
+            invert_jacobian(np.eye(3), "arm", bad)
 
 
 def test_oracles_lapack_shortcuts_are_numpy_linalg_bit_for_bit() -> None:

@@ -273,3 +273,11 @@ def test_the_cores_failure_codes_are_the_errors_python_raises():
     for name, code in twins.FAILURES.items():
         assert twins.failure_error(code) is expected[name]
     assert twins.failure_error(99) is errors.CoopCtrlError
+
+
+def test_a_warm_start_of_the_wrong_shape_is_refused(runs):
+    run = runs["fig2"]
+    reference = _fresh(run, run.controller.leader_reference.q_guess)
+    q = reference.q_guess
+    with pytest.raises(DimensionError, match=r"each row of recent must be \(t, q, qd, qdd\)"):
+        reference.resume(q, True, [(0.0, q, np.zeros(2), np.zeros(3))])

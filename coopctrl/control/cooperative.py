@@ -90,13 +90,16 @@ class CooperativeController:
             force_reference.sample_every(self.period)
         self.adaptive = adaptive
         self.robust = robust
-        self.position_gains = position_gains or PositionGains()
-        self.force_gains = force_gains or ForceGains()
         self.robust_leader = robust_leader
         self.robust_follower = robust_follower
-        self.leader = LeaderPositionControl(nominal.leader, self.position_gains)
+        self.leader = LeaderPositionControl(nominal.leader, position_gains or PositionGains())
         self.follower = FollowerForceControl(
-            nominal.follower, nominal.task, stiffness, self.force_gains, posture, posture_rest
+            nominal.follower,
+            nominal.task,
+            stiffness,
+            force_gains or ForceGains(),
+            posture,
+            posture_rest,
         )
         if self.follower.redundant and posture_rest is None:
             raise CoopCtrlError(
@@ -108,6 +111,26 @@ class CooperativeController:
         #: The core's twin of this controller (coopctrl.compiled.CoreController), made
         #: by the first :meth:`step`.
         self.core = None
+
+    @property
+    def position_gains(self) -> PositionGains:
+        """K_db, K_pb of eq 7: the leader law's own (``self.leader.gains``, the one copy the
+        core reads too); setting them sets the leader's."""
+        return self.leader.gains
+
+    @position_gains.setter
+    def position_gains(self, gains: PositionGains) -> None:
+        self.leader.gains = gains
+
+    @property
+    def force_gains(self) -> ForceGains:
+        """K_df, K_pf of eq 18: the follower law's own (``self.follower.gains``, the one
+        copy the core reads too); setting them sets the follower's."""
+        return self.follower.gains
+
+    @force_gains.setter
+    def force_gains(self, gains: ForceGains) -> None:
+        self.follower.gains = gains
 
     @property
     def estimate(self) -> np.ndarray:
