@@ -47,9 +47,7 @@ from .control.leader import LeaderPositionControl
 from .errors import (
     CoopCtrlError,
     DivergenceError,
-    ReachabilityError,
     SingularityError,
-    StateError,
 )
 from .parameters import ParameterSet
 from .plant import Measurement, SimulatedPlant, clock
@@ -61,10 +59,9 @@ from .twins import core as _loop
 #: The vectors the loop logs each period besides t, in row order: the core's one layout
 #: (``LogColumn`` in core/loop.hpp), empty when the core is not built.
 LOGGED: tuple[str, ...] = tuple(_loop.LOG_COLUMNS) if _loop is not None else ()
-#: Failure codes of ``_loop.Loop.run`` (``Failure`` in core/common.hpp: twins.FAILURES).
-_DIVERGENCE, _SINGULARITY, _STATE, _REACHABILITY = (
-    FAILURES.get(name, -1) for name in ("divergence", "singularity", "state", "reachability")
-)
+#: The failures of ``_loop.Loop.run`` that raise (a bad measurement, an unreachable path);
+#: the others end the run as diverged (``Failure`` in core/common.hpp: twins.FAILURES).
+_RAISED = frozenset(FAILURES.get(name, -1) for name in ("state", "reachability"))
 #: The leader references the compiled loop mirrors, by task space.
 _REFERENCES = (LeaderReference, SpatialLeaderReference)
 
@@ -654,10 +651,8 @@ def run_stretches(prepared, plant, controller, steps, log, monitor, progress) ->
                 truth[k : k + done] = monitor.true_parameters(k)
             k += done
             log.size = k
-            if failure == _STATE:
-                raise StateError(message)
-            if failure == _REACHABILITY:
-                raise ReachabilityError(message)
+            if failure in _RAISED:
+                raise failure_error(failure)(message)
             if failure:
                 log.diverged, log.message = True, message
                 return

@@ -229,9 +229,8 @@ class _CoreReference:
         self.system = system
         self.object_path = object_path
         self._tool_in_object = tool_in_object(system)
-        self._bound = None
-        self._twin = None
-        self._q_guess = self._checked(q_guess)
+        self._bound = self._twin = None
+        self.core().restart(self._checked(q_guess))
 
     def _checked(self, q) -> np.ndarray:
         q = np.array(q, dtype=float)
@@ -245,17 +244,13 @@ class _CoreReference:
 
     @property
     def q_guess(self) -> np.ndarray:
-        """Where the next IK starts: the last solution (a copy)."""
-        if self._bound is not None:
-            return self._bound.state()[0]
-        return self._q_guess.copy()
+        """Where the next IK starts: the last solution (a copy of the core's)."""
+        return self._bound.state()[0]
 
     @q_guess.setter
     def q_guess(self, q) -> None:
         """Start the next IK from ``q``, with no last solution."""
-        self._q_guess = self._checked(q)
-        if self._bound is not None:
-            self._bound.restart(self._q_guess)
+        self.core().restart(self._checked(q))
 
     def _free(self) -> list[int]:
         return list(range(self.system.leader.nv))
@@ -267,7 +262,7 @@ class _CoreReference:
         twin = twins.ArmTwin.of(self.system.leader)
         if self._bound is not None and twin is self._twin:
             return self._bound
-        state = self._bound.state() if self._bound is not None else None
+        state = self._bound.state() if self._bound is not None else None  # None: new
         bound = twins.require_core().LeaderReference(
             twin,
             self.system.leader.tool_frame_id,
@@ -277,8 +272,8 @@ class _CoreReference:
         )
         if state is not None and state[1]:
             bound.restore(state[0], state[2])
-        else:
-            bound.restart(self._q_guess if state is None else state[0])
+        elif state is not None:
+            bound.restart(state[0])
         self._bound, self._twin = bound, twin
         return bound
 
@@ -294,8 +289,6 @@ class _CoreReference:
         """What the IK starts from besides ``q_guess``: whether ``q_guess`` is the last
         solution, and the latest (t, q, qd, qdd) of the Stormer start, oldest first
         (empty unless it is)."""
-        if self._bound is None:
-            return False, []
         q, known, history = self._bound.state()
         if not known:
             return False, []
@@ -311,7 +304,6 @@ class _CoreReference:
         ``q_guess`` as the last solution when ``known``, with the rows of ``recent``; else
         ``q_guess`` as a fresh start."""
         q = self._checked(q_guess)
-        self._q_guess = q
         bound = self.core()
         if not known:
             bound.restart(q)
