@@ -5,7 +5,8 @@ Importing matplotlib and drawing a run's pages take about as long as the rest of
 this process first: it imports :mod:`coopctrl.plots` while the command loads the arms
 and simulates, then draws the pages into the run folder that is being written (which is
 committed whole only once they are there, :class:`~coopctrl.runio.RunWriter`), while the
-command writes the trajectory.
+command writes the trajectory. The command then only waits, so the worker shares the
+pages with a forked copy of itself (:func:`draw_pages`), matplotlib already imported.
 
 The protocol is one exchange over the process's standard streams: the command sends one
 pickled ``(folder, signals, info)``, the worker answers one JSON line, ``{"paths":
@@ -20,7 +21,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import pickle
+import signal
 import subprocess
 import sys
 import warnings
@@ -57,6 +60,7 @@ class FigureWorker:
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 cwd=_HOME,
+                start_new_session=True,  # its own process group: _end ends its helper too
             )
         except OSError as error:
             self.fallback = f"the figure worker did not start ({error})"
@@ -125,7 +129,10 @@ class FigureWorker:
 
 
 def _end(process: subprocess.Popen) -> None:
-    """Kill the worker (if it still runs), close its pipes and reap it."""
+    """Kill the worker and the helper it may have forked (if they still run), close its
+    pipes and reap it."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(process.pid, signal.SIGKILL)
     process.kill()
     for stream in (process.stdin, process.stdout):
         if stream is not None:
@@ -136,14 +143,14 @@ def _end(process: subprocess.Popen) -> None:
 
 def _serve() -> int:
     """The worker's side: import the plots, read one run, draw it, answer on one line."""
-    from .plots import plot_run
+    from .plots import pages
 
     try:
         folder, signals, info = pickle.load(sys.stdin.buffer)
     except (EOFError, pickle.UnpicklingError):  # the command needed no figures
         return 0
     try:
-        paths = plot_run(Path(folder), signals, info)
+        paths = draw_pages(pages(Path(folder), signals, info))
         answer = {"paths": [str(path) for path in paths]}
     except Exception as error:  # answered, and drawn again by the command, which raises
         answer = {"error": f"{type(error).__name__}: {error}"}
@@ -152,5 +159,43 @@ def _serve() -> int:
     return 0
 
 
+def draw_pages(jobs: list) -> list[Path]:
+    """Draw the pages (:func:`coopctrl.plots.pages`), every second one by a forked copy of
+    this process, which has matplotlib imported already: the command waits meanwhile,
+    so the two share the machine's cores. Pages the copy did not draw (it failed, or it
+    died) are drawn here, so that an error is raised here; the paths in the pages' order."""
+    if len(jobs) < 2 or not hasattr(os, "fork"):
+        return [draw() for draw in jobs]
+    theirs = range(1, len(jobs), 2)
+    read, write = os.pipe()
+    helper = os.fork()
+    if helper == 0:  # the copy: its pages, one JSON answer, and its end (no teardown)
+        os.close(read)
+        try:
+            answer = json.dumps([str(jobs[i]()) for i in theirs])
+        except BaseException:  # drawn again by the worker, which reports the error
+            answer = "null"
+        with os.fdopen(write, "w") as stream:
+            stream.write(answer)
+        os._exit(0)
+    os.close(write)
+    try:
+        drawn = {i: jobs[i]() for i in range(0, len(jobs), 2)}
+    finally:
+        with os.fdopen(read) as stream:
+            answer = stream.read()
+        os.waitpid(helper, 0)
+    try:
+        copied = [Path(path) for path in json.loads(answer)]
+    except (ValueError, TypeError):  # no answer (it died), or null (it failed)
+        copied = [jobs[i]() for i in theirs]
+    drawn |= dict(zip(theirs, copied, strict=True))
+    return [drawn[i] for i in range(len(jobs))]
+
+
 if __name__ == "__main__":
-    sys.exit(_serve())
+    status = _serve()
+    # The command waits for the worker's end of its output (communicate), and tearing
+    # down an interpreter that holds matplotlib's figures takes about 0.1 s: the pages
+    # are written and closed, the answer flushed, so the worker ends without it.
+    os._exit(status)

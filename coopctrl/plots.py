@@ -13,6 +13,8 @@ divergence, marked by a red line and named in the title.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -192,28 +194,31 @@ def _finish(figure, axes, path: Path, title: str, handles: list, t: np.ndarray) 
 
 def plot_run(folder: Path, signals: Signals, info: Info) -> list[Path]:
     """Write the run's figures into ``folder`` (see the module's docstring); their paths."""
+    return [draw() for draw in pages(folder, signals, info)]
+
+
+def pages(folder: Path, signals: Signals, info: Info) -> list[Callable[[], Path]]:
+    """The run's figures as one callable a page, each drawing its page into ``folder``
+    and returning its path, in :func:`plot_run`'s order (the pages are independent:
+    :mod:`coopctrl.figureworker` draws them in two processes)."""
     t = signals["t"]
     title = f"{info['scenario'].get('name', '')}: {info['controller']}"
     if info.get("diverged_at_s") is not None:
         title += f" (diverged at t = {info['diverged_at_s']:.3f} s)"
     panels = _run_panels(signals, info)
     if list(info["wrench_labels"]) == ["F_x", "F_y", "T_z"]:
-        pages = {"forces_errors.png": panels}
+        groups = {"forces_errors.png": panels}
     else:
-        pages = {
+        groups = {
             "forces.png": [p for p in panels if p[0].startswith("F_")],
             "torques.png": [p for p in panels if p[0].startswith("T_")],
             "pose_errors.png": [p for p in panels if p[0].startswith(("E_", "|E_R|"))],
         }
-    paths = [_page(folder / name, t, page, info, title) for name, page in pages.items()]
-    names = info.get("parameter_names", [])
-    if names:
-        paths.append(
-            _estimates_page(
-                folder / "estimates.png", signals, info, f"{title}: estimated vs actual"
-            )
-        )
-    return paths
+    jobs = [partial(_page, folder / name, t, group, info, title) for name, group in groups.items()]
+    if info.get("parameter_names", []):
+        estimates = f"{title}: estimated vs actual"
+        jobs.append(partial(_estimates_page, folder / "estimates.png", signals, info, estimates))
+    return jobs
 
 
 def _draw_estimates(axes, signals: Signals, info: Info) -> None:

@@ -3,6 +3,7 @@ and a worker that is gone or fails costs time, never figures or an error's truth
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import warnings
@@ -10,7 +11,7 @@ import warnings
 import pytest
 
 from coopctrl.experiment import execute
-from coopctrl.figureworker import FigureWorker
+from coopctrl.figureworker import FigureWorker, draw_pages
 from coopctrl.plots import plot_run
 from coopctrl.runio import load_run
 from coopctrl.scenario import load_scenario
@@ -102,3 +103,43 @@ def test_a_worker_that_hangs_or_garbles_costs_at_most_the_timeout(
     assert reason in worker_.fallback
     assert len(drawn) == 2
     assert time.perf_counter() - start < 20
+
+
+def _page_of(folder, name, fails=lambda: False):
+    """A page that writes the pid of the process that drew it; it raises where ``fails()``."""
+
+    def draw():
+        if fails():
+            raise RuntimeError(f"{name} failed in {os.getpid()}")
+        path = folder / name
+        path.write_text(str(os.getpid()))
+        return path
+
+    return draw
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="pages are shared by fork")
+def test_pages_are_shared_by_two_processes_and_returned_in_order(tmp_path):
+    names = [f"page{i}.png" for i in range(5)]
+    paths = draw_pages([_page_of(tmp_path, name) for name in names])
+    assert [path.name for path in paths] == names
+    drawers = {path.read_text() for path in paths}
+    assert str(os.getpid()) in drawers and len(drawers) == 2
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="pages are shared by fork")
+def test_a_page_the_helper_fails_is_drawn_again_and_an_error_raised_here(tmp_path):
+    here = os.getpid()
+    in_helper = lambda: os.getpid() != here  # noqa: E731
+    paths = draw_pages([_page_of(tmp_path, "a"), _page_of(tmp_path, "b", fails=in_helper)])
+    assert [path.read_text() for path in paths] == [str(here), str(here)]  # b drawn again
+
+    def dies_in_helper():
+        if in_helper():
+            os._exit(1)  # no answer at all
+        return False
+
+    paths = draw_pages([_page_of(tmp_path, "a"), _page_of(tmp_path, "b", fails=dies_in_helper)])
+    assert [path.read_text() for path in paths] == [str(here), str(here)]
+    with pytest.raises(RuntimeError, match=f"b failed in {here}"):
+        draw_pages([_page_of(tmp_path, "a"), _page_of(tmp_path, "b", fails=lambda: True)])
