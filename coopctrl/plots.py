@@ -216,7 +216,8 @@ def pages(folder: Path, signals: Signals, info: Info) -> list[Callable[[], Path]
         }
     jobs = [partial(_page, folder / name, t, group, info, title) for name, group in groups.items()]
     if info.get("parameter_names", []):
-        estimates = f"{title}: estimated vs actual"
+        truth = "estimated vs actual" if "true_parameters" in signals else "estimated"
+        estimates = f"{title}: {truth}"
         jobs.append(partial(_estimates_page, folder / "estimates.png", signals, info, estimates))
     return jobs
 
@@ -231,18 +232,19 @@ def _draw_estimates(axes, signals: Signals, info: Info) -> None:
         _mark_events(axis, info, t[-1])
 
 
-def _estimate_handles() -> list[Any]:
-    return [
-        Line2D([], [], lw=1.2, color="tab:green", label="estimate"),
-        Line2D([], [], **_ACTUAL, label="actual"),
-    ]
+def _estimate_handles(signals: Signals) -> list[Any]:
+    """Legend entries of the estimates' panels: "actual" only if the plant reported it."""
+    handles = [Line2D([], [], lw=1.2, color="tab:green", label="estimate")]
+    if "true_parameters" in signals:
+        handles.append(Line2D([], [], **_ACTUAL, label="actual"))
+    return handles
 
 
 def _estimates_page(path: Path, signals: Signals, info: Info, title: str) -> Path:
     count = len(info["parameter_names"])
     figure, axes = _stacked(count, 2.2 * count + 1.0)
     _draw_estimates(axes, signals, info)
-    handles = _estimate_handles() + _event_handles(info, signals["t"][-1])
+    handles = _estimate_handles(signals) + _event_handles(info, signals["t"][-1])
     return _finish(figure, axes, path, title, handles, signals["t"])
 
 
@@ -307,7 +309,8 @@ def plot_paper_figure(
     columns[2].suptitle("(c) estimated vs actual parameters (adaptive-robust)")
     estimates[-1].set_xlabel("t [s]")
     estimates[-1].set_xlim(signals["t"][0], signals["t"][-1])
-    handles = _signal_handles() + _estimate_handles() + _event_handles(info, signals["t"][-1])
+    handles = _signal_handles() + _estimate_handles(signals)
+    handles += _event_handles(info, signals["t"][-1])
     figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
     figure.suptitle(title, fontsize=12)
     figure.savefig(path, dpi=_DPI)

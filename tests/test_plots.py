@@ -116,6 +116,19 @@ def test_planar_run_page_has_units_mm_and_the_events_in_its_legend(runs, saved, 
         "object.Izz [kg m²]",
     ]
     assert {"estimate", "actual", "disturbance"} <= set(legend_texts(estimates))
+    assert estimates.get_suptitle().endswith("estimated vs actual")
+
+
+def test_estimates_of_a_plant_that_reports_no_truth_claim_no_actual(runs, saved, tmp_path):
+    from coopctrl.plots import plot_run
+
+    record = load_run(runs["fig2"]["adaptive-robust"])
+    signals = {key: value for key, value in record.signals.items() if key != "true_parameters"}
+    plot_run(tmp_path, signals, record.info)
+    estimates = saved["estimates.png"]
+    assert "actual" not in legend_texts(estimates)
+    assert not estimates.get_suptitle().endswith("actual")
+    assert all(len(axis.get_lines()) == 1 for axis in estimates.axes)  # the estimate alone
 
 
 def test_spatial_run_is_split_into_force_torque_and_pose_pages(saved, tmp_path):
