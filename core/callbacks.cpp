@@ -109,8 +109,18 @@ namespace coopctrl
                             &out.v_follower, &out.wrench,   &out.wrench_rate};
         const long sizes[6] = {sizes_.nb, sizes_.nb, sizes_.na, sizes_.na, sizes_.dim, sizes_.dim};
         for (int i = 0; i < 6; ++i)
+        {
           *fields[i] = from_python(
             m.attr(names[i]), sizes[i], format("the plant's measure().%s", names[i]).c_str());
+          // A plant whose state left the finite numbers has diverged, as coopctrl's own
+          // plant says of itself (Plant::checked): the run ends there, logged up to it.
+          if (!fields[i]->allFinite())
+            throw Stop{
+              kDivergence,
+              format(
+                "t = %.4f s: the plant's measure().%s is not finite (%s); the plant diverged",
+                out.t, names[i], vector_text(fields[i]->data(), (int)fields[i]->size()).c_str())};
+        }
         return out;
       }
 

@@ -260,16 +260,25 @@ class MinimalPlant:
     """A foreign plant: PlantInterface only (time, measure, step), here wrapping
     coopctrl's own so that the result can be checked; it reports no truth."""
 
-    def __init__(self, inner: SimulatedPlant, fail_at: float | None = None) -> None:
+    def __init__(
+        self, inner: SimulatedPlant, fail_at: float | None = None, nan_at: float | None = None
+    ) -> None:
         self._inner = inner
-        self._fail_at = fail_at
+        self._fail_at = fail_at  # its step raises DivergenceError from then on
+        self._nan_at = nan_at  # its measured wrench is NaN from then on
 
     @property
     def time(self) -> float:
         return self._inner.time
 
     def measure(self) -> Measurement:
-        return self._inner.measure()
+        m = self._inner.measure()
+        if self._nan_at is not None and m.t >= self._nan_at - 1e-12:
+            m = Measurement(
+                m.t, m.q_leader, m.v_leader, m.q_follower, m.v_follower, m.wrench * np.nan,
+                m.wrench_rate,
+            )  # fmt: skip
+        return m
 
     def step(self, tau_leader, tau_follower, duration) -> None:
         if self._fail_at is not None and self._inner.time >= self._fail_at:
@@ -329,6 +338,15 @@ def test_a_foreign_plant_that_diverges_stops_the_run_and_says_so():
     log = simulate(MinimalPlant(run.plant, fail_at=0.02), run.controller, 0.1)
     assert log.diverged and "the foreign plant gave up" in log.message
     assert log.size == 21
+
+
+def test_a_foreign_plant_whose_measurement_turns_nan_has_diverged():
+    # As coopctrl's own plant: the run ends there, as diverged, with what came before.
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    log = simulate(MinimalPlant(run.plant, nan_at=0.02), run.controller, 0.1)
+    assert log.diverged and log.size == 20
+    assert "t = 0.0200 s: the plant's measure().wrench is not finite" in log.message
+    assert np.isfinite(log.arrays()["wrench"]).all()
 
 
 def test_execute_takes_a_foreign_plant_and_writes_null_truth_metrics(tmp_path):
