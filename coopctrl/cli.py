@@ -429,7 +429,7 @@ def _ratios(summary: dict) -> dict:
                 for k in new["rms_force_error"]
             },
         }
-    return {"improvement_inverse_dynamics_over_adaptive_robust": ratios}
+    return {"adaptive_robust_improvement_over_inverse_dynamics": ratios}
 
 
 def _bounds(scenario, args: argparse.Namespace) -> int:

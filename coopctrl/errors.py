@@ -75,7 +75,8 @@ class ParameterError(CoopCtrlError):
 
 
 class GainError(CoopCtrlError):
-    """A gain, tolerance or physical constant is outside its allowed range."""
+    """A gain, tolerance, time span (a run's duration) or physical constant is outside its
+    allowed range."""
 
 
 class SingularityError(CoopCtrlError):

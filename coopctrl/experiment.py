@@ -193,21 +193,22 @@ def _run_length(scenario: Scenario, duration: float | None) -> float:
         return scenario.duration
     if isinstance(duration, bool) or not isinstance(duration, (int, float)):
         raise GainError(
-            f"the run's duration (--until) must be a number of seconds, got {duration!r}",
+            f"the run's duration (duration=, or --until) must be a number of seconds, got"
+            f" {duration!r}",
             key="duration",
             value=duration,
         )
     if not duration < float("inf") or not duration >= period:
         raise GainError(
-            f"the run's duration (--until) must be a finite time of at least one control"
-            f" period ({period:g} s), got {duration!r} s",
+            f"the run's duration (duration=, or --until) must be a finite time of at least one"
+            f" control period ({period:g} s), got {duration!r} s",
             key="duration",
             value=duration,
         )
     if duration > scenario.duration:
         warnings.warn(
-            f"--until {duration:g} s is beyond the scenario's duration; running its"
-            f" {scenario.duration:g} s",
+            f"the run's duration (duration=, or --until) {duration:g} s is beyond the"
+            f" scenario's; running its {scenario.duration:g} s",
             UserWarning,
             stacklevel=3,
         )

@@ -107,7 +107,7 @@ CASES = [
     ("duration-1e9", ["run", "fig2", "--set", "duration=1e9"], ERROR, "periods"),
     ("memory-limit", ["run", "fig2", "--max-memory", "1M"], ERROR, "1 MiB"),
     ("until-1e12", ["run", "fig2", "--until", "1e12", "--quiet", "--no-figures"], ACCEPTED,
-     "--until 1e+12 s is beyond"),
+     "--until) 1e+12 s is beyond"),
     # Finite but huge values: their products overflow, so they are refused up front.
     ("K_db-1e308", ["run", "fig2", "--set", "gains.K_db=1e308"], ERROR, "gains.K_db"),
     ("K_pb-denormal", ["run", "fig2", "--set", "gains.K_pb=5e-324"], ERROR, "gains.K_pb"),
