@@ -848,15 +848,16 @@ namespace coopctrl
           const MatX M = rows_of(J, (int)J.shape(1), "J");
           try
           {
-            return py::make_tuple(
-              matrix_of(task_inverse(M, [&what] { return what; }, min_sigma)), "");
+            MatX inverse;
+            task_inverse(M, [&what] { return what; }, inverse, min_sigma);
+            return py::make_tuple(matrix_of(inverse), "");
           }
           catch (const Stop & stop)
           {
             return py::make_tuple(py::none(), stop.message);
           }
         },
-        py::arg("J"), py::arg("what"), py::arg("min_sigma") = 1e-6,
+        py::arg("J"), py::arg("what"), py::arg("min_sigma") = kMinSigma,
         "(J^-1 of a square J or the damped J^+ of a wide one, \"\"), or (None, why it is"
         " singular) (core/linalg.hpp task_inverse)");
       m.attr("DAMPING_SIGMA") = kDampingSigma;

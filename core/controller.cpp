@@ -37,7 +37,9 @@ namespace coopctrl
     const double * p = path + 3 * d * k;
     reference.evaluate(m.t, p, p + d, p + 2 * d, out.q_desired, qd_d_, qdd_d_);
     const double * f = force + 3 * d * k;
-    const Eigen::Map<const VecX> F_d(f, d), Fd_d(f + d, d), Fdd_d(f + 2 * d, d);
+    const Eigen::Map<const VecX> F_d(f, d), Fd_d(f + d, d);
+    Fdd_d_ = Eigen::Map<const VecX>(f + 2 * d, d);
+    const VecX & Fdd_d = Fdd_d_;
     E_ = m.q_leader - out.q_desired;
     E_dot_ = m.v_leader - qd_d_;
     E_f_ = m.wrench - F_d;
@@ -113,14 +115,14 @@ namespace coopctrl
     if (r)
     {
       role_regressor(leader.arm, law.blocks_leader, r, m.q_leader, m.v_leader, qdd_d_, W_b_);
-      sliced_.resize(r);
+      sliced_b_.resize(r);
       for (int i = 0; i < r; ++i)
-        sliced_[i] = delta_[law.leader_columns[i]];
-      tau_b.noalias() += W_b_.lazyProduct(sliced_);
-      inverse_mu_.noalias() = leader.arm.inverse_inertia(m.q_leader).lazyProduct(mu_b_);
-      part_.noalias() = W_b_.transpose().lazyProduct(inverse_mu_);
+        sliced_b_[i] = delta_[law.leader_columns[i]];
+      tau_b.noalias() += W_b_.lazyProduct(sliced_b_);
+      inverse_mu_b_.noalias() = leader.arm.inverse_inertia(m.q_leader).lazyProduct(mu_b_);
+      part_b_.noalias() = W_b_.transpose().lazyProduct(inverse_mu_b_);
       for (int i = 0; i < r; ++i)
-        projected_[law.leader_columns[i]] = part_[i];
+        projected_[law.leader_columns[i]] = part_b_[i];
     }
     if (s)
     {
@@ -129,16 +131,16 @@ namespace coopctrl
         alpha_ += extended->contact; // W_f at the acceleration eq 18 now commands
       role_regressor(
         follower.arm, law.blocks_follower, s, m.q_follower, m.v_follower, alpha_, W_f_);
-      sliced_.resize(s);
+      sliced_f_.resize(s);
       for (int i = 0; i < s; ++i)
-        sliced_[i] = delta_[law.follower_columns[i]];
-      tau_a.noalias() += W_f_.lazyProduct(sliced_);
-      part_ = follower.stiffness.cwiseProduct(mu_f_);
-      pushed_.noalias() = follower.J.transpose().lazyProduct(part_);
-      inverse_mu_.noalias() = follower.arm.inverse_inertia(m.q_follower).lazyProduct(pushed_);
-      part_.noalias() = W_f_.transpose().lazyProduct(inverse_mu_);
+        sliced_f_[i] = delta_[law.follower_columns[i]];
+      tau_a.noalias() += W_f_.lazyProduct(sliced_f_);
+      stiff_mu_f_ = follower.stiffness.cwiseProduct(mu_f_);
+      pushed_.noalias() = follower.J.transpose().lazyProduct(stiff_mu_f_);
+      inverse_mu_f_.noalias() = follower.arm.inverse_inertia(m.q_follower).lazyProduct(pushed_);
+      part_f_.noalias() = W_f_.transpose().lazyProduct(inverse_mu_f_);
       for (int i = 0; i < s; ++i)
-        projected_[law.follower_columns[i]] = part_[i];
+        projected_[law.follower_columns[i]] = part_f_[i];
     }
     if (extended)
     {

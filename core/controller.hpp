@@ -52,7 +52,10 @@ namespace coopctrl
     Output out_;
     // One period's vectors, kept so that a period allocates nothing once they are sized.
     VecX qd_d_, qdd_d_, E_, E_dot_, E_f_, E_f_dot_, mu_b_, mu_f_, U_b_, U_f_;
-    VecX delta_, projected_, part_, pushed_, inverse_mu_, alpha_, sliced_;
+    VecX Fdd_d_; // this period's F_d'' (kept: the laws take a VecX, a Map would be copied)
+    VecX delta_, projected_, pushed_, alpha_, stiff_mu_f_;
+    // Per role, so that no buffer changes size within a period (a period allocates nothing).
+    VecX sliced_b_, sliced_f_, part_b_, part_f_, inverse_mu_b_, inverse_mu_f_;
     VecX before_, pushed_back_;
     MatX W_b_, W_f_;
     void adapt(const Measurement & m, const VecX & Fdd_d, VecX & tau_b, VecX & tau_a);

@@ -16,9 +16,12 @@ namespace coopctrl
     task.rows(full_, J);
     arm.frame_jacobian_rate(tool, full_);
     task.rows(full_, J_dot);
-    J_inv = task_inverse(J, [] { return std::string("follower tool"); });
+    task_inverse(J, [] { return std::string("follower tool"); }, J_inv, kMinSigma, &gram_);
     if (redundant)
-      null = MatX::Identity(arm.nv(), arm.nv()) - J_inv * J;
+    {
+      null.setIdentity(arm.nv(), arm.nv());
+      null.noalias() -= J_inv * J;
+    }
   }
 
   void FollowerLaw::set_kinematics(

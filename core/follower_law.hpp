@@ -54,6 +54,7 @@ namespace coopctrl
   private:
     VecX q_; // of the last kinematics() call
     Mat6X full_;
+    GramScratch gram_; // a redundant arm's J J^T and its inverse, kept between periods
     VecX rate_, task_, twist_, xi_, command_, beta_; // scratch, sized on first use
   };
 } // namespace coopctrl

@@ -65,28 +65,29 @@ namespace coopctrl
       }
       return false;
     }
-    /// The LU inverse of a square J, with fixed-size (unrolled) code for 4 to 7 rows.
+    /// The LU inverse of a square J, with fixed-size (unrolled) code for 4 to 7 rows, into
+    /// ``out``.
     template<int N>
-    MatX fixed_inverse(const MatX & J)
+    void fixed_inverse(const MatX & J, MatX & out)
     {
       const Eigen::Matrix<double, N, N> A = J;
-      return Eigen::Matrix<double, N, N>(A.inverse());
+      out = Eigen::Matrix<double, N, N>(A.inverse());
     }
 
-    MatX lu_inverse(const MatX & J)
+    void lu_inverse(const MatX & J, MatX & out)
     {
       switch (J.rows())
       {
       case 4:
-        return fixed_inverse<4>(J);
+        return fixed_inverse<4>(J, out);
       case 5:
-        return fixed_inverse<5>(J);
+        return fixed_inverse<5>(J, out);
       case 6:
-        return fixed_inverse<6>(J);
+        return fixed_inverse<6>(J, out);
       case 7:
-        return fixed_inverse<7>(J);
+        return fixed_inverse<7>(J, out);
       default:
-        return J.partialPivLu().inverse();
+        out = J.partialPivLu().inverse();
       }
     }
 
@@ -128,41 +129,42 @@ namespace coopctrl
     x = A.partialPivLu().solve(b);
   }
 
-  MatX invert_jacobian(const MatX & J, const What & what, double min_sigma)
+  void invert_jacobian(const MatX & J, const What & what, MatX & out, double min_sigma)
   {
     if (J.rows() != J.cols())
       throw std::invalid_argument("invert_jacobian needs a square matrix");
-    MatX inverse;
-    if (closed_form(J, min_sigma, inverse))
-      return inverse;
+    if (closed_form(J, min_sigma, out))
+      return;
     if (J.rows() > 3)
     {
-      inverse = lu_inverse(J);
+      lu_inverse(J, out);
       const double frob = std::sqrt(J.squaredNorm());
-      const double inverse_frob = std::sqrt(inverse.squaredNorm());
+      const double inverse_frob = std::sqrt(out.squaredNorm());
       if (std::isfinite(frob) && std::isfinite(inverse_frob)
           && 2.0 * inverse_frob * min_sigma * std::max(1.0, frob) <= 1.0)
-        return inverse;
+        return;
     }
     const VecX sigma = Eigen::JacobiSVD<MatX>(J).singularValues();
     const double bound = min_sigma * std::max(1.0, sigma[0]);
     if (!(sigma[sigma.size() - 1] >= bound))
       singular(what, sigma[sigma.size() - 1], bound);
-    return lu_inverse(J);
+    lu_inverse(J, out);
   }
 
-  MatX pseudo_inverse(const MatX & J, const What & what, double min_sigma)
+  void pseudo_inverse(
+    const MatX & J, const What & what, MatX & out, double min_sigma, GramScratch * kept)
   {
     const int m = (int)J.rows();
-    const MatX A = J * J.transpose(); // sigma_i^2 are its eigenvalues
-    const MatX identity = MatX::Identity(m, m);
-    MatX A_inv;
+    GramScratch local;
+    GramScratch & s = kept != nullptr ? *kept : local;
+    s.A.noalias() = J * J.transpose(); // sigma_i^2 are its eigenvalues
+    const MatX & A = s.A;
     double sigma_min = -1.0; // unknown
     bool undamped = false;
-    if (gram_inverse(A, A_inv))
+    if (gram_inverse(A, s.A_inv))
     {
       // lambda_min(A) >= 1 / ||A^-1||_F, sigma_max(J) <= ||J||_F: a factor 2 for rounding.
-      const double inverse_frob = std::sqrt(A_inv.squaredNorm());
+      const double inverse_frob = std::sqrt(s.A_inv.squaredNorm());
       const double frob = std::sqrt(J.squaredNorm());
       if (std::isfinite(inverse_frob) && std::isfinite(frob))
       {
@@ -170,9 +172,13 @@ namespace coopctrl
         const bool regular = lower >= min_sigma * std::max(1.0, frob);
         undamped = regular && lower >= kDampingSigma;
         if (undamped)
-          return J.transpose() * A_inv;
+        {
+          out.noalias() = J.transpose() * s.A_inv;
+          return;
+        }
       }
     }
+    const MatX identity = MatX::Identity(m, m);
     const VecX eigen = Eigen::SelfAdjointEigenSolver<MatX>(A, Eigen::EigenvaluesOnly).eigenvalues();
     sigma_min = std::sqrt(std::max(eigen[0], 0.0));
     const double sigma_max = std::sqrt(std::max(eigen[m - 1], 0.0));
@@ -181,14 +187,16 @@ namespace coopctrl
       singular(what, sigma_min, bound);
     const double ratio = sigma_min / kDampingSigma;
     const double damping = ratio >= 1.0 ? 0.0 : (1.0 - ratio * ratio) * kMaxDamping * kMaxDamping;
-    return J.transpose() * (A + damping * identity).llt().solve(identity);
+    out = J.transpose() * (A + damping * identity).llt().solve(identity);
   }
 
-  MatX task_inverse(const MatX & J, const What & what, double min_sigma)
+  void task_inverse(
+    const MatX & J, const What & what, MatX & out, double min_sigma, GramScratch * kept)
   {
     if (J.rows() < J.cols())
-      return pseudo_inverse(J, what, min_sigma);
-    return invert_jacobian(J, what, min_sigma);
+      pseudo_inverse(J, what, out, min_sigma, kept);
+    else
+      invert_jacobian(J, what, out, min_sigma);
   }
 
   double spectral_norm(const MatX & M)

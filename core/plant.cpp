@@ -52,7 +52,7 @@ namespace coopctrl
     relative_.noalias() = s.relative.rightCols(na).lazyProduct(x.segment(n + nb, na));
     relative_ += contact_twist_;
     if (task.spatial)
-      relative_ = task.deflection_rate(s.tool, s.contact, relative_, -contact_twist_);
+      task.deflection_rate(s.tool, s.contact, Vec6(-contact_twist_), relative_);
     out = stiffness.cwiseProduct(relative_);
   }
 

@@ -2,6 +2,7 @@
 
 #include <Eigen/LU>
 
+#include <algorithm>
 #include <cmath>
 
 namespace coopctrl
@@ -199,8 +200,9 @@ namespace coopctrl
     q_ = q_guess;
     solve(t, target_, q_, J_, error_);
     q_guess = q_;
-    J_inv_ = invert_jacobian(
-      free_columns(J_, free, J_free_), [t] { return format("leader at t = %.3f s", t); });
+    invert_jacobian(
+      free_columns(J_, free, J_free_), [t] { return format("leader at t = %.3f s", t); },
+      J_inv_);
     // qd = J^-1 xd, qdd = J^-1 (xdd - Jdot qd) on the free joints.
     free_part_.noalias() = J_inv_.lazyProduct(target_.rate);
     scatter(free_part_, qd_);
@@ -211,14 +213,16 @@ namespace coopctrl
     task_.noalias() -= J_dot_.lazyProduct(qd_);
     free_part_.noalias() = J_inv_.lazyProduct(task_);
     scatter(free_part_, qdd_);
-    // The next prediction starts from q refined by one Newton step of its residual; the
-    // oldest entry's vectors are reused.
-    Recent entry;
-    while (recent.size() >= 4)
-    {
-      entry = std::move(recent.front());
+    // The next prediction starts from q refined by one Newton step of its residual. Once
+    // four are kept, the oldest entry is rotated to the back and overwritten (its vectors
+    // reused, and the deque's blocks: a period allocates nothing).
+    while (recent.size() > 4)
       recent.pop_front();
-    }
+    if (recent.size() == 4)
+      std::rotate(recent.begin(), recent.begin() + 1, recent.end());
+    else
+      recent.emplace_back();
+    Recent & entry = recent.back();
     entry.t = t;
     entry.q = q_;
     free_part_.noalias() = J_inv_.lazyProduct(error_);
@@ -226,7 +230,6 @@ namespace coopctrl
       entry.q[free[c]] -= free_part_[c];
     entry.qd = qd_;
     entry.qdd = qdd_;
-    recent.push_back(std::move(entry));
     q_d = q_;
     qd_d = qd_;
     qdd_d = qdd_;

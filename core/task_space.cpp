@@ -61,20 +61,17 @@ namespace coopctrl
     out << tool.translation() - contact.translation(), pin::log3(Mat3(T * C.transpose()));
   }
 
-  VecX TaskSpace::deflection_rate(
-    const SE3 & tool, const SE3 & contact, const VecX & relative, const VecX & contact_twist)
-    const
+  void TaskSpace::deflection_rate(
+    const SE3 & tool, const SE3 & contact, const Vec6 & contact_twist, VecX & rate) const
   {
     if (!spatial)
-      return relative;
+      return; // the relative twist itself
     const Mat3 R_e = tool.rotation() * contact.rotation().transpose();
     const Vec3 omega_c = contact_twist.tail<3>();
-    const Vec3 omega_e = relative.tail<3>() + omega_c - R_e * omega_c;
+    const Vec3 omega_e = rate.tail<3>() + omega_c - R_e * omega_c;
     Mat3 Jlog;
     pin::Jlog3(R_e, Jlog);
-    VecX rate = relative;
     rate.tail<3>() = Jlog * (R_e.transpose() * omega_e);
-    return rate;
   }
 
   void TaskSpace::ik_error(

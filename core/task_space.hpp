@@ -30,10 +30,10 @@ namespace coopctrl
     void deflection(const SE3 & tool, const SE3 & contact, VecX & out) const;
     /// de/dt from the relative twist J_a qd_a - J_c qd_b and the contact's twist J_c qd_b:
     /// the relative twist in the plane, in space with the exact rate of the SO(3) log,
-    /// Jlog3(R_e) R_e^T (omega_a - R_e omega_c), R_e = R_a R_c^T.
-    VecX deflection_rate(
-      const SE3 & tool, const SE3 & contact, const VecX & relative, const VecX & contact_twist)
-      const;
+    /// Jlog3(R_e) R_e^T (omega_a - R_e omega_c), R_e = R_a R_c^T. In place: ``rate`` holds
+    /// the relative twist on entry, de/dt on return.
+    void deflection_rate(
+      const SE3 & tool, const SE3 & contact, const Vec6 & contact_twist, VecX & rate) const;
     /// Inverse-kinematics error of a frame at ``placement`` from its target, into ``error``:
     /// planar, the
     /// pose minus the goal with the angle wrapped to [-pi, pi); spatial, [p - p_t;
