@@ -21,7 +21,12 @@ back into Python every period (what the Python loop, now tests/oracle.py, comput
 The compiled loop's floor is exactly the Pinocchio calls that period made: the core
 counts each call by kind and model, and the floor makes those calls again from C++ right
 after the period (``floor_calls`` in the results gives the
-most frequent counts). The Python loop's floor is the planar case's call list from
+most frequent counts). Its step is timed two ways: as ``simulate`` runs it (``in_run``:
+the whole case in five calls, each period on the loop's own clock, the typical period's
+calls replayed after each call; the README's step / floor), and one period a call from
+Python with its floor replayed right after it (``timings``; ``called_step_over_floor``),
+where every period starts after the interpreter has run and the floor finds the caches
+warm from the step. The Python loop's floor is the planar case's call list from
 Python (:func:`floor_calls`), a rough guide in space, where the IK may iterate more.
 ``--save`` writes the results as JSON; ``--compare`` prints the change against such a file.
 ``--quick`` (few iterations, fig2 compressed into 0.2 s unless ``--case`` names others)
@@ -31,6 +36,7 @@ only checks that the script runs.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -116,6 +122,42 @@ def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[
         "call": _stats(calls[kept]),
         "floor": _stats(floor[kept]),
         "floor_calls": _typical(counts[kept]),
+        "typical_made": _typical_made(counts[kept]),
+    }
+
+
+def time_in_run(
+    config: dict, made: list, stretches: int, floor_repeats: int
+) -> dict[str, dict[str, float]]:
+    """Per-period times of the compiled loop as ``simulate`` runs it, against its floor.
+
+    time_compiled calls the loop one period at a time from Python, as a Python program
+    stepping it would: every period then starts after the interpreter has run (and
+    filled the caches with its own code and data), while the floor replayed right after
+    it finds them warm. A run's periods follow one another inside the core. Here the
+    whole case runs in ``stretches`` calls, each period timed by the loop's own clock,
+    and after each stretch the typical period's Pinocchio calls (``made``, counted by
+    time_compiled) are replayed ``floor_repeats`` times from C++ at the state reached.
+    """
+    run = build_run(config, CONTROLLER)
+    steps = round(run.duration / run.controller.period)
+    log = simulate_module.Trajectory(steps)
+    log.columns["t"] = np.zeros(steps)
+    prepared = compiled.prepare(run.plant, run.controller, steps, log)
+    loop, packed = prepared.loop, prepared.packed
+    clocks = np.zeros((steps, 2))
+    ends = np.linspace(0, steps, stretches + 1).round().astype(int)
+    floor = []
+    for first, last in itertools.pairwise(ends):
+        _, failure, message = loop.run(int(first), int(last), packed, clocks)
+        if failure:
+            raise RuntimeError(f"the case diverged in the compiled loop: {message}")
+        floor.extend(loop.floor_calls(tuple(made), floor_repeats))
+    return {
+        "controller_step": _stats(clocks[:, 0]),
+        "plant_step": _stats(clocks[:, 1]),
+        "full_step": _stats(clocks.sum(axis=1)),
+        "floor": _stats(floor),
     }
 
 
@@ -125,6 +167,12 @@ def _made(before: tuple, after: tuple) -> tuple:
         {name: after[model][name] - before[model][name] for name in after[model]}
         for model in range(len(after))
     )
+
+
+def _typical_made(counts: list) -> list:
+    """The most frequent per-period call counts, as Loop.floor_calls takes them."""
+    keys = [json.dumps(made, sort_keys=True) for made in counts]
+    return json.loads(max(set(keys), key=keys.count))
 
 
 def _typical(counts: list) -> dict:
@@ -364,6 +412,7 @@ def measure_all(
     advance()
     fast = time_compiled(config, warmup, iterations)
     floor_counts = fast.pop("floor_calls")
+    in_run = time_in_run(config, fast.pop("typical_made"), 5, 100 if quick else 600)
     advance()
     logging = time_logging(config, 50 if quick else 2000)
     advance()
@@ -401,10 +450,12 @@ def measure_all(
         "memory": memory,
         "compiled": {
             "timings": fast,
+            "in_run": in_run,
             "floor_calls": floor_counts,
             "case": cases["compiled"],
             "ratios": {
-                "step_over_floor": fast_full / fast["floor"]["median_ns"],
+                "step_over_floor": in_run["full_step"]["median_ns"] / in_run["floor"]["median_ns"],
+                "called_step_over_floor": fast_full / fast["floor"]["median_ns"],
                 "call_over_floor": fast["call"]["median_ns"] / fast["floor"]["median_ns"],
                 "step_over_python_floor": fast_full / loop["floor"]["median_ns"],
                 "sim_over_wall": cases["compiled"]["sim_over_wall"],
@@ -447,13 +498,23 @@ def print_table(results: dict) -> None:
             print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
     typical = fast["floor_calls"]
     print(f"floor: {typical['calls']} ({typical['share_of_periods']:.0%} of the periods)")
+    print(f"{'as simulate runs it (core clock)':34s} {'median':>12s} {'p95':>12s}")
+    for name, value in fast["in_run"].items():
+        print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
     case, ratios, memory = fast["case"], fast["ratios"], fast["memory"]
     print(
         f"case: {case['sim_time_s']:g} s simulated in {case['wall_time_s']:.3f} s wall"
         f" (build {case['build_time_s']:.3f} s), {_us(case['per_period_ns']).strip()} per period"
     )
     print(f"sim / wall    {ratios['sim_over_wall']:8.2f}")
-    print(f"step / floor  {ratios['step_over_floor']:8.2f}  (its floor: the same calls from C++)")
+    print(
+        f"step / floor  {ratios['step_over_floor']:8.2f}  (as simulate runs it;"
+        " the floor: the same calls from C++)"
+    )
+    print(
+        f"step / floor  {ratios['called_step_over_floor']:8.2f}  (one period a call from Python,"
+        " the floor right after it)"
+    )
     print(f"call / floor  {ratios['call_over_floor']:8.2f}  (one period called from Python)")
     print(f"step / Python floor {ratios['step_over_python_floor']:8.2f}")
     print(f"case speed-up over the Python loop {ratios['case_speedup_over_python']:8.2f}")
@@ -500,17 +561,19 @@ def readme_region(results: dict, command: str) -> str:
         f" {pin.__version__}, {time.strftime('%Y-%m-%d %H:%M')} (adaptive-robust; medians;"
         " both loops interleaved in one run, so the ratios compare like with like).",
         "",
-        "| case | compiled step | its floor | step / floor | 10 s case, compiled:"
-        " wall (range) | real-time factor | Python loop: wall (range) | speed-up |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| case | compiled step | its floor | step / floor | step / floor, one period a"
+        " call | 10 s case, compiled: wall (range) | real-time factor | Python loop: wall"
+        " (range) | speed-up |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for case, result in results.items():
         fast = result["compiled"]
-        step, floor = fast["timings"]["full_step"], fast["timings"]["floor"]
+        step, floor = fast["in_run"]["full_step"], fast["in_run"]["floor"]
         compiled, python = fast["case"], result["case"]
         lines.append(
             f"| {case} | {step['median_ns'] / 1e3:.1f} us | {floor['median_ns'] / 1e3:.1f} us"
-            f" | {fast['ratios']['step_over_floor']:.2f}x | {_walls(compiled)}"
+            f" | {fast['ratios']['step_over_floor']:.2f}x"
+            f" | {fast['ratios']['called_step_over_floor']:.2f}x | {_walls(compiled)}"
             f" | {compiled['sim_over_wall']:.1f}x | {_walls(python)}"
             f" | {fast['ratios']['case_speedup_over_python']:.1f}x |"
         )

@@ -61,8 +61,14 @@ def test_quick_run_saves_every_measurement(quick) -> None:
     assert calls["both"]["aba+fext"] == 4 and calls["leader"]["rnea"] == 1
     assert expected_case <= set(fast["case"])
     assert fast["case"]["sim_time_s"] == pytest.approx(0.2)
+    # As simulate runs it: every period of the case on the core's clock, the floor replayed
+    # after each of the five stretches.
+    in_run = fast["in_run"]
+    assert set(in_run) == {"controller_step", "plant_step", "full_step", "floor"}
+    assert in_run["full_step"]["n"] == fast["case"]["steps"] and in_run["floor"]["n"] == 500
     assert {
         "step_over_floor",
+        "called_step_over_floor",
         "call_over_floor",
         "step_over_python_floor",
         "sim_over_wall",
@@ -75,6 +81,7 @@ def test_quick_run_prints_the_table(quick) -> None:
     for label in ("controller_step", "plant_step", "floor", "sim / wall", "step / floor"):
         assert label in table
     assert "compiled loop" in table and "call / floor" in table
+    assert "as simulate runs it" in table and "one period a call from Python" in table
 
 
 def _speed_module():
