@@ -20,6 +20,7 @@ its traceback).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import os
 import pickle
@@ -41,6 +42,8 @@ COPY_LIMIT = 256 * 2**20
 #: that ``python -m`` (which puts its working folder first on the path) imports the same
 #: coopctrl, whichever folder the command was started from.
 _HOME = Path(__file__).resolve().parents[1]
+#: prctl's option: the signal a process gets when its parent ends (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
 
 
 class FigureWorker:
@@ -60,7 +63,6 @@ class FigureWorker:
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 cwd=_HOME,
-                start_new_session=True,  # its own process group: _end ends its helper too
             )
         except OSError as error:
             self.fallback = f"the figure worker did not start ({error})"
@@ -129,10 +131,8 @@ class FigureWorker:
 
 
 def _end(process: subprocess.Popen) -> None:
-    """Kill the worker and the helper it may have forked (if they still run), close its
-    pipes and reap it."""
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(process.pid, signal.SIGKILL)
+    """Kill the worker (if it still runs; its copy ends with it), close its pipes and reap
+    it."""
     process.kill()
     for stream in (process.stdin, process.stdout):
         if stream is not None:
@@ -143,6 +143,7 @@ def _end(process: subprocess.Popen) -> None:
 
 def _serve() -> int:
     """The worker's side: import the plots, read one run, draw it, answer on one line."""
+    _die_with(os.getppid())
     from .plots import pages
 
     try:
@@ -159,25 +160,37 @@ def _serve() -> int:
     return 0
 
 
+def _die_with(parent: int) -> None:
+    """On Linux, have the kernel kill this process when ``parent`` ends, however it ends
+    (prctl PR_SET_PDEATHSIG; strictly, when the thread that started this process ends):
+    the worker does not outlive a command that is killed, nor its copy the worker.
+    Elsewhere, the worker ends at the end of its input, when the command is gone."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # no prctl: the end of the input still ends it
+        return
+    if os.getppid() != parent:  # the parent ended before the request took effect
+        os._exit(1)
+
+
 def draw_pages(jobs: list) -> list[Path]:
     """Draw the pages (:func:`coopctrl.plots.pages`), every second one by a forked copy of
     this process, which has matplotlib imported already: the command waits meanwhile,
     so the two share the machine's cores. Pages the copy did not draw (it failed, or it
-    died) are drawn here, so that an error is raised here; the paths in the pages' order."""
-    if len(jobs) < 2 or not hasattr(os, "fork"):
+    died) are drawn here, so that an error is raised here; the paths in the pages' order.
+    Linux only (elsewhere forking a process that holds a GUI or BLAS library's threads
+    is not safe); one process draws them all otherwise."""
+    if len(jobs) < 2 or not sys.platform.startswith("linux"):
         return [draw() for draw in jobs]
     theirs = range(1, len(jobs), 2)
     read, write = os.pipe()
+    worker = os.getpid()
     helper = os.fork()
-    if helper == 0:  # the copy: its pages, one JSON answer, and its end (no teardown)
-        os.close(read)
-        try:
-            answer = json.dumps([str(jobs[i]()) for i in theirs])
-        except BaseException:  # drawn again by the worker, which reports the error
-            answer = "null"
-        with os.fdopen(write, "w") as stream:
-            stream.write(answer)
-        os._exit(0)
+    if helper == 0:
+        _draw_as_copy(jobs, theirs, read, write, worker)
     os.close(write)
     try:
         drawn = {i: jobs[i]() for i in range(0, len(jobs), 2)}
@@ -191,6 +204,26 @@ def draw_pages(jobs: list) -> list[Path]:
         copied = [jobs[i]() for i in theirs]
     drawn |= dict(zip(theirs, copied, strict=True))
     return [drawn[i] for i in range(len(jobs))]
+
+
+def _draw_as_copy(jobs: list, theirs: range, read: int, write: int, worker: int) -> None:
+    """The forked copy: its pages, one JSON answer on the pipe (the paths, or null if it
+    failed: the worker draws them again), and its end without a teardown, whatever
+    happens. It lets go of the command's pipes and dies with the worker."""
+    try:
+        _die_with(worker)
+        os.close(read)
+        quiet = os.open(os.devnull, os.O_RDWR)
+        os.dup2(quiet, 0)
+        os.dup2(quiet, 1)
+        try:
+            answer = json.dumps([str(jobs[i]()) for i in theirs])
+        except BaseException:
+            answer = "null"
+        with os.fdopen(write, "w") as stream:
+            stream.write(answer)
+    finally:
+        os._exit(0)
 
 
 if __name__ == "__main__":

@@ -118,7 +118,7 @@ def _page_of(folder, name, fails=lambda: False):
     return draw
 
 
-@pytest.mark.skipif(not hasattr(os, "fork"), reason="pages are shared by fork")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="pages are shared on Linux")
 def test_pages_are_shared_by_two_processes_and_returned_in_order(tmp_path):
     names = [f"page{i}.png" for i in range(5)]
     paths = draw_pages([_page_of(tmp_path, name) for name in names])
@@ -127,7 +127,7 @@ def test_pages_are_shared_by_two_processes_and_returned_in_order(tmp_path):
     assert str(os.getpid()) in drawers and len(drawers) == 2
 
 
-@pytest.mark.skipif(not hasattr(os, "fork"), reason="pages are shared by fork")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="pages are shared on Linux")
 def test_a_page_the_helper_fails_is_drawn_again_and_an_error_raised_here(tmp_path):
     here = os.getpid()
     in_helper = lambda: os.getpid() != here  # noqa: E731
