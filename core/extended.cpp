@@ -74,7 +74,8 @@ namespace coopctrl
     if (Phi.size() == 0)
       return;
     MatX & S = scratch.S;
-    S.noalias() = (Phi * rates.asDiagonal()) * Phi.transpose();
+    scratch.weighted.noalias() = Phi * rates.asDiagonal(); // kept: the product's operand
+    S.noalias() = scratch.weighted * Phi.transpose();
     const double scale = S.trace();
     if (!(scale > 0.0))
       return;
@@ -107,7 +108,9 @@ namespace coopctrl
         theta[(Eigen::Index)i] = estimate[body.indices[i]];
       if (body.linear)
       {
-        if (((body.a * theta + body.b).array() < 0.0).any())
+        scratch.value.noalias() = body.a * theta;
+        scratch.value += body.b;
+        if ((scratch.value.array() < 0.0).any())
           return false;
         continue;
       }

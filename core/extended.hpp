@@ -82,7 +82,7 @@ namespace coopctrl
   /// composite_direction's matrices, kept between periods so that a period allocates nothing.
   struct CompositeScratch
   {
-    MatX S, shifted;
+    MatX weighted, S, shifted; // Phi diag(rates), its product with Phi^T, that shifted
     VecX y;
     Eigen::PartialPivLU<MatX> lu;
   };
@@ -112,7 +112,7 @@ namespace coopctrl
   /// Scratch of the test, kept between periods.
   struct ConsistencyScratch
   {
-    VecX theta;
+    VecX theta, value; // a body's parameters; a theta + b of its linear test
     MatX M;
     Eigen::LLT<MatX> llt;
   };

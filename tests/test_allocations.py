@@ -23,8 +23,13 @@ def _allocations():
     return module
 
 
+@pytest.mark.parametrize("controller", ["adaptive-robust", "extended"])
 @pytest.mark.parametrize("case", ["fig2", "panda_box"])  # planar square, spatial redundant
-def test_a_control_period_allocates_nothing(case):
-    result = _allocations().count(case, periods=5)
-    assert result["all"] > 0  # gdb saw the bindings' own allocations: the count works
-    assert result["core"] == 0, result["by_function"]
+def test_a_control_period_allocates_nothing(case, controller):
+    allocations = _allocations()
+    try:
+        result = allocations.count(case, 5, controller)
+    except allocations.NoTraceError as error:
+        pytest.skip(str(error))
+    assert result["around_a_call"] > 0  # gdb broke on the bindings' own: the count works
+    assert result["per_period"] == 0, result["by_function"]
