@@ -2,6 +2,8 @@
 
 #include <pybind11/numpy.h>
 
+#include <cmath>
+
 namespace py = pybind11;
 
 namespace coopctrl
@@ -103,6 +105,8 @@ namespace coopctrl
         const py::object m = plant_.attr("measure")();
         Measurement out;
         out.t = m.attr("t").cast<double>();
+        if (!std::isfinite(out.t))
+          throw Stop{kState, format("the plant's measure().t is not finite (%g)", out.t)};
         const char * names[6] = {"q_leader",   "v_leader", "q_follower",
                                  "v_follower", "wrench",   "wrench_rate"};
         VecX * fields[6] = {&out.q_leader,   &out.v_leader, &out.q_follower,
@@ -114,13 +118,17 @@ namespace coopctrl
             m.attr(names[i]), sizes[i], format("the plant's measure().%s", names[i]).c_str());
           // A plant whose state left the finite numbers has diverged, as coopctrl's own
           // plant says of itself (Plant::checked): the run ends there, logged up to it.
+          // Its first measurement, though, is the plant's start, not a divergence.
           if (!fields[i]->allFinite())
             throw Stop{
-              kDivergence,
+              measured_ ? kDivergence : kState,
               format(
-                "t = %.4f s: the plant's measure().%s is not finite (%s); the plant diverged",
-                out.t, names[i], vector_text(fields[i]->data(), (int)fields[i]->size()).c_str())};
+                "t = %.4f s: the plant's %smeasure().%s is not finite (%s)%s", out.t,
+                measured_ ? "" : "first ", names[i],
+                vector_text(fields[i]->data(), (int)fields[i]->size()).c_str(),
+                measured_ ? "; the plant diverged" : "")};
         }
+        measured_ = true;
         return out;
       }
 
@@ -143,6 +151,7 @@ namespace coopctrl
     private:
       py::object plant_, divergence_;
       Sizes sizes_;
+      bool measured_ = false; // a finite measurement was taken
     };
   } // namespace
 

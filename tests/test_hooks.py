@@ -9,6 +9,8 @@ that is never called would fail).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -347,6 +349,20 @@ def test_a_foreign_plant_whose_measurement_turns_nan_has_diverged():
     assert log.diverged and log.size == 20
     assert "t = 0.0200 s: the plant's measure().wrench is not finite" in log.message
     assert np.isfinite(log.arrays()["wrench"]).all()
+
+
+def test_a_foreign_plant_that_starts_from_nan_or_tells_no_time_is_refused():
+    # Not a divergence: the plant's start (or its clock) is broken.
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+    with pytest.raises(StateError, match=r"the plant's first measure\(\).wrench is not finite"):
+        simulate(MinimalPlant(run.plant, nan_at=0.0), run.controller, 0.1)
+
+    class NoClock(MinimalPlant):
+        def measure(self) -> Measurement:
+            return dataclasses.replace(super().measure(), t=np.nan)
+
+    with pytest.raises(StateError, match=r"the plant's measure\(\).t is not finite"):
+        simulate(NoClock(run.plant), run.controller, 0.1)
 
 
 def test_execute_takes_a_foreign_plant_and_writes_null_truth_metrics(tmp_path):
