@@ -22,8 +22,8 @@ The compiled loop's floor is exactly the Pinocchio calls that period made: the c
 counts each call by kind and model, and the floor makes those calls again from C++ right
 after the period (``floor_calls`` in the results gives the
 most frequent counts). Its step is timed two ways: as ``simulate`` runs it (``in_run``:
-the whole case in five calls, each period on the loop's own clock, the typical period's
-calls replayed after each call; the README's step / floor), and one period a call from
+the whole case in 100 calls, each period on the loop's own clock, the typical period's
+calls replayed 20 times after each call; the README's step / floor), and one period a call from
 Python with its floor replayed right after it (``timings``; ``called_step_over_floor``),
 where every period starts after the interpreter has run and the floor finds the caches
 warm from the step. The Python loop's floor is the planar case's call list from
@@ -135,9 +135,11 @@ def time_in_run(
     stepping it would: every period then starts after the interpreter has run (and
     filled the caches with its own code and data), while the floor replayed right after
     it finds them warm. A run's periods follow one another inside the core. Here the
-    whole case runs in ``stretches`` calls, each period timed by the loop's own clock,
-    and after each stretch the typical period's Pinocchio calls (``made``, counted by
-    time_compiled) are replayed ``floor_repeats`` times from C++ at the state reached.
+    whole case runs in ``stretches`` calls (100 periods each for a 10 s case), each period
+    timed by the loop's own clock, and after each call the typical period's Pinocchio
+    calls (``made``, counted by time_compiled) are replayed ``floor_repeats`` times from
+    C++ at the state reached: step and floor alternate every few milliseconds, so the
+    machine's drift reaches both alike.
     """
     run = build_run(config, CONTROLLER)
     steps = round(run.duration / run.controller.period)
@@ -412,7 +414,7 @@ def measure_all(
     advance()
     fast = time_compiled(config, warmup, iterations)
     floor_counts = fast.pop("floor_calls")
-    in_run = time_in_run(config, fast.pop("typical_made"), 5, 100 if quick else 600)
+    in_run = time_in_run(config, fast.pop("typical_made"), 100, 5 if quick else 20)
     advance()
     logging = time_logging(config, 50 if quick else 2000)
     advance()
@@ -455,6 +457,8 @@ def measure_all(
             "case": cases["compiled"],
             "ratios": {
                 "step_over_floor": in_run["full_step"]["median_ns"] / in_run["floor"]["median_ns"],
+                # The step's tail (its p95 is well above its median) shows in the means.
+                "step_over_floor_mean": in_run["full_step"]["mean_ns"] / in_run["floor"]["mean_ns"],
                 "called_step_over_floor": fast_full / fast["floor"]["median_ns"],
                 "call_over_floor": fast["call"]["median_ns"] / fast["floor"]["median_ns"],
                 "step_over_python_floor": fast_full / loop["floor"]["median_ns"],
@@ -509,7 +513,7 @@ def print_table(results: dict) -> None:
     print(f"sim / wall    {ratios['sim_over_wall']:8.2f}")
     print(
         f"step / floor  {ratios['step_over_floor']:8.2f}  (as simulate runs it;"
-        " the floor: the same calls from C++)"
+        f" the floor: the same calls from C++; means {ratios['step_over_floor_mean']:.2f})"
     )
     print(
         f"step / floor  {ratios['called_step_over_floor']:8.2f}  (one period a call from Python,"

@@ -68,6 +68,7 @@ def test_quick_run_saves_every_measurement(quick) -> None:
     assert in_run["full_step"]["n"] == fast["case"]["steps"] and in_run["floor"]["n"] == 500
     assert {
         "step_over_floor",
+        "step_over_floor_mean",
         "called_step_over_floor",
         "call_over_floor",
         "step_over_python_floor",
