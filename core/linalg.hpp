@@ -26,7 +26,8 @@ namespace coopctrl
   /// max(1, sigma_max). A 2 x 2 or 3 x 3 J that a cheap bound proves regular is inverted
   /// in closed form; a larger one's LU inverse bounds sigma_min itself (sigma_min >=
   /// 1/||J^-1||_F), so that the SVD only decides near the threshold. Written into ``out``
-  /// (a control period's inverse of a small J allocates nothing once ``out`` has its size).
+  /// (a control period's inverse of a small J allocates nothing once ``out`` has its size),
+  /// which must not be ``J`` and holds nothing usable after a Stop.
   void invert_jacobian(
     const MatX & J, const What & what, MatX & out, double min_sigma = kMinSigma);
 
