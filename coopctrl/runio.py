@@ -74,9 +74,7 @@ def ensure_writable(folder: Path) -> None:
     """
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".coopctrl-probe.{os.getpid()}.{secrets.token_hex(4)}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        _write_probe(folder)
     except OSError as error:
         raise OutputError(
             f"cannot write into '{folder}': {error.strerror or error}{_under_a_file(folder)}",
@@ -84,17 +82,34 @@ def ensure_writable(folder: Path) -> None:
         ) from None
 
 
+def _write_probe(folder: Path) -> None:
+    """Write and remove an empty hidden file in ``folder`` (OSError if it cannot)."""
+    probe = folder / f".coopctrl-probe.{os.getpid()}.{secrets.token_hex(4)}"
+    probe.write_bytes(b"")
+    probe.unlink()
+
+
 def _probe(folder: Path) -> None:
-    """:func:`ensure_writable` without making ``folder``: where it is missing, its nearest
-    existing parent must be a folder this process may write into."""
+    """:func:`ensure_writable` without making ``folder``: where it is missing, a file must
+    be writable in its nearest existing parent (permission bits are not enough: root may
+    write everywhere by them, yet not in /proc)."""
     if folder.is_dir():
         ensure_writable(folder)  # writes and removes a probe file, makes no folder
         return
     existing = next((path for path in (folder, *folder.parents) if path.exists()), None)
-    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
-        file = _under_a_file(folder)
-        detail = f"it cannot be made{file}" if file else f"'{existing}' is not writable"
-        raise OutputError(f"cannot write into '{folder}': {detail}", value=str(folder))
+    if existing is None or not existing.is_dir():
+        raise OutputError(
+            f"cannot write into '{folder}': it cannot be made{_under_a_file(folder)}",
+            value=str(folder),
+        )
+    try:
+        _write_probe(existing)
+    except OSError as error:
+        raise OutputError(
+            f"cannot write into '{folder}': '{existing}' is not writable"
+            f" ({error.strerror or error})",
+            value=str(folder),
+        ) from None
 
 
 def _under_a_file(path: Path) -> str:

@@ -205,3 +205,12 @@ def test_the_check_before_a_run_leaves_no_folder_behind(tmp_path):
         writer.write_json("run.json", {"ok": True})
         writer.commit()
     assert (target / "run.json").is_file()
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_a_folder_that_cannot_be_made_is_refused_before_the_run_even_for_root(tmp_path):
+    # Permission bits let root write anywhere, /proc included; a probe file tells the truth.
+    with pytest.raises(OutputError, match="'/proc' is not writable"):
+        RunWriter(Path("/proc/coopctrl-out/fig2/adaptive-robust")).check()
+    RunWriter(tmp_path / "new" / "fig2" / "adaptive-robust").check()  # a folder that can be
+    assert not (tmp_path / "new").exists() and list(tmp_path.iterdir()) == []
