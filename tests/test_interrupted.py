@@ -57,10 +57,12 @@ def _leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.parent.iterdir() if p.name.startswith("."))
 
 
-def test_ctrl_c_while_simulating_keeps_the_previous_run(tmp_path, capsys):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "term"])
+def test_ctrl_c_or_a_term_while_simulating_keeps_the_previous_run(tmp_path, capsys, signum):
+    # A TERM (kill, timeout, a batch scheduler) ends the command as Ctrl-C does.
     folder = _baseline(tmp_path)
     before = (folder / "run.json").read_bytes()
-    done = _interrupt_while_simulating(tmp_path, signal.SIGINT)
+    done = _interrupt_while_simulating(tmp_path, signum)
     assert done.returncode == 130
     assert done.stderr.decode().rstrip().endswith("the run folder was left as it was")
     assert b"Traceback" not in done.stderr
