@@ -44,6 +44,7 @@ import resource
 import sys
 import time
 import tracemalloc
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -81,7 +82,11 @@ def _stats(samples_ns: list[int] | np.ndarray) -> dict[str, float]:
 
 def _config(case: str, quick: bool):
     config = load_scenario(case)
-    return config.override(["duration=0.2"]) if quick else config
+    if not quick:
+        return config
+    # --quick cuts the case to 0.2 s, before its disturbances: that it says so is no news.
+    warnings.filterwarnings("ignore", message=r".* never act: the run ends at ")
+    return config.override(["duration=0.2"])
 
 
 def time_compiled(config: dict, warmup: int, iterations: int) -> dict[str, dict[str, float]]:
@@ -477,7 +482,7 @@ def _us(ns: float) -> str:
 def print_table(results: dict) -> None:
     """The results as a short table."""
     print(f"{results['meta']['case']} / {results['meta']['controller']}")
-    print(f"{'per call':34s} {'median':>12s} {'p95':>12s}")
+    print(f"{'Python loop (the oracles) per call':34s} {'median':>12s} {'p95':>12s}")
     for name, value in {**results["timings"], **results["logging"]}.items():
         print(f"{name:34s} {_us(value['median_ns'])} {_us(value['p95_ns'])}")
     case, ratios, memory = results["case"], results["ratios"], results["memory"]
