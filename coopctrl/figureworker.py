@@ -173,7 +173,7 @@ def _die_with(parent: int) -> None:
     except (OSError, AttributeError):  # no prctl: the end of the input still ends it
         return
     if os.getppid() != parent:  # the parent ended before the request took effect
-        os._exit(1)
+        raise SystemExit(1)  # nothing to tear down yet (in the copy: its exit, below)
 
 
 def draw_pages(jobs: list) -> list[Path]:
