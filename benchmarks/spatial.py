@@ -5,9 +5,10 @@ Runs ``ur5_box`` (two 6-DOF UR5) and ``panda_box`` (two 7-DOF Panda, redundant) 
 max position error of the box's centre, RMS orientation error, RMS force and torque
 errors, and the final mass estimate; then the acceptance of issue 6: adaptive-robust
 beats inverse-dynamics on RMS position and force error by at least 3x, and its final
-mass estimate is within 5 % of the truth. README's "Spatial arms" table is this script's
-table, made from ``benchmarks/results/spatial.json``; tests/test_benchmarks.py keeps them
-equal and checks that the file still matches the shipped scenarios.
+mass estimate is within 5 % of the truth. The table of README's "The shipped spatial
+scenarios" is this script's, made from ``benchmarks/results/spatial.json``;
+tests/test_benchmarks.py keeps them equal and checks that the file still matches the
+shipped scenarios.
 
 Usage:
     .venv/bin/python benchmarks/spatial.py                        # run, print the table

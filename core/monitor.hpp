@@ -4,7 +4,8 @@
 //
 //     max |H_b*^-1 Hbar_b* - I| < 1,   max |K_pp J_a (H_a^-1 Hbar_a - I) J_a^-1 K_pp^-1| < 1
 //
-// (the 2-norm; J^+ = J^T (J J^T)^-1 for a redundant follower, as its law uses).
+// (the 2-norm; for a redundant follower the undamped J^+ = J^T (J J^T)^-1, its law's
+// pseudo-inverse away from singularities).
 #pragma once
 
 #include "task_space.hpp"

@@ -304,7 +304,7 @@ def test_extended_with_its_terms_holds_the_squeeze_better():
 
 
 # The core's ``extended`` (core/extended.hpp) against the Python statement of each term
-# (control/extended.py), run by the oracle loop; each case names the term that differs.
+# (tests/oracle_extended.py), run by the oracle loop; each case names the term that differs.
 ONLY = {
     "term 1 (coupling)": ["extended.contact_feedforward=0.0", "extended.composite=0.0"],
     "term 2 (contact feed-forward)": ["extended.coupling=0.0", "extended.composite=0.0"],

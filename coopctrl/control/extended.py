@@ -24,8 +24,9 @@ follower -J_a^T F_a.
    w = 1 / (1 + (|r| / r0)^4): it stops learning while the prediction error has a part r
    no parameter error can produce (an unknown disturbance).
 
-With every added gain zero (:meth:`ExtendedGains.off`) the controller computes what
-``adaptive-robust`` computes. The terms are computed once, by the core
+With every added gain zero (:meth:`ExtendedGains.off`) and the same robust gains
+(the shipped fig2, fig3 and fig2-follower give ``extended`` a b2 of its own) the
+controller computes what ``adaptive-robust`` computes. The terms are computed once, by the core
 (``core/extended.cpp``, which calls :meth:`ConsistentSet.project` back only when an
 estimate leaves the set), in a run and in :meth:`ExtendedController.step` (the core's
 single period, as for the paper's controllers); this module holds their gains and
@@ -156,9 +157,10 @@ class MomentumPrediction:
 
 
 class ProjectedCompositeLaw(AdaptiveLaw):
-    """Eq 29 with terms 3 and 4: Phat_{k+1} = Proj_Gamma(Phat_k - T Gamma^-1 (W^T mu + Phi^T K e)).
+    """Eq 29 with terms 3 and 4: Phat+ = Proj_Gamma(Phat - T Gamma^-1 (W^T mu + w Phi^T K e)).
 
-    :meth:`advance` takes W^T mu + Phi^T K e (as :class:`AdaptiveLaw` takes W^T mu) and
+    :meth:`advance` takes W^T mu + w Phi^T K e, w the gate (as :class:`AdaptiveLaw` takes
+    W^T mu; with ``gate_adaptive`` the gate scales the whole sum) and
     projects the Euler step onto ``consistent`` in Gamma's metric; for an estimate that
     stays strictly consistent it is :class:`AdaptiveLaw`'s step exactly.
     """
