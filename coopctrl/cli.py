@@ -114,7 +114,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a scenario value (repeatable), e.g. object.mass=35",
     )
-    bounds.add_argument("--samples", type=int, default=40, help="points along the motion")
+    bounds.add_argument(
+        "--samples",
+        type=int,
+        default=None,
+        help="points along the motion (default: the scenario's parameter_box.samples, 40)",
+    )
     _add_sweep(commands)
     commands.add_parser("arms", help="list the example-robot-data arms known by name")
     for command in (run, reproduce, bounds):
@@ -464,19 +469,20 @@ def _bounds(scenario, args: argparse.Namespace) -> int:
             raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH") from None
         if not (sep and colon):
             raise CoopCtrlError(f"--range '{text}' must read NAME=LOW:HIGH")
-    if args.samples < 2:
-        raise CoopCtrlError(f"--samples must be >= 2, got {args.samples}")
+    samples = scenario.parameter_box.samples if args.samples is None else args.samples
+    if samples < 2:
+        raise CoopCtrlError(f"--samples must be >= 2, got {samples}")
     if not ranges:  # the scenario's own box, if it states one
         ranges = scenario.parameter_box.ranges()
     if ranges:
         box = ", ".join(f"{name} in [{low:g}, {high:g}]" for name, (low, high) in ranges.items())
-        print(f"over the box {box} ({args.samples} samples of the path)")
+        print(f"over the box {box} ({samples} samples of the path)")
     else:
         print(
             "at the scenario's true parameters only: give a box with --range NAME=LOW:HIGH or"
             " the scenario's [parameter_box]"
         )
-    result = estimate_bounds(scenario, ranges, samples=args.samples, budget=_budget(args))
+    result = estimate_bounds(scenario, ranges, samples=samples, budget=_budget(args))
     period = scenario.control_period
     for arm, bounds in result.items():
         eps = getattr(scenario.robust, arm).eps

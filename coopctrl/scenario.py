@@ -382,7 +382,7 @@ class ExtendedTable(Table):
     )
     projection: bool = key(Flag(), True, doc="term 3: keep every estimate physically consistent")
     floor: float = key(
-        NONNEGATIVE, 0.01, doc="mass and second moments stay above this share of their start"
+        NONNEGATIVE, 0.01, doc="mass and second moments stay above this share (< 1) of their start"
     )
     composite: float = key(NONNEGATIVE, 50.0, unit="1/s", doc="term 4: kappa (0: off)")
     filter: float = key(
@@ -499,7 +499,11 @@ class ParameterBoxTable(Table):
     )
     low: tuple[float, ...] = key(Vector(POSITIVE), (), doc="each parameter's lowest true value")
     high: tuple[float, ...] = key(Vector(POSITIVE), (), doc="each parameter's highest true value")
-    samples: int = key(Number(2, integer=True), 40, doc="points along the motion (coopctrl bounds)")
+    samples: int = key(
+        Number(2, integer=True),
+        40,
+        doc="points along the motion where eq 33 is evaluated (also coopctrl bounds' default)",
+    )
 
     def check(self, where: str) -> None:
         count = len(self.parameters)

@@ -122,6 +122,24 @@ def test_bounds_of_a_redundant_spatial_pair(capsys):
     assert [line.split(":")[0] for line in lines[1:]] == ["leader", "follower"]
 
 
+def test_bounds_take_the_scenario_box_and_its_samples_by_default(capsys):
+    box = [
+        "--set",
+        "parameter_box.parameters=['object.mass']",
+        "--set",
+        "parameter_box.low=[18.0]",
+        "--set",
+        "parameter_box.high=[22.0]",
+        "--set",
+        "parameter_box.samples=3",
+    ]
+    assert main(["bounds", "fig2", *box]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "over the box object.mass in [18, 22] (3 samples of the path)"
+    assert main(["bounds", "fig2", *box, "--samples", "2"]) == 0  # the option wins
+    assert capsys.readouterr().out.splitlines()[0].endswith("(2 samples of the path)")
+
+
 def test_bounds_without_a_box_say_they_are_of_one_point(capsys):
     assert main(["bounds", "fig2", "--samples", "3"]) == 0
     lines = capsys.readouterr().out.splitlines()
