@@ -25,6 +25,7 @@ from .build import BuildCache, Run, build_run, system_from_scenario
 from .control import CONTROLLERS
 from .control.bounds import eq33_report, eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
+from .control.extended import ExtendedController
 from .control.lyapunov import ellipsoid, lyapunov
 from .errors import GainError, ScenarioError
 from .figureworker import FigureWorker
@@ -330,6 +331,29 @@ def _add_lyapunov(run: Run, signals: dict[str, np.ndarray]) -> None:
     signals["lyapunov"] = lyapunov(signals["X"], signals["Y"], damping, stiffness, error, gamma)
 
 
+def _eq37_caveat(run: Run) -> str | None:
+    """Why eq 37 is no guarantee for this controller even where its gains meet eq 33, or
+    None. The check of eq 33 bounds the paper's Omega; ``extended``'s term 4 adds
+    (w/2) |K^1/2 d_f|^2 to eq 27 while a disturbance acts, and ``gate_adaptive`` leaves
+    <mu, W P~> uncancelled while the gate is closed (docs/extended.md, term 4)."""
+    if not isinstance(run.controller, ExtendedController):  # one of the paper's
+        return None
+    gains = run.controller.gains
+    if not gains.composite:  # terms 1-3 keep eq 26-37 (with smaller bounds)
+        return None
+    if gains.gate_adaptive and gains.gate:
+        return (
+            "extended.gate_adaptive: eq 29's term is gated, so the robust term would also"
+            " have to cover (1 - w) |W P~|, which the eq 33 check does not include"
+        )
+    if gains.composite and run.disturbance_windows:
+        return (
+            "extended's composite term (term 4) adds (w/2) |K^1/2 d_f|^2 to eq 27 while the"
+            " scenario's disturbances act, which eq 36-37 do not cover"
+        )
+    return None
+
+
 def _gain_diagonals(run: Run) -> tuple[np.ndarray, np.ndarray]:
     """The diagonals of C and G of eq 26: the leader's joints, then the follower's task."""
     controller = run.controller
@@ -358,6 +382,7 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
         position, force = controller.position_gains, controller.force_gains
         robust = {"leader": controller.robust_leader, "follower": controller.robust_follower}
         eq33 = summary["eq33"] = eq33_report(run.scenario, robust)
+        caveat = _eq37_caveat(run)
         regions = {}
         for arm, rows, gains, K_d, K_p in (
             ("leader", slice(0, nb), controller.robust_leader, position.K_db, position.K_pb),
@@ -367,14 +392,17 @@ def _lyapunov_summary(run: Run, signals: dict[str, np.ndarray]) -> dict[str, Any
             inside = (np.linalg.norm(signals["X"][:, rows], axis=1) <= region.eta_x) & (
                 np.linalg.norm(signals["Y"][:, rows], axis=1) <= region.eta_y
             )
-            guaranteed = bool(eq33.get(arm, {}).get("satisfied", False))
+            satisfied = bool(eq33.get(arm, {}).get("satisfied", False))
             regions[arm] = {
                 "eta_x": region.eta_x,
                 "eta_y": region.eta_y,
                 "fraction_of_time_inside": float(inside.mean()),
-                # Eq 37 bounds the error only where the gains meet eq 33 (metrics eq33).
-                "guaranteed": guaranteed,
+                # Eq 37 bounds the error only where the gains meet eq 33 (metrics eq33)
+                # and the controller keeps the paper's Lyapunov argument (_eq37_caveat).
+                "guaranteed": satisfied and caveat is None,
             }
+            if satisfied and caveat is not None:
+                regions[arm]["reason"] = caveat
         summary["ellipsoid_eq37"] = regions
     return summary
 

@@ -107,6 +107,31 @@ def test_eq37_is_called_guaranteed_only_where_the_gains_meet_eq33_over_the_box()
     assert not short["ellipsoid_eq37"]["leader"]["guaranteed"]
 
 
+def test_extended_calls_eq37_guaranteed_only_without_the_terms_it_does_not_cover():
+    """Gains that meet eq 33 over the box make eq 37 a guarantee for ``extended`` only
+    where its Lyapunov argument is the paper's: term 4 under fig2's pulses and a gated eq
+    29 are not covered (docs/extended.md, term 4); with term 4 off it is."""
+    from coopctrl.control.bounds import box_bounds
+
+    bounds = box_bounds(load_scenario("fig2", BOX))
+    above = _gains("leader", bounds, 1.1) + _gains("follower", bounds, 1.1)
+    own = [item.replace("robust.", "extended.robust.", 1) for item in above]
+
+    def regions(*extra: str) -> dict:
+        scenario = load_scenario("fig2", [*BOX, *above, *own, *extra])
+        metrics = execute(scenario, "extended", None, figures=False, duration=0.05).metrics
+        assert metrics["eq33"]["leader"]["satisfied"] and metrics["eq33"]["follower"]["satisfied"]
+        return metrics["ellipsoid_eq37"]
+
+    pulses = regions()
+    assert not pulses["leader"]["guaranteed"] and "term 4" in pulses["leader"]["reason"]
+    gated = regions("extended.gate_adaptive=true")
+    assert not gated["follower"]["guaranteed"] and "gate_adaptive" in gated["follower"]["reason"]
+    plain = regions("extended.composite=0")
+    assert all(plain[arm]["guaranteed"] for arm in ("leader", "follower"))
+    assert "reason" not in plain["leader"]
+
+
 def test_without_a_box_eq37_is_not_a_guarantee_and_a_box_where_eq34_fails_says_so():
     plain = execute(load_scenario("fig2"), "adaptive-robust", None, figures=False, duration=0.05)
     assert (
