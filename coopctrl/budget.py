@@ -119,14 +119,14 @@ def loop(count: float, substeps: int, nb: int, na: int, dim: int, parameters: in
     )
 
 
-def bounds(samples: int, corners: int, nb: int, na: int, dim: int) -> Estimate:
+def bounds(samples: int, corners: int, nb: int, na: int, dim: int, seeds: int = 0) -> Estimate:
     """``coopctrl bounds``: the desired states at ``samples`` times (eleven arrays each, one
-    follower IK solve each), evaluated at ``corners`` corners of the parameter box (about
-    an RK4 step's work each)."""
+    follower IK solve each, and ``seeds`` solves between samples far apart), evaluated at
+    ``corners`` corners of the parameter box (about an RK4 step's work each)."""
     per_sample = 11 * 100 + FLOAT * (3 * nb + 2 * na + 6 * dim + dim * nb)
     return Estimate(
         f"the bounds ({samples} samples x {corners} corners)",
         samples * per_sample,
         rk4_steps=float(samples) * corners,
-        ik_calls=samples,
+        ik_calls=samples + seeds,
     )

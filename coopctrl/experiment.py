@@ -27,7 +27,7 @@ from .control.bounds import eq33_report, eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.extended import ExtendedController
 from .control.lyapunov import ellipsoid, lyapunov
-from .errors import GainError, ScenarioError
+from .errors import GainError, ReachabilityError, ScenarioError
 from .figureworker import FigureWorker
 from .metrics import compute_metrics
 from .model import TwoArmSystem
@@ -180,8 +180,13 @@ def _write(
 
 def _check_eq34(run: Run) -> str:
     """Eq 34 along the path before the run (:func:`~coopctrl.control.bounds.eq34_along_path`);
-    a warning naming the arm and time where it fails, also returned."""
-    message = eq34_warning(eq34_along_path(run))
+    a warning naming the arm and time where it fails, also returned. The check never stops
+    the run: the path check has found the motion reachable, so an IK solve of this
+    check's coarser samples that fails leaves eq 34 unchecked, with a warning saying so."""
+    try:
+        message = eq34_warning(eq34_along_path(run))
+    except ReachabilityError as error:
+        message = f"eq 34 was not checked before the run: {error}"
     if message:
         warnings.warn(message, UserWarning, stacklevel=3)
     return message

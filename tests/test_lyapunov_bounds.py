@@ -153,3 +153,27 @@ def test_the_box_bounds_are_computed_once_for_truths_inside_the_box():
     again = box_bounds(load_scenario("fig2", [*BOX, "object.mass=20.5", "object.Izz=3.1"]))
     other = box_bounds(load_scenario("fig2", [*BOX, "gains.K_pb=12.0"]))
     assert again is first and other is not first
+
+
+def test_eq34_before_a_long_run_joins_samples_far_apart_by_seeding_solves():
+    # fig2 stretched to 100 s: eq 34's 101 samples are 1 s apart, and each IK solve started
+    # from the last failed to reach the leader's pose at 73 s (a user's trial).
+    from coopctrl.control.bounds import eq34_along_path
+
+    run = build_run(load_scenario("fig2", ["duration=100"]), "adaptive-robust")
+    check = eq34_along_path(run)
+    assert check["leader"].first_failure_s is None and 0 < check["leader"].worst < 1
+
+
+def test_a_failed_solve_of_the_eq34_check_warns_and_the_run_still_starts(monkeypatch):
+    from coopctrl import experiment
+    from coopctrl.errors import ReachabilityError
+
+    def unreachable(run):
+        raise ReachabilityError("leader at t = 1.000 s: inverse kinematics did not reach")
+
+    monkeypatch.setattr(experiment, "eq34_along_path", unreachable)
+    with pytest.warns(UserWarning, match="eq 34 was not checked before the run: leader at"):
+        result = execute(load_scenario("fig2"), "adaptive-robust", None, duration=0.05)
+    assert not result.diverged
+    assert result.metrics["eq34_prerun_warning"].startswith("eq 34 was not checked")

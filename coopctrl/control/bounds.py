@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -81,8 +82,12 @@ def estimate_bounds(
     nominal = controller.system
     K_pp = run.plant.stiffness
     corners = list(itertools.product(*parameter_bounds.values())) or [()]
+    times = np.linspace(0.0, run.duration, samples)
+    seeds = sum(_seed_count(a, b) for a, b in itertools.pairwise(times))
     budget.check(
-        sizes.bounds(samples, len(corners), truth.leader.nv, truth.follower.nv, truth.task.dim)
+        sizes.bounds(
+            samples, len(corners), truth.leader.nv, truth.follower.nv, truth.task.dim, seeds
+        )
     )
     names = list(parameter_bounds)
     if disturbance_bound is None:
@@ -94,7 +99,7 @@ def estimate_bounds(
         disturbance_bound = (d_b, d_a)
     d_b, d_a = disturbance_bound
     position, force = controller.position_gains, controller.force_gains
-    states = path_states(run, np.linspace(0.0, run.duration, samples))
+    states = path_states(run, times)
     worst = {"leader": np.zeros(4), "follower": np.zeros(4)}
     for corner in corners:
         plant = truth.copy()
@@ -124,33 +129,62 @@ class PathState(NamedTuple):
     J_c: np.ndarray
 
 
+#: Longest time [s] between two IK solves of one chain: each solve starts from the last
+#: pose, and one that starts too far from the next may not converge (fig2 stretched to
+#: 100 s and sampled 101 times failed at 73 s). Samples further apart are joined by
+#: solves in between, whose poses only seed the next. 0.1 s is the spacing of eq 34's
+#: 101 samples over a shipped 10 s run, which therefore solve nothing in between.
+MAX_IK_GAP = 0.1
+
+
 def path_states(run: Run, times: np.ndarray, reference=None) -> list[PathState]:
     """The desired motion of ``run`` at ``times`` under perfect tracking (eq 7, 18).
 
     The leader follows q_db of ``reference`` (default the controller's, whose warm start
     this moves); the follower's tool sits at the contact point displaced by F_da / K_pp
-    (IK from the previous sample) and moves with it.
+    (IK from the previous sample) and moves with it. Samples more than
+    :data:`MAX_IK_GAP` apart are joined by IK solves in between.
     """
     controller, truth = run.controller, run.plant.system
     reference = controller.leader_reference if reference is None else reference
     K_pp = run.plant.stiffness
     tool = truth.follower.tool_frame_id
+
+    def solve(t: float, q_a: np.ndarray) -> tuple:
+        q_b, qd_b, qdd_b = reference.evaluate(t)
+        forces = controller.force_reference.evaluate(t)
+        contact, J_c, J_c_dot = truth.contact_kinematics(q_b, qd_b)
+        target = truth.task.displaced(contact, forces[0] / K_pp)
+        q_a = solve_ik(truth, "follower", tool, target, q_a, what=f"follower at t = {t:.2f} s")
+        return q_b, qd_b, qdd_b, forces, J_c, J_c_dot, q_a
+
     states = []
     q_a = run.plant.q_follower.copy()
-    for t in times:
-        q_b, qd_b, qdd_b = reference.evaluate(t)
-        F_d, Fd_d, Fdd_d = controller.force_reference.evaluate(t)
-        contact, J_c, J_c_dot = truth.contact_kinematics(q_b, qd_b)
+    previous = None
+    for t in map(float, times):
+        for between in _seed_times(previous, t):
+            q_a = solve(between, q_a)[-1]
+        previous = t
+        q_b, qd_b, qdd_b, (F_d, Fd_d, Fdd_d), J_c, J_c_dot, q_a = solve(t, q_a)
         xd_c = J_c @ qd_b
         xdd_c = J_c @ qdd_b + J_c_dot @ qd_b
-        target = truth.task.displaced(contact, F_d / K_pp)
-        q_a = solve_ik(truth, "follower", tool, target, q_a, what=f"follower at t = {t:.2f} s")
         _, J_a, _ = truth.tool_kinematics(q_a, np.zeros_like(q_a))
         qd_a = invert_jacobian(J_a, "follower tool") @ (xd_c + Fd_d / K_pp)
-        states.append(
-            PathState(float(t), q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c)
-        )
+        states.append(PathState(t, q_b, qd_b, qdd_b, F_d, Fd_d, Fdd_d, q_a, qd_a, xd_c, xdd_c, J_c))
     return states
+
+
+def _seed_times(previous: float | None, t: float) -> np.ndarray:
+    """The times strictly between ``previous`` and ``t`` at which :func:`path_states`
+    solves only to seed the next solve: none when they are within MAX_IK_GAP."""
+    if previous is None:
+        return np.empty(0)
+    return np.linspace(previous, t, _seed_count(previous, t) + 2)[1:-1]
+
+
+def _seed_count(previous: float, t: float) -> int:
+    """How many seeding solves :func:`_seed_times` puts between ``previous`` and ``t``."""
+    return max(math.ceil((t - previous) / MAX_IK_GAP * (1 - 1e-9)), 1) - 1
 
 
 def _leader_terms(plant, nominal, s: PathState, d_b: np.ndarray) -> tuple[np.ndarray, float]:
