@@ -242,13 +242,20 @@ def _parsed(description: RobotDescription) -> pin.Model:
             failure = error
         else:
             failure = None
+    # urdfdom explains on stderr; keep its "Error:" lines, in one line.
+    reasons = [
+        line.split("Error:", 1)[1].strip()
+        for line in parser_output.text.splitlines()
+        if "Error:" in line
+    ]
+    if failure is None and any("inertial" in reason.lower() for reason in reasons):
+        # urdfdom drops an inertial element it cannot read and parses on: the link would
+        # silently lose its mass or inertia (izz="nan" becomes a zero inertia).
+        raise UrdfError(
+            f"URDF '{description.urdf_path}' has an inertial element the parser cannot read"
+            f" ({'; '.join(reasons)}): expected finite numbers for mass and inertia"
+        )
     if failure is not None:
-        # urdfdom explains on stderr; keep its "Error:" lines, in one line.
-        reasons = [
-            line.split("Error:", 1)[1].strip()
-            for line in parser_output.text.splitlines()
-            if "Error:" in line
-        ]
         text = str(failure).strip()
         first_line = text.splitlines()[0] if text else "parse error"
         why = f" ({'; '.join(reasons)})" if reasons else ""

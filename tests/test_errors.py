@@ -31,7 +31,7 @@ from coopctrl.kinematics import solve_ik
 from coopctrl.model import as_se3, build_system, invert_jacobian
 from coopctrl.parameters import ParameterSet, set_parameters
 from coopctrl.plant import Measurement, SimulatedPlant, check_measurement
-from coopctrl.robots import load_model, resolve
+from coopctrl.robots import load_model, resolve, shipped_urdf
 from coopctrl.taskspace import task_space
 
 ZERO3 = np.zeros(3)
@@ -58,6 +58,24 @@ def test_urdf_that_does_not_parse(tmp_path: Path, text: str) -> None:
     path = tmp_path / "broken.urdf"
     path.write_text(text)
     with pytest.raises(UrdfError, match=r"broken\.urdf' does not parse"):
+        build_system(leader=path)
+
+
+@pytest.mark.parametrize(
+    ("pattern", "replacement", "reason"),
+    [
+        (r'izz="[^"]*"', 'izz="nan"', "inertia element izz is not a valid double"),
+        (r'izz="[^"]*"', 'izz="abc"', "inertia element izz is not a valid double"),
+        (r'<mass value="[^"]*"', '<mass value="nan"', r"mass \[nan\] is not a float"),
+    ],
+)
+def test_urdf_whose_inertial_the_parser_drops(tmp_path, pattern, replacement, reason) -> None:
+    # urdfdom drops an inertial element it cannot read and parses on: Pinocchio took the
+    # link as massless (mass 0 kg, or a zero inertia) and the run went on (a user's trial).
+    text = re.sub(pattern, replacement, shipped_urdf("planar_3dof").read_text(), count=1)
+    path = tmp_path / "arm.urdf"
+    path.write_text(text)
+    with pytest.raises(UrdfError, match=rf"arm\.urdf' has an inertial element .*{reason}"):
         build_system(leader=path)
 
 
