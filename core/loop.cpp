@@ -155,6 +155,13 @@ namespace coopctrl
         const Output & out = *stepped;
         tau_.resize(plant.nb + plant.na);
         tau_ << out.tau_leader, out.tau_follower;
+        if (!tau_.allFinite()) // e.g. a Python override's NaN: the period is not logged
+          throw Stop{
+            kDivergence,
+            format(
+              "t = %.4f s: the controller's torques are not finite (leader %s, follower %s)",
+              m.t, vector_text(out.tau_leader.data(), (int)out.tau_leader.size()).c_str(),
+              vector_text(out.tau_follower.data(), (int)out.tau_follower.size()).c_str())};
         if (uncertainty.active)
           uncertainty.limit(tau_); // the log keeps the torques the plant holds
         double * r = row;

@@ -246,6 +246,25 @@ def test_a_hook_that_returns_the_wrong_size_stops_with_its_name():
         simulate(run.plant, run.controller, 0.01)
 
 
+def test_a_hook_whose_torque_turns_nan_ends_the_run_as_diverged_before_that_period():
+    # A researcher's override that returns NaN: the run has diverged there, and nothing
+    # non-finite is logged (the period whose torque is NaN was logged, NaN and all).
+    run = build_run(load_scenario("fig2"), "adaptive-robust")
+
+    class NanLater(LeaderPositionControl):
+        def torque(self, q, v, qdd_d, E, E_dot, U):
+            self.calls = getattr(self, "calls", 0) + 1  # one call a period
+            tau = super().torque(q, v, qdd_d, E, E_dot, U)
+            return tau * np.nan if self.calls >= 30 else tau
+
+    run.controller.leader = _as(run.controller.leader, NanLater)
+    log = simulate(run.plant, run.controller, 0.1)
+    assert log.diverged and log.size == 29
+    assert "t = 0.0290 s: the controller's torques are not finite (leader [nan" in log.message
+    signals = log.arrays()
+    assert all(np.isfinite(signals[name]).all() for name in ("tau_leader", "tau_follower", "t"))
+
+
 def test_an_exception_in_a_hook_reaches_the_caller():
     run = build_run(load_scenario("fig2"), "adaptive-robust")
 
