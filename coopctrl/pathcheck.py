@@ -43,8 +43,9 @@ class PathReport:
         return asdict(self)
 
 
-def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> float:
-    """Smallest distance of ``q`` to the arm's position limits [rad or m]; raise if outside."""
+def check_joint_limits(arm: Arm, q: np.ndarray, where: str, hint: str = "") -> float:
+    """Smallest distance of ``q`` to the arm's position limits [rad or m]; raise if outside
+    (the message ends with ``hint``)."""
     model = arm.model
     lower, upper = model.lowerPositionLimit, model.upperPositionLimit
     margins = np.minimum(q - lower, upper - q)
@@ -53,7 +54,7 @@ def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> float:
         joint = next(j for j in range(1, model.njoints) if model.joints[j].idx_q == worst)
         raise JointLimitError(
             f"{where}: joint '{model.names[joint]}' at {q[worst]:.4f} is outside its limits"
-            f" [{lower[worst]:.4f}, {upper[worst]:.4f}]"
+            f" [{lower[worst]:.4f}, {upper[worst]:.4f}]{hint}"
         )
     return float(margins[worst])
 
@@ -162,7 +163,11 @@ def _check_postures(system, times, postures, min_manipulability: float, report: 
         role, t = _ROLES[check // 2], times[sample]
         where = f"{role} at t = {t:.3f} s (path check)"
         if check % 2 == 0:
-            check_joint_limits(system.arm(role), postures[role][0][sample], where)
+            hint = (
+                " (the desired motion takes it there: change the path, the bases or the"
+                " grasp, or use an arm with wider limits)"
+            )
+            check_joint_limits(system.arm(role), postures[role][0][sample], where, hint)
         w = float(values[role][sample])
         raise SingularityError(
             f"{where}: manipulability {w:.3g} is below the minimum"
