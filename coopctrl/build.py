@@ -548,7 +548,8 @@ def _warn_after_the_end(scenario: Scenario) -> None:
         late.insert(0, f"object.step at {scenario.object.step.t:g} s")
     if late:
         warnings.warn(
-            f"{', '.join(late)} never act: the run ends at {scenario.duration:g} s",
+            f"{', '.join(late)} {'never acts' if len(late) == 1 else 'never act'}: the run"
+            f" ends at {scenario.duration:g} s",
             UserWarning,
             stacklevel=4,
         )

@@ -474,6 +474,8 @@ def _bounds(scenario, args: argparse.Namespace) -> int:
         raise CoopCtrlError(f"--samples must be >= 2, got {samples}")
     if not ranges:  # the scenario's own box, if it states one
         ranges = scenario.parameter_box.ranges()
+    # Computed first: a bad box is refused before any line is printed.
+    result = estimate_bounds(scenario, ranges, samples=samples, budget=_budget(args))
     if ranges:
         box = ", ".join(f"{name} in [{low:g}, {high:g}]" for name, (low, high) in ranges.items())
         print(f"over the box {box} ({samples} samples of the path)")
@@ -482,7 +484,6 @@ def _bounds(scenario, args: argparse.Namespace) -> int:
             "at the scenario's true parameters only: give a box with --range NAME=LOW:HIGH or"
             " the scenario's [parameter_box]"
         )
-    result = estimate_bounds(scenario, ranges, samples=samples, budget=_budget(args))
     period = scenario.control_period
     for arm, bounds in result.items():
         eps = getattr(scenario.robust, arm).eps

@@ -122,10 +122,11 @@ class Arm:
                 raise StateError(f"{self.name}: {label} contains NaN or inf: {vector}")
 
 
-def frame_id(model: pin.Model, name: str, model_name: str) -> int:
-    """Index of frame ``name`` in ``model``; :class:`FrameNotFoundError` if it is missing."""
+def frame_id(model: pin.Model, name: str, model_name: str, hint: str = "") -> int:
+    """Index of frame ``name`` in ``model``; :class:`FrameNotFoundError` (its message with
+    ``hint``) if it is missing."""
     if not model.existFrame(name):
-        raise FrameNotFoundError(name, model_name, (frame.name for frame in model.frames))
+        raise FrameNotFoundError(name, model_name, (frame.name for frame in model.frames), hint)
     return model.getFrameId(name)
 
 
@@ -855,9 +856,15 @@ def _carried(
     grasp_frame, contact_frame, object_frame = frames
     object_model = load_model(description)
     object_name = f"object:{object_model.name}"
-    grasp_id = frame_id(object_model, grasp_frame, object_name)
-    frame_id(object_model, contact_frame, object_name)
-    body = object_model.frames[frame_id(object_model, object_frame, object_name)]
+
+    def hint(what: str, key: bool = True) -> str:
+        where = f", scenario key system.{what}_frame" if key else ""
+        return f" (the object's {what} frame: pass {what}_frame=...{where})"
+
+    grasp_id = frame_id(object_model, grasp_frame, object_name, hint("grasp"))
+    frame_id(object_model, contact_frame, object_name, hint("contact"))
+    body_id = frame_id(object_model, object_frame, object_name, hint("object", key=False))
+    body = object_model.frames[body_id]
     clashes = {f.name for f in object_model.frames[1:]} & {f.name for f in leader.frames}
     if clashes:
         raise ModelError(

@@ -743,9 +743,10 @@ def _scenario_path(spec: str | Path) -> Path:
     if not path.suffix and (SCENARIO_DIR / f"{spec}.toml").is_file():
         path = SCENARIO_DIR / f"{spec}.toml"
     if not path.is_file():
+        arms = sorted(f"arms/{path.stem}" for path in (SCENARIO_DIR / "arms").glob("*.toml"))
         raise ScenarioError(
-            f"scenario '{spec}' is neither a shipped name ({', '.join(shipped_scenarios())})"
-            " nor an existing TOML file",
+            f"scenario '{spec}' is neither a shipped name"
+            f" ({', '.join([*shipped_scenarios(), *arms])}) nor an existing TOML file",
             value=str(spec),
         )
     return path

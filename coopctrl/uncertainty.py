@@ -102,8 +102,11 @@ class Uncertainty:
         limits = np.asarray(self.torque_limit, dtype=float)
         if limits.size not in (0, joints):
             raise DimensionError(
-                f"uncertainty torque_limit has {limits.size} entries; the arms have {joints}"
-                " joints (the leader's, then the follower's)"
+                f"scenario key 'uncertainty.torque_limit' has {limits.size}"
+                f" {'entry' if limits.size == 1 else 'entries'}; expected {joints}, one per"
+                " joint of the arms (the leader's, then the follower's)",
+                key="uncertainty.torque_limit",
+                value=list(self.torque_limit),
             )
         noise = np.zeros(0)
         if np.any(std > 0):

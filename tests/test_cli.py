@@ -140,6 +140,12 @@ def test_bounds_take_the_scenario_box_and_its_samples_by_default(capsys):
     assert capsys.readouterr().out.splitlines()[0].endswith("(2 samples of the path)")
 
 
+def test_bounds_of_a_reversed_box_are_refused_before_anything_is_printed(capsys):
+    assert main(["bounds", "fig2", "--range", "object.mass=22:18"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "low <= high" in err and "22.0, 18.0" in err
+
+
 def test_bounds_without_a_box_say_they_are_of_one_point(capsys):
     assert main(["bounds", "fig2", "--samples", "3"]) == 0
     lines = capsys.readouterr().out.splitlines()

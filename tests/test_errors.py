@@ -104,6 +104,9 @@ def test_frame_that_does_not_exist_lists_the_frames(option: str, model: str) -> 
     for frame in expected:
         assert frame in message.split("frames:")[1]
     assert caught.value.frame == "nope"
+    assert f"pass {option}=..." in message  # which option names the frame
+    if option != "object_frame":  # the one frame a scenario cannot name
+        assert f"scenario key system.{option}" in message
 
 
 def test_arm_with_fewer_joints_than_the_task_space() -> None:

@@ -496,5 +496,6 @@ def test_bad_uncertainty_keys_are_refused(override, expected):
 
 def test_a_torque_limit_of_the_wrong_length_is_refused():
     run = _noisy(torque_limit=(1.0, 2.0))
-    with pytest.raises(CoopCtrlError, match="torque_limit has 2 entries; the arms have 6"):
+    expected = r"'uncertainty\.torque_limit' has 2 entries; expected 6, one per joint"
+    with pytest.raises(CoopCtrlError, match=expected):
         simulate(run.plant, run.controller, 0.01)

@@ -140,7 +140,7 @@ CASES = [
     ("substeps-1.5", ["run", "fig2", "--set", "plant_substeps=1.5"], ERROR, "whole number"),
     ("step-negative", ["run", "fig3", "--set", "object.step.t=-1"], ERROR, "object.step.t"),
     ("step-after-end", ["run", "fig3", "--set", "object.step.t=20", *SHORT], ACCEPTED,
-     "object.step at 20 s never act"),
+     "object.step at 20 s never acts"),
     ("box-Ixx-100", ["run", "ur5_box", "--set", "object.Ixx=100", *SHORT], ERROR,
      "non-physical"),
     ("reference-z-planar", ["run", "fig2", "--set", "reference.z=[[0.1,0.2]]"], ERROR,
