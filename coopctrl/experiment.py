@@ -67,6 +67,7 @@ def execute(
     budget: Budget | None = None,
     cache: BuildCache | None = None,
     drawer: FigureWorker | None = None,
+    prepare: Callable[[Run], None] | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` with ``controller``; write the run folder ``out`` if given.
 
@@ -85,6 +86,10 @@ def execute(
     between the runs of one process, as a sweep worker does. ``drawer``
     (:class:`~coopctrl.figureworker.FigureWorker`, started before) draws the figures in
     a second process while the trajectory is written, as ``coopctrl run`` does.
+    ``prepare`` is called with the built :class:`~coopctrl.build.Run` before it starts:
+    it swaps in a researcher's parts (``run.controller.leader = Damped(...)``, README
+    "Python API"), which the core then calls back; run.json names it (``prepared_by``)
+    and metrics.json lists what ran in Python (``python_callbacks``).
     """
     if not isinstance(scenario, Scenario):
         raise ScenarioError(
@@ -102,6 +107,8 @@ def execute(
         built = cache.system(scenario) if cache is not None else system_from_scenario(scenario)
     _check_loop_size(scenario, built, plant, length, budget)
     run = build_run(scenario, controller, system=built, plant=plant, budget=budget, cache=cache)
+    if prepare is not None:
+        prepare(run)
     eq34 = _check_eq34(run) if CONTROLLERS[controller][1] and plant is None else ""
     # Overflow is detected in the signals afterwards (:func:`_first_overflow`).
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -119,6 +126,8 @@ def execute(
     if writer is None:
         return RunResult(metrics, signals, None, diverged, message, log.engine)
     info = run_info(run, log, diverged, message, length)
+    if prepare is not None:
+        info["prepared_by"] = _qualified_name(prepare)
     if diverged and len(signals.get("t", ())):
         info["diverged_at_s"] = float(signals["t"][-1])  # the last period logged whole
     folder = _write(
@@ -176,6 +185,13 @@ def _write(
         if written is not None:
             written.result()  # its error, if any, is raised here
         return writer.commit()
+
+
+def _qualified_name(function: Callable) -> str:
+    """``module.name`` of a callable, for run.json (its repr when it has no name)."""
+    name = getattr(function, "__qualname__", None)
+    module = getattr(function, "__module__", None)
+    return f"{module}.{name}" if name and module else repr(function)
 
 
 def _check_eq34(run: Run) -> str:

@@ -10,6 +10,7 @@ that is never called would fail).
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pinocchio as pin
@@ -263,6 +264,35 @@ def test_a_hook_whose_torque_turns_nan_ends_the_run_as_diverged_before_that_peri
     assert "t = 0.0290 s: the controller's torques are not finite (leader [nan" in log.message
     signals = log.arrays()
     assert all(np.isfinite(signals[name]).all() for name in ("tau_leader", "tau_follower", "t"))
+
+
+class Damped(LeaderPositionControl):
+    """The README's example: eq 7 with joint damping."""
+
+    def torque(self, q, v, qdd_d, E, E_dot, U):
+        return super().torque(q, v, qdd_d, E, E_dot, U) - 2.0 * v
+
+
+def _damp(run) -> None:
+    run.controller.leader = Damped(run.controller.leader.arm, run.controller.leader.gains)
+
+
+def test_execute_runs_a_prepared_controller_and_writes_its_folder(tmp_path):
+    # A researcher's part, swapped in by prepare=, runs through the one way (run folder,
+    # metrics, figures), called back by the core; the folder says who prepared it.
+    scenario = load_scenario("fig2")
+    plain = execute(scenario, "adaptive-robust", None, duration=0.2)
+    damped = execute(scenario, "adaptive-robust", tmp_path, duration=0.2, prepare=_damp)
+    assert damped.metrics["python_callbacks"] == ["the leader_torque hook"]
+    assert "python_callbacks" not in plain.metrics
+    assert not np.array_equal(damped.signals["tau_leader"], plain.signals["tau_leader"])
+    info = json.loads((damped.folder / "run.json").read_text())
+    assert info["prepared_by"].endswith("test_hooks._damp")
+    # The same swap by hand on build_run gives the same torques (one loop either way).
+    run = build_run(scenario, "adaptive-robust")
+    _damp(run)
+    by_hand = simulate(run.plant, run.controller, 0.2).arrays()["tau_leader"]
+    np.testing.assert_array_equal(by_hand, damped.signals["tau_leader"])
 
 
 def test_an_exception_in_a_hook_reaches_the_caller():
