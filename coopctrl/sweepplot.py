@@ -144,7 +144,11 @@ def _heat_panel(axis, runs, x_col, y_col, xs, ys, column) -> None:
     for (i, j), note in notes.items():
         axis.text(j, i, note, ha="center", va="center", fontsize=7)
     for i, j in zip(*np.nonzero(np.isfinite(grid)), strict=True):
-        axis.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7, color="w")
+        # Dark text on viridis's bright (yellow-green) end, white on its dark end.
+        red, green, blue, _ = image.cmap(image.norm(grid[i, j]))
+        bright = 0.299 * red + 0.587 * green + 0.114 * blue > 0.5
+        color = "k" if bright else "w"
+        axis.text(j, i, f"{grid[i, j]:.2g}", ha="center", va="center", fontsize=7, color=color)
     axis.figure.colorbar(image, ax=axis, label="final error [%]")
 
 
