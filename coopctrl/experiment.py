@@ -367,7 +367,7 @@ def _eq37_caveat(run: Run) -> str | None:
             "extended.gate_adaptive: eq 29's term is gated, so the robust term would also"
             " have to cover (1 - w) |W P~|, which the eq 33 check does not include"
         )
-    if gains.composite and run.disturbance_windows:
+    if run.disturbance_windows:
         return (
             "extended's composite term (term 4) adds (w/2) |K^1/2 d_f|^2 to eq 27 while the"
             " scenario's disturbances act, which eq 36-37 do not cover"
