@@ -311,7 +311,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"coopctrl: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("coopctrl: interrupted; the run folder was left as it was", file=sys.stderr)
+        if args.command == "sweep":
+            left = "the complete runs are kept: the same command resumes the sweep"
+        else:
+            left = "the run folder was left as it was"
+        print(f"coopctrl: interrupted; {left}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader of stdout went away (coopctrl schema | head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -81,6 +81,10 @@ def run_sweep(
     gives :meth:`PathStore.default() <coopctrl.pathstore.PathStore.default>`).
     """
     require_sweep_extra(dask or scheduler is not None)
+    if scheduler is not None:
+        from .sweepdask import check_address
+
+        check_address(scheduler)
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
     jobs = _jobs(jobs)
     plan = spec.plan()  # every run checked before any starts

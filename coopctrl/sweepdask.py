@@ -58,14 +58,20 @@ def run_on_dask(
                 continue
 
 
-def _connect(client_class, address: str):
-    """A client of the scheduler at ``address``, or a one-line error saying why not."""
+def check_address(address: str) -> None:
+    """Raise a one-line :class:`CoopCtrlError` unless ``address`` reads as a scheduler's
+    (a sweep checks it before it writes anything)."""
     if not address.startswith(("tcp://", "tls://", "inproc://", "ws://")):
         raise CoopCtrlError(
             f"--scheduler must be an address such as tcp://127.0.0.1:8786, got {address!r}",
             key="scheduler",
             value=address,
         )
+
+
+def _connect(client_class, address: str):
+    """A client of the scheduler at ``address``, or a one-line error saying why not."""
+    check_address(address)
     try:
         return client_class(address, timeout=20)
     except (OSError, TimeoutError) as error:

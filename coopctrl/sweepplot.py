@@ -24,7 +24,8 @@ DEFAULT_METRICS = ("rms_position_error_m", "rms_force_error_norm", "relative_err
 _SHOWN = {
     "rms_position_error_m": ("RMS position error", "mm", 1e3),
     "max_position_error_m": ("peak position error", "mm", 1e3),
-    "rms_force_error_norm": ("RMS force error |F - F_d|", "N", 1.0),
+    # The norm of the whole wrench error: forces and torques (planar T_z) together.
+    "rms_force_error_norm": ("RMS wrench error |F - F_d|", "N and N m", 1.0),
     "rms_orientation_error_rad": ("RMS orientation error", "mrad", 1e3),
     "rms_torque_leader": ("RMS leader torque", "N m", 1.0),
     "rms_torque_follower": ("RMS follower torque", "N m", 1.0),
@@ -62,12 +63,18 @@ def plot_sweep(folder: str | Path, metrics: list[str] | None = None) -> list[Pat
 def _metric_columns(table, metrics: list[str] | None) -> list[str]:
     """The columns to box-plot: those asked for (checked), or the defaults present."""
     if metrics:
+        numeric = [c for c in table.columns if table[c].dtype.kind in "fiu"]
         missing = [name for name in metrics if name not in table.columns]
         if missing:
-            numeric = [c for c in table.columns if table[c].dtype.kind in "fi"]
             raise OutputError(
                 f"no column {', '.join(map(repr, missing))} in the sweep's table; numeric"
                 f" columns: {', '.join(numeric)}"
+            )
+        text = [name for name in metrics if name not in numeric]
+        if text:
+            raise OutputError(
+                f"column {', '.join(map(repr, text))} of the sweep's table is not numeric;"
+                f" a box plot needs one of: {', '.join(numeric)}"
             )
         return metrics
     wanted = []

@@ -24,7 +24,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("distributed")
 
 from coopctrl.cli import main  # noqa: E402
-from coopctrl.errors import SweepSpecError, UnknownKeyError  # noqa: E402
+from coopctrl.errors import CoopCtrlError, SweepSpecError, UnknownKeyError  # noqa: E402
 from coopctrl.runio import check_complete  # noqa: E402
 from coopctrl.scenario import Scenario  # noqa: E402
 from coopctrl.sweep import ROWS, RUNS, comparable, read_table, run_sweep, run_task  # noqa: E402
@@ -188,6 +188,13 @@ def test_a_run_done_twice_leaves_one_folder_and_one_row(tmp_path):
     assert table["id"].tolist() == [run.id]
 
 
+def test_a_scheduler_that_is_no_address_is_refused_before_anything_is_written(tmp_path):
+    spec = _spec(controllers=["adaptive-robust"])
+    with pytest.raises(CoopCtrlError, match="--scheduler must be an address"):
+        run_sweep(spec, tmp_path / "out", scheduler="notanaddress", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
 def test_resume_after_an_interrupted_sweep_runs_only_the_rest(tmp_path):
     spec = _write(
         tmp_path / "spec.toml",
@@ -204,6 +211,7 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_rest(tmp_path):
             time.sleep(0.05)
         sweep.send_signal(signal.SIGINT)
         assert sweep.wait(timeout=30) == 130
+        assert b"the same command resumes the sweep" in sweep.stderr.read()
     finally:
         sweep.kill()
     done = {p.stem: p.stat().st_mtime_ns for p in (out / ROWS).glob("*.json")}
@@ -314,7 +322,7 @@ def test_no_trajectories_keeps_complete_metrics_only_runs(tmp_path):
     )
 
 
-def test_summary_figures_from_the_table(tmp_path):
+def test_summary_figures_from_the_table(tmp_path, capsys):
     spec = _spec(
         controllers=["adaptive-robust"],
         grid={"object.mass": [15.0, 25.0], "object.Izz": [2.0, 4.0]},
@@ -324,6 +332,8 @@ def test_summary_figures_from_the_table(tmp_path):
     for name in ("estimate_error_grid.png", "metrics.png"):
         assert (tmp_path / "figures" / name).read_bytes().startswith(b"\x89PNG")
     assert main(["sweep-plot", str(tmp_path), "--metric", "no_such_metric"]) == 2
+    assert main(["sweep-plot", str(tmp_path), "--metric", "host"]) == 2  # text: one line
+    assert "'host' of the sweep's table is not numeric" in capsys.readouterr().err
 
 
 def test_a_sweep_without_figures_never_imports_matplotlib():
