@@ -27,7 +27,7 @@ from .control.bounds import eq33_report, eq34_along_path, eq34_warning
 from .control.consistency import consistency_violations
 from .control.extended import ExtendedController
 from .control.lyapunov import ellipsoid, lyapunov
-from .errors import GainError, ReachabilityError, ScenarioError
+from .errors import CoopCtrlError, GainError, ReachabilityError, ScenarioError
 from .figureworker import FigureWorker
 from .metrics import compute_metrics
 from .model import TwoArmSystem
@@ -95,6 +95,10 @@ def execute(
         raise ScenarioError(
             f"execute takes a Scenario (coopctrl.scenario.load_scenario), got"
             f" {type(scenario).__name__}"
+        )
+    if prepare is not None and not callable(prepare):
+        raise CoopCtrlError(
+            f"prepare must be a function of the built Run, got {prepare!r}", value=prepare
         )
     budget = budget or Budget()
     length = _run_length(scenario, duration)

@@ -343,11 +343,18 @@ def _draw_scene(
     root.window.send(page_script_command(root.path.lower()))
     playback = draw_run(vis, record, system, force_scale=force_scale)
     vis.set_animation(playback.animation, play=realtime, repetitions=1)
+    end = playback.duration  # markers the played span shows, no others
+    pulses = [w for w in record.info.get("disturbance_windows") or () if w[0] < end]
+    steps = [t for t in record.info.get("parameter_change_times") or () if t <= end]
+    markers = [
+        *(["red sphere: disturbance"] if pulses else []),
+        *(["purple sphere: parameter step"] if steps else []),
+    ]
     lines = [
         f"{playback.duration:.2f} s of the run",
         f"green arrow: sensor force on the object, {playback.force_scale:g} N per m",
-        "grey line: desired path \N{MIDDLE DOT} blue line: actual path of the object",
-        "red sphere: disturbance \N{MIDDLE DOT} purple sphere: parameter step",
+        "dark grey line: desired path \N{MIDDLE DOT} blue line: actual path of the object",
+        *([" \N{MIDDLE DOT} ".join(markers)] if markers else []),
     ]
     root.window.send(legend_command(root.path.lower(), _title(record), lines))
     return playback

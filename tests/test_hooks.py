@@ -293,6 +293,9 @@ def test_execute_runs_a_prepared_controller_and_writes_its_folder(tmp_path):
     _damp(run)
     by_hand = simulate(run.plant, run.controller, 0.2).arrays()["tau_leader"]
     np.testing.assert_array_equal(by_hand, damped.signals["tau_leader"])
+    with pytest.raises(CoopCtrlError, match="prepare must be a function of the built Run, got 42"):
+        execute(scenario, "adaptive-robust", tmp_path / "never", prepare=42)
+    assert not (tmp_path / "never").exists()
 
 
 def test_an_exception_in_a_hook_reaches_the_caller():

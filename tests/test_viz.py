@@ -221,6 +221,23 @@ def test_page_is_self_contained(page):
     assert "<title>coopctrl: fig2 / inverse-dynamics</title>" in page
     assert legend(page)["title"] == "coopctrl: fig2 / inverse-dynamics"
     assert f"{FORCE_SCALE:g} N per m" in legend(page)["html"]
+    # The legend names the markers the run has: here a pulse and a parameter step.
+    assert "red sphere: disturbance" in legend(page)["html"]
+    assert "purple sphere: parameter step" in legend(page)["html"]
+
+
+def test_the_legend_names_only_the_markers_a_run_shows(tmp_path):
+    # fig2 as shipped has pulses (at 2-3 s) and no parameter step (a user's trial: the
+    # legend named one); in its first 0.05 s it shows neither.
+    scenario = load_scenario("fig2", ["disturbance[0].start=0.01", "disturbance[0].end=0.03"])
+    for name, config, expected in (
+        ("pulse", scenario, True),
+        ("plain", load_scenario("fig2"), False),
+    ):
+        execute(config, "inverse-dynamics", tmp_path / name, figures=False, duration=0.05)
+        text = legend(viz.play(tmp_path / name, html=tmp_path / f"{name}.html").read_text())
+        assert ("red sphere: disturbance" in text["html"]) == expected, name
+        assert "parameter step" not in text["html"]
 
 
 def test_the_page_script_comes_first_and_every_copy_after_its_source(played):
