@@ -16,6 +16,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,7 +165,24 @@ class SweepSpec:
                         self.duration,
                     )
                     runs[run.id] = run
+        self._warn_if_beyond(runs.values())
         return [runs[key] for key in sorted(runs)]
+
+    def _warn_if_beyond(self, runs) -> None:
+        """Say once, as ``coopctrl run --until`` does for one run, when ``duration`` is
+        beyond some runs' scenarios (they run their scenario's duration)."""
+        if self.duration is None:
+            return
+        short = sorted({r.scenario.duration for r in runs if r.scenario.duration < self.duration})
+        if short:
+            count = sum(r.scenario.duration < self.duration for r in runs)
+            lengths = ", ".join(f"{length:g} s" for length in short)
+            warnings.warn(
+                f"{self.where}: duration {self.duration:g} s is beyond the scenario's for"
+                f" {count} run(s); they run the scenario's ({lengths})",
+                UserWarning,
+                stacklevel=3,
+            )
 
     def _base(self, name: str) -> Scenario:
         path = self.folder / name

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -186,6 +187,16 @@ def test_a_run_done_twice_leaves_one_folder_and_one_row(tmp_path):
     assert again["wall_s"] is None, "a complete run is not run again"
     table = run_sweep(spec, tmp_path, jobs=1, progress=False)
     assert table["id"].tolist() == [run.id]
+
+
+def test_a_duration_beyond_the_scenario_s_is_said_once_when_the_sweep_is_planned():
+    spec = load_spec(_spec(duration=1.0))  # the runs' scenario lasts SHORT seconds
+    with pytest.warns(UserWarning, match=rf"duration 1 s is beyond .* 4 run\(s\).*{SHORT:g} s"):
+        plan = spec.plan()
+    assert len(plan) == 4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # within the scenario's: no warning
+        load_spec(_spec(duration=SHORT / 2)).plan()
 
 
 def test_a_scheduler_that_is_no_address_is_refused_before_anything_is_written(tmp_path):
