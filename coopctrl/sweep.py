@@ -96,6 +96,9 @@ def run_sweep(
     recorded = [_recorded(out, task) for task in tasks]
     todo = [task for task, row in zip(tasks, recorded, strict=True) if row is None]
     done = [row for row in recorded if row is not None]
+    for row in done:  # the rows of folders completed just before an interruption
+        if not (out / ROWS / f"{row['id']}.json").is_file():
+            write_json(out / ROWS / f"{row['id']}.json", row)
     with Progress(len(tasks), spec.name, enabled=progress) as bar:
         not_ok = sum(row.get("status") != "ok" for row in done)
         bar.update(not_ok, skipped=True, failed=True)  # done before, not ok: as the table says
@@ -277,7 +280,8 @@ def _recorded(out: Path, task: dict[str, Any]) -> dict[str, Any] | None:
     run: PlannedRun = task["run"]
     path = out / ROWS / f"{run.id}.json"
     if not path.is_file():
-        return None
+        # A folder the sweep completed before it was interrupted, its row not yet written.
+        return _row_from_folder(run, Path(task["folder"]), task["trajectory"])
     try:
         row = read_json(path)
     except (OSError, ValueError):

@@ -189,6 +189,19 @@ def test_a_run_done_twice_leaves_one_folder_and_one_row(tmp_path):
     assert table["id"].tolist() == [run.id]
 
 
+def test_a_folder_completed_before_its_row_was_written_counts_as_done(tmp_path, capsys):
+    # An interrupt can fall between a run folder's commit and its row's write (a user's
+    # trial: 35 complete folders, 23 rows, "23 done before"): the rerun takes the folder.
+    table = run_sweep(_spec(), tmp_path, jobs=1, trajectories=False, progress=False)
+    lost = sorted((tmp_path / ROWS).glob("*.json"))[:2]
+    for path in lost:
+        path.unlink()
+    again = run_sweep(_spec(), tmp_path, jobs=1, trajectories=False, progress=True)
+    assert "4/4 runs (0 not ok, 4 done before)" in capsys.readouterr().err.splitlines()[-1]
+    assert all(path.is_file() for path in lost)
+    assert again["id"].tolist() == table["id"].tolist()
+
+
 def test_a_duration_beyond_the_scenario_s_is_said_once_when_the_sweep_is_planned():
     spec = load_spec(_spec(duration=1.0))  # the runs' scenario lasts SHORT seconds
     with pytest.warns(UserWarning, match=rf"duration 1 s is beyond .* 4 run\(s\).*{SHORT:g} s"):
