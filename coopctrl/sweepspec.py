@@ -173,13 +173,12 @@ class SweepSpec:
         beyond some runs' scenarios (they run their scenario's duration)."""
         if self.duration is None:
             return
-        short = sorted({r.scenario.duration for r in runs if r.scenario.duration < self.duration})
+        short = [r.scenario.duration for r in runs if r.scenario.duration < self.duration]
         if short:
-            count = sum(r.scenario.duration < self.duration for r in runs)
-            lengths = ", ".join(f"{length:g} s" for length in short)
+            lengths = ", ".join(f"{length:g} s" for length in sorted(set(short)))
             warnings.warn(
                 f"{self.where}: duration {self.duration:g} s is beyond the scenario's for"
-                f" {count} run(s); they run the scenario's ({lengths})",
+                f" {len(short)} run(s); they run the scenario's ({lengths})",
                 UserWarning,
                 stacklevel=3,
             )
